@@ -1,0 +1,33 @@
+"""planner: dynamic interpolation with obstacle avoidance on Lie groups.
+
+Minimise J = ∫ ½(‖D²x/dt²‖² + σ‖dx/dt‖² + Σ V_r(x)) dt through waypoints at given
+times with given end velocities, on Rⁿ, SO(3), SE(2) and SE(3) with the left-invariant
+metric of a body's inertia (Bloch, Camarinha & Colombo, "Dynamic interpolation for
+obstacle avoidance on Riemannian manifolds").
+"""
+
+from ._version import __version__
+from .errors import PlannerError, ProblemError, SolverError
+from .groups import SE2, SE3, SO3, Euclidean, LieGroup
+from .obstacles import ForbiddenOrientation, Obstacle, Sphere
+from .problem import Problem
+from .solve import solve
+from .trajectory import Trajectory
+
+__all__ = [
+    "__version__",
+    "Euclidean",
+    "SO3",
+    "SE2",
+    "SE3",
+    "LieGroup",
+    "Sphere",
+    "ForbiddenOrientation",
+    "Obstacle",
+    "Problem",
+    "solve",
+    "Trajectory",
+    "PlannerError",
+    "ProblemError",
+    "SolverError",
+]

@@ -1,0 +1,368 @@
+"""The direct method: Gauss–Newton on the discrete energy of a C² Hermite curve.
+
+Unknowns are the nodal data (x_k, v_k, a_k) of :mod:`planner.discretisation`; waypoint
+knots keep x_k = x_i and the end knots keep v = v0, vT, so the waypoints and the end
+velocities hold exactly. Each iteration solves the block-banded Gauss–Newton system
+H c = −g (bandwidth 6·dim, banded Cholesky, O(M) per iteration) for a variation field c,
+and updates on the group, x_k ← x_k·Exp(α η_k), with the body velocity and its
+derivative moved to first order with it. The line search refuses any step that puts a
+quadrature point inside an obstacle (the potentials are +∞ on the surface).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.linalg import solveh_banded
+
+from .discretisation import Mesh, evaluate_curve, fine_clearance
+from .errors import SolverDiagnostics, SolverError
+from .problem import Problem
+from .trajectory import SolverInfo, Trajectory
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def internal_waypoints(problem: Problem, windings=None) -> np.ndarray:
+    """Waypoints as the solver pins them. On SE(2) the heading is unwrapped so that each
+    segment turns the short way, plus 2π·windings[i] on segment i."""
+    W = problem.waypoints.copy()
+    if problem.space.name == "SE2":
+        th = W[:, 2].copy()
+        wnd = np.zeros(problem.num_segments) if windings is None else np.asarray(windings, float)
+        for i in range(1, th.size):
+            th[i] = th[i - 1] + _wrap(W[i, 2] - th[i - 1]) + 2 * np.pi * wnd[i - 1]
+        W[:, 2] = th
+    return W
+
+
+def geodesic_guess(problem: Problem, mesh: Mesh, waypoints: np.ndarray, log_segments=None):
+    """Nodal data along one-parameter subgroups x_i·Exp(s ξ_i) between waypoints.
+
+    Args:
+        log_segments: optional ξ_i per segment (to choose another homotopy class);
+            default log(x_i⁻¹ x_{i+1}), the shortest rotation.
+    """
+    space = problem.space
+    M = mesh.num_intervals
+    X = np.empty((M + 1,) + space.point_shape)
+    V = np.zeros((M + 1, space.dim))
+    A = np.zeros((M + 1, space.dim))
+    wk = mesh.waypoint_knots
+    seg_vel = []
+    for i in range(problem.num_segments):
+        xi = space.difference(waypoints[i], waypoints[i + 1]) if log_segments is None else log_segments[i]
+        T = problem.times[i + 1] - problem.times[i]
+        ks = np.arange(wk[i], wk[i + 1] + 1)
+        s = (mesh.knots[ks] - problem.times[i]) / T
+        X[ks] = space.compose(waypoints[i], space.exp(s[:, None] * xi))
+        V[ks] = xi / T
+        seg_vel.append(xi / T)
+    X[wk] = waypoints
+    for i in range(1, problem.num_segments):
+        V[wk[i]] = 0.5 * (seg_vel[i - 1] + seg_vel[i])
+    V[0] = problem.v0
+    V[-1] = problem.vT
+    return X, V, A
+
+
+def nodal_from_points(space, knots: np.ndarray, X: np.ndarray):
+    """Body velocity and its derivative at knots from the points alone (finite
+    differences in exponential coordinates, second order on non-uniform knots)."""
+    V = np.zeros((X.shape[0], space.dim))
+    A = np.zeros_like(V)
+    hm = knots[1:-1] - knots[:-2]
+    hp = knots[2:] - knots[1:-1]
+    dm = space.difference(X[1:-1], X[:-2])  # ≈ −hm v + hm²/2 a
+    dp = space.difference(X[1:-1], X[2:])  # ≈ hp v + hp²/2 a
+    V[1:-1] = (dp * (hm**2)[:, None] - dm * (hp**2)[:, None]) / (hm * hp * (hm + hp))[:, None]
+    A[1:-1] = 2 * (dp * hm[:, None] + dm * hp[:, None]) / (hm * hp * (hm + hp))[:, None]
+    return V, A
+
+
+class _Fixed:
+    """Mask of the nodal unknowns that are pinned (waypoint points, end velocities)."""
+
+    def __init__(self, problem: Problem, mesh: Mesh):
+        n = problem.space.dim
+        M = mesh.num_intervals
+        free = np.ones((M + 1, 3, n), dtype=bool)
+        free[mesh.waypoint_knots, 0, :] = False
+        free[0, 1, :] = False
+        free[-1, 1, :] = False
+        self.free = free.reshape(-1)
+
+
+def _assemble(ev, fixed: _Fixed, n: int, damping: float):
+    """Global gradient and banded (lower) Gauss–Newton matrix from per-interval blocks."""
+    M = ev.gradient.shape[0]
+    b = 3 * n
+    N = (M + 1) * b
+    g = np.zeros(N)
+    for parity in (0, 1):
+        ks = np.arange(parity, M, 2)
+        idx = (ks[:, None] * b + np.arange(2 * b)[None, :]).reshape(-1)
+        g[idx] += ev.gradient[ks].reshape(-1)
+    bw = 2 * b  # number of stored diagonals (offsets 0 .. 2b-1)
+    ab = np.zeros((bw, N))
+    la = np.arange(2 * b)
+    L_r, L_c = np.meshgrid(la, la, indexing="ij")
+    low = L_r >= L_c
+    r_loc, c_loc = L_r[low], L_c[low]
+    for parity in (0, 1):
+        ks = np.arange(parity, M, 2)
+        rows = (ks[:, None] * b + r_loc[None, :]).reshape(-1)
+        cols = (ks[:, None] * b + c_loc[None, :]).reshape(-1)
+        ab[rows - cols, cols] += ev.hessian[ks][:, r_loc, c_loc].reshape(-1)
+    free = fixed.free
+    g = np.where(free, g, 0.0)
+    # zero rows/cols of pinned unknowns, unit diagonal
+    for d in range(bw):
+        cols = np.arange(N - d)
+        keep = free[cols] & free[cols + d]
+        ab[d, : N - d] *= keep
+    ab[0] = np.where(free, ab[0] * (1 + damping), 1.0)
+    # symmetric Jacobi scaling: the unknowns η, η', η'' have very different magnitudes
+    s = 1.0 / np.sqrt(np.maximum(ab[0], 1e-300))
+    for d in range(bw):
+        ab[d, : N - d] *= s[: N - d] * s[d:]
+    return g, ab, s
+
+
+def _retract(space, X, V, A, c: np.ndarray, alpha: float):
+    """x ← x·Exp(αη), v ← v + α(η' + [v, η]), v' ← v' + α(η'' + [v', η] + [v, η'])."""
+    n = space.dim
+    c = alpha * c.reshape(X.shape[0], 3, n)
+    eta, deta, ddeta = c[:, 0], c[:, 1], c[:, 2]
+    br = space.metric.bracket
+    Xn = space.compose(X, space.exp(eta))
+    Vn = V + deta + br(V, eta)
+    An = A + ddeta + br(A, eta) + br(V, deta)
+    return Xn, Vn, An
+
+
+def gauss_newton(
+    problem: Problem,
+    mesh: Mesh,
+    X,
+    V,
+    A,
+    tol: float = 1e-10,
+    max_iter: int = 100,
+    verbose: bool = False,
+    label: str = "direct",
+):
+    """Minimise the discrete energy from nodal data (X, V, A). Returns (X, V, A, info)."""
+    space = problem.space
+    n = space.dim
+    fixed = _Fixed(problem, mesh)
+    ev = evaluate_curve(problem, mesh, X, V, A, derivatives=True)
+    if not ev.feasible:
+        raise SolverError(
+            "initial guess touches an obstacle",
+            SolverDiagnostics(method=label, message="infeasible start"),
+        )
+    history = [ev.cost]
+    damping = 1e-12
+    gnorm = np.inf
+    step_norm = np.inf
+    it = 0
+    for it in range(1, max_iter + 1):
+        g, ab, sc = _assemble(ev, fixed, n, damping)
+        gnorm = float(np.max(np.abs(g)))
+        try:
+            c = sc * solveh_banded(ab, -sc * g, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            damping = max(damping * 100, 1e-8)
+            continue
+        slope = float(g @ c)
+        alpha = 1.0
+        accepted = False
+        while alpha > 1e-10:
+            Xn, Vn, An = _retract(space, X, V, A, c, alpha)
+            evn = evaluate_curve(problem, mesh, Xn, Vn, An, derivatives=True)
+            if evn.feasible:
+                if evn.cost <= ev.cost + 1e-4 * alpha * slope + 1e-14 * abs(ev.cost):
+                    accepted = True
+                else:
+                    gn = _assemble(evn, fixed, n, damping)[0]
+                    if np.max(np.abs(gn)) < (1 - 1e-4 * alpha) * gnorm and evn.cost <= ev.cost * (1 + 1e-9) + 1e-12:
+                        accepted = True
+            if accepted:
+                break
+            alpha *= 0.5
+        if not accepted:
+            break
+        step_norm = float(np.max(np.abs(alpha * c)))
+        X, V, A, ev = Xn, Vn, An, evn
+        history.append(ev.cost)
+        if verbose:
+            print(f"[{label}] it {it:3d}  J = {ev.cost:.10g}  |g| = {gnorm:.2e}  step = {step_norm:.2e}  alpha = {alpha:g}")
+        if step_norm < tol * (1 + float(np.max(np.abs(V)))) and alpha == 1.0:
+            break
+    g = _assemble(ev, fixed, n, damping)[0]
+    gnorm = float(np.max(np.abs(g)))
+    converged = step_norm < 1e-6 * (1 + float(np.max(np.abs(V)))) or gnorm < 1e-8 * (1 + ev.cost)
+    info = SolverInfo(method=label, iterations=it, residual=gnorm, cost_history=history, converged=converged)
+    return X, V, A, info
+
+
+def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarray):
+    """Move points out of (inflated) obstacles: positions radially from a sphere's centre
+    (perpendicular to the path where it passes through the centre), rotations along the
+    geodesic away from a forbidden orientation."""
+    space = problem.space
+    X = X.copy()
+    from .obstacles import ForbiddenOrientation, Sphere
+    from .groups import so3_exp, so3_log
+
+    moved = np.zeros(X.shape[0], dtype=bool)
+    for ob in problem.obstacles:
+        if isinstance(ob, Sphere):
+            rad = ob.radius * (1 + margin)
+            p = space.position(X)
+            d = p - ob.center
+            dist = np.linalg.norm(d, axis=-1)
+            inside = dist < rad
+            if not np.any(inside):
+                continue
+            # remove the component along the path tangent (in world coordinates) so that
+            # the detour leaves the obstacle sideways
+            T = np.einsum("...ij,...j->...i", space.position_jacobian(X), tangent)
+            Tn = T / np.maximum(np.linalg.norm(T, axis=-1, keepdims=True), 1e-12)
+            dperp = d - np.sum(d * Tn, axis=-1, keepdims=True) * Tn
+            dir_ = np.where(np.linalg.norm(dperp, axis=-1, keepdims=True) > 1e-6 * ob.radius, dperp, d)
+            nd = np.linalg.norm(dir_, axis=-1, keepdims=True)
+            fallback = np.zeros_like(d)
+            fallback[..., -1] = 1.0
+            if d.shape[-1] > 1:
+                fallback = np.roll(fallback, -1, axis=-1) if np.allclose(Tn[..., -1], 1) else fallback
+            dir_ = np.where(nd > 1e-12, dir_ / np.maximum(nd, 1e-12), fallback)
+            newp = ob.center + rad * dir_
+            idx = np.nonzero(inside)[0]
+            for k in idx:
+                moved[k] = True
+                if space.name == "SE3":
+                    X[k, :3, 3] = newp[k]
+                elif space.name == "SE2":
+                    X[k, :2] = newp[k]
+                else:
+                    X[k] = newp[k]
+        elif isinstance(ob, ForbiddenOrientation):
+            R = space.rotation(X)
+            phi = so3_log(np.einsum("ji,...jk->...ik", ob.Q, R))
+            ang = np.linalg.norm(phi, axis=-1)
+            lim = ob.radius + margin * max(ob.radius, 0.3)
+            for k in np.nonzero(ang < lim)[0]:
+                axis = phi[k] / ang[k] if ang[k] > 1e-9 else np.array([1.0, 0.0, 0.0])
+                Rk = ob.Q @ so3_exp(lim * axis)
+                moved[k] = True
+                if space.name == "SE3":
+                    X[k, :3, :3] = Rk
+                else:
+                    X[k] = Rk
+    return X, moved
+
+
+def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8):
+    """Repair nodal data whose curve crosses an obstacle: push the offending knots out of
+    the inflated obstacles, smooth the detour over its neighbours, and rebuild velocities
+    from the points. Returns nodal data whose curve is clear at every quadrature point."""
+    space = problem.space
+    wk = set(mesh.waypoint_knots.tolist())
+    X = X.copy()
+    margin = 0.25
+    for _ in range(max_rounds):
+        ev = evaluate_curve(problem, mesh, X, V, A)
+        clear = fine_clearance(problem, mesh, X, V, A, 8)
+        if ev.feasible and np.all(clear > 0):
+            return X, V, A
+        Xp, moved = _push_out(problem, X, margin, V)
+        for k in list(np.nonzero(moved)[0]):
+            if k in wk:
+                moved[k] = False
+                Xp[k] = X[k]
+        X = Xp
+        Vf, Af = nodal_from_points(space, mesh.knots, X)
+        Vf[0], Vf[-1] = problem.v0, problem.vT
+        Af[0], Af[-1] = A[0], A[-1]
+        V, A = Vf, Af
+        margin *= 1.5
+    raise SolverError(
+        "could not build a collision-free initial guess; give one with guess=",
+        SolverDiagnostics(method="direct", message="guess repair failed"),
+    )
+
+
+def solve_direct(
+    problem: Problem,
+    dt: float = 0.01,
+    guess: Trajectory | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 100,
+    verbose: bool = False,
+    windings=None,
+    log_segments=None,
+) -> Trajectory:
+    """Solve ``problem`` by the direct method (see module docstring).
+
+    Args:
+        dt: target knot spacing [s]; each segment gets round(T_i/dt) ≥ 2 equal steps.
+        guess: optional initial trajectory (any Trajectory on the same space; resampled).
+        tol: step tolerance (relative) for convergence.
+        max_iter: Gauss–Newton iteration limit.
+        verbose: print one line per iteration.
+        windings: SE(2) only: extra 2π turns of the heading per segment.
+        log_segments: initial one-parameter subgroups per segment (homotopy class).
+
+    Raises:
+        SolverError: no convergence, or no collision-free trajectory.
+    """
+    t_start = time.perf_counter()
+    mesh = Mesh.build(problem.times, dt)
+    W = internal_waypoints(problem, windings)
+    if guess is not None:
+        X, V, A = _from_guess(problem, mesh, guess, W)
+    else:
+        X, V, A = geodesic_guess(problem, mesh, W, log_segments)
+        if problem.obstacles:
+            free = Problem.__new__(Problem)
+            free.__dict__.update(problem.__dict__)
+            free.obstacles = ()
+            X, V, A, _ = gauss_newton(free, mesh, X, V, A, tol=1e-8, max_iter=max_iter, label="direct/free")
+    ev = evaluate_curve(problem, mesh, X, V, A)
+    clear = fine_clearance(problem, mesh, X, V, A, 8)
+    if problem.obstacles and (not ev.feasible or np.any(clear <= 0)):
+        X, V, A = collision_free_guess(problem, mesh, X, V, A)
+    X, V, A, info = gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose)
+    info.solve_time = time.perf_counter() - t_start
+    diag = SolverDiagnostics("direct", info.iterations, info.residual, info.cost_history)
+    if not info.converged:
+        diag.message = "not converged"
+        raise SolverError("direct method did not converge", diag)
+    traj = Trajectory(problem, mesh, X, V, A, info)
+    if problem.obstacles:
+        clr = traj.clearance(16)
+        if np.any(clr <= 0):
+            j = int(np.argmin(clr))
+            raise SolverError(f"trajectory touches obstacle {j} (clearance {clr[j]:.3g})", diag)
+    return traj
+
+
+def _from_guess(problem: Problem, mesh: Mesh, guess, W):
+    """Nodal data at the new knots from a user guess (a Trajectory)."""
+    if not isinstance(guess, Trajectory):
+        from .errors import ProblemError
+
+        raise ProblemError(f"guess: expected a planner Trajectory, got {type(guess).__name__}")
+    if guess.space.name != problem.space.name or guess.space.dim != problem.space.dim:
+        from .errors import ProblemError
+
+        raise ProblemError(f"guess: trajectory is on {guess.space.name}, problem on {problem.space.name}")
+    x, v, a, _ = guess.state(np.clip(mesh.knots, guess.t0, guess.tf))
+    x[mesh.waypoint_knots] = W
+    v[0], v[-1] = problem.v0, problem.vT
+    return x, v, a

@@ -1,0 +1,174 @@
+"""C² interpolation on a Lie group: quintic Hermite curves in exponential charts.
+
+On a knot interval [t_k, t_k + h] the curve is
+
+    x(t) = x_k · Exp(ξ(t − t_k)),   ξ a quintic polynomial in the Lie algebra,
+
+with ξ(0) = 0, ξ'(0) = v_k, ξ''(0) = a_k and, at the far end,
+ξ(h) = Log(x_k⁻¹ x_{k+1}), ξ'(h) = J_r(ξ_h)⁻¹ v_{k+1},
+ξ''(h) = J_r(ξ_h)⁻¹ (a_{k+1} − DJ_r(ξ_h)[ξ'(h)] ξ'(h)).
+
+Here v is the body velocity and a = v' its time derivative (both body coordinates), and
+J_r(ξ) = Σ_{n≥0} (−ad_ξ)ⁿ/(n+1)! is the right Jacobian of Exp, so that the body velocity
+of the curve is v = J_r(ξ) ξ' and v' = J_r(ξ) ξ'' + DJ_r(ξ)[ξ'] ξ'. Each knot's (x, v, a)
+is therefore met exactly from both sides: x, v and v' — hence the covariant acceleration
+v' + ∇_v v — are continuous, and the curve is C². On Rⁿ it is the usual quintic Hermite
+interpolant, which contains every cubic spline.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from .groups import LieGroup
+
+_SERIES_TOL = 1e-17
+_SERIES_MAX = 60
+
+
+@lru_cache(maxsize=None)
+def _hermite_monomial_coeffs() -> np.ndarray:
+    """C (6, 6): p(τ) = Σ_k C[k, j] τᵏ for data j in (p0, p0', p0'', p1, p1', p1'') (τ-derivs)."""
+    rows = []
+    for tau in (0.0, 1.0):
+        for der in range(3):
+            row = []
+            for k in range(6):
+                if k < der:
+                    row.append(0.0)
+                else:
+                    f = np.prod(np.arange(k - der + 1, k + 1)) if der else 1.0
+                    row.append(f * tau ** (k - der))
+            rows.append(row)
+    return np.linalg.inv(np.array(rows))
+
+
+def hermite_basis(tau: np.ndarray, h: np.ndarray | float, order: int = 2) -> np.ndarray:
+    """Quintic Hermite basis and its t-derivatives.
+
+    Args:
+        tau: local coordinates τ = (t − t_k)/h in [0, 1], shape (...).
+        h: interval length(s) [s], broadcastable to tau.
+        order: highest t-derivative returned.
+
+    Returns:
+        B of shape (order+1, ..., 6) with the curve's d-th t-derivative equal to
+        Σ_j B[d, ..., j] · data_j, for data (p0, v0, a0, p1, v1, a1) given as t-derivatives.
+    """
+    tau, h = np.broadcast_arrays(np.asarray(tau, dtype=float), np.asarray(h, dtype=float))
+    C = _hermite_monomial_coeffs()
+    # τ-derivative data scale: dp/dτ = h dp/dt, d²p/dτ² = h² d²p/dt²
+    scale = np.stack([np.ones_like(h), h, h**2, np.ones_like(h), h, h**2], axis=-1)
+    out = []
+    for d in range(order + 1):
+        powers = []
+        for k in range(6):
+            if k < d:
+                powers.append(np.zeros_like(tau))
+            else:
+                f = np.prod(np.arange(k - d + 1, k + 1)) if d else 1.0
+                powers.append(f * tau ** (k - d))
+        P = np.stack(powers, axis=-1)  # (..., 6) monomial derivatives in τ
+        B = np.einsum("...k,kj->...j", P, C) * scale / (h[..., None] ** d)
+        out.append(B)
+    return np.stack(out, axis=0)
+
+
+def right_jacobian_apply(space: LieGroup, xi: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """J_r(ξ) y = Σ (−1)ⁿ/(n+1)! ad_ξⁿ y, batched."""
+    br = space.metric.bracket
+    term = y
+    total = y.copy()
+    fact = 1.0
+    for n in range(1, _SERIES_MAX):
+        term = br(xi, term)
+        fact *= n + 1
+        add = ((-1) ** n / fact) * term
+        total = total + add
+        if np.max(np.abs(add), initial=0.0) < _SERIES_TOL * (1 + np.max(np.abs(total), initial=0.0)):
+            break
+    return total
+
+
+def right_jacobian_derivative_apply(
+    space: LieGroup, xi: np.ndarray, z: np.ndarray, y: np.ndarray
+) -> np.ndarray:
+    """DJ_r(ξ)[z] y = d/dε J_r(ξ + εz) y at ε = 0, batched.
+
+    With u_n = ad_ξⁿ y and its derivative z_n = ad_ξ z_{n−1} + ad_z u_{n−1}.
+    """
+    br = space.metric.bracket
+    u = y
+    dz = np.zeros_like(y)
+    total = np.zeros_like(y)
+    fact = 1.0
+    for n in range(1, _SERIES_MAX):
+        dz = br(xi, dz) + br(z, u)
+        u = br(xi, u)
+        fact *= n + 1
+        add = ((-1) ** n / fact) * dz
+        total = total + add
+        small = np.max(np.abs(add), initial=0.0) < _SERIES_TOL * (1 + np.max(np.abs(total), initial=0.0))
+        if small and np.max(np.abs(u), initial=0.0) / fact < _SERIES_TOL:
+            break
+    return total
+
+
+def right_jacobian_matrix(space: LieGroup, xi: np.ndarray) -> np.ndarray:
+    """J_r(ξ) as a matrix, shape (..., n, n)."""
+    n = space.dim
+    eye = np.broadcast_to(np.eye(n), xi.shape[:-1] + (n, n))
+    cols = [right_jacobian_apply(space, xi, np.ascontiguousarray(eye[..., :, j])) for j in range(n)]
+    return np.stack(cols, axis=-1)
+
+
+def chart_end_data(
+    space: LieGroup,
+    x0: np.ndarray,
+    x1: np.ndarray,
+    v1: np.ndarray,
+    a1: np.ndarray,
+):
+    """Far-end chart data (ξ_h, ξ'(h), ξ''(h)) of intervals from x0 to (x1, v1, a1), batched."""
+    xih = space.difference(x0, x1)
+    Jr = right_jacobian_matrix(space, xih)
+    d1 = np.linalg.solve(Jr, v1[..., None])[..., 0]
+    rhs = a1 - right_jacobian_derivative_apply(space, xih, d1, d1)
+    s1 = np.linalg.solve(Jr, rhs[..., None])[..., 0]
+    return xih, d1, s1
+
+
+def chart_curve(
+    space: LieGroup,
+    basis: np.ndarray,
+    v0: np.ndarray,
+    a0: np.ndarray,
+    xih: np.ndarray,
+    d1: np.ndarray,
+    s1: np.ndarray,
+):
+    """Chart polynomial ξ and its first two t-derivatives at the basis' sample points.
+
+    Args:
+        basis: (3, ..., 6) from :func:`hermite_basis`; v0, a0, xih, d1, s1: (..., n)
+            broadcastable against the basis' sample axes.
+
+    Returns:
+        (ξ, ξ', ξ''), each (..., n).
+    """
+    zero = np.zeros_like(xih)
+    data = np.stack(np.broadcast_arrays(zero, v0, a0, xih, d1, s1), axis=-2)  # (..., 6, n)
+    return tuple(np.einsum("...j,...jn->...n", basis[d], data) for d in range(3))
+
+
+def curve_state(space: LieGroup, x0: np.ndarray, xi, dxi, ddxi):
+    """Point, body velocity, body acceleration v' and covariant acceleration of
+    x0·Exp(ξ(t)) from the chart polynomial's values, batched.
+    """
+    x = space.compose(x0, space.exp(xi))
+    v = right_jacobian_apply(space, xi, dxi)
+    a = right_jacobian_apply(space, xi, ddxi) + right_jacobian_derivative_apply(space, xi, dxi, dxi)
+    w2 = a + space.metric.connection(v, v)
+    return x, v, a, w2

@@ -1,0 +1,169 @@
+"""Obstacle potentials V = τ / f(x), with f > 0 outside the obstacle and f = 0 on it.
+
+Derivatives are body-frame covectors: for x → x·exp(εη), dV(x)·η = d/dε V(x·exp(εη)).
+The Riemannian gradient is 𝕀⁻¹ dV. The solver's Gauss–Newton model keeps the
+positive-semidefinite part of the Hessian, 2τ df dfᵀ / f³ (the dropped part is
+−τ ∇²f / f², whose sign is indefinite).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ProblemError
+from .groups import LieGroup, _as_float_array, check_rotation, so3_log
+
+
+class Obstacle:
+    """Base class: a potential V = τ / f(x) ≥ 0 outside the obstacle."""
+
+    tau: float
+    kind: str = "obstacle"
+    unit: str = ""
+
+    def check_space(self, space: LieGroup, name: str) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def level(self, space: LieGroup, g: np.ndarray) -> np.ndarray:  # pragma: no cover
+        """f(x), batched; > 0 outside."""
+        raise NotImplementedError
+
+    def level_differential(self, space: LieGroup, g: np.ndarray) -> np.ndarray:  # pragma: no cover
+        """df(x) as a body covector, shape (..., dim)."""
+        raise NotImplementedError
+
+    def clearance(self, space: LieGroup, g: np.ndarray) -> np.ndarray:  # pragma: no cover
+        """Signed clearance (distance outside the obstacle) in the obstacle's unit."""
+        raise NotImplementedError
+
+    def value(self, space: LieGroup, g: np.ndarray) -> np.ndarray:
+        """V(x) = τ / f(x), batched (inf on the surface, negative inside)."""
+        f = self.level(space, g)
+        with np.errstate(divide="ignore"):
+            return self.tau / f
+
+    def differential(self, space: LieGroup, g: np.ndarray) -> np.ndarray:
+        """dV(x) = −τ df / f², body covector, batched."""
+        f = self.level(space, g)
+        return -self.tau * self.level_differential(space, g) / (f**2)[..., None]
+
+    def gauss_newton_hessian(self, space: LieGroup, g: np.ndarray) -> np.ndarray:
+        """PSD part of the body Hessian of V: 2τ df dfᵀ / f³, shape (..., dim, dim)."""
+        f = self.level(space, g)
+        df = self.level_differential(space, g)
+        return 2 * self.tau * df[..., :, None] * df[..., None, :] / (f**3)[..., None, None]
+
+    def gradient(self, space: LieGroup, g: np.ndarray) -> np.ndarray:
+        """Riemannian gradient grad V = 𝕀⁻¹ dV in body coordinates, batched."""
+        return space.metric.sharp(self.differential(space, g))
+
+
+def _positive(value, name: str) -> float:
+    if not np.isscalar(value) and np.ndim(value) != 0:
+        raise ProblemError(f"{name}: expected a number, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v):
+        raise ProblemError(f"{name}: must be finite, got {v}")
+    if v <= 0:
+        raise ProblemError(f"{name}: must be > 0, got {v}")
+    return v
+
+
+class Sphere(Obstacle):
+    """A ball |p − c| < ρ for the position part p of the point (an Rⁿ point, the (x, y)
+    of SE(2) — a disk — or the translation of SE(3)), with V = τ / (|p − c|² − ρ²).
+
+    Args:
+        center: c [m], of the space's position dimension.
+        radius: ρ [m] > 0.
+        tau: τ > 0, the strength of the potential [J s⁻¹ m²] in the cost's units.
+    """
+
+    kind = "sphere"
+    unit = "m"
+
+    def __init__(self, center, radius: float, tau: float):
+        self.center = _as_float_array(center, "center")
+        if self.center.ndim != 1:
+            raise ProblemError(f"center: expected a vector, got shape {self.center.shape}")
+        self.radius = _positive(radius, "radius")
+        self.tau = _positive(tau, "tau")
+
+    def check_space(self, space, name):
+        if space.position_dim == 0:
+            raise ProblemError(f"{name}: a Sphere needs a space with a position; {space.name} has none")
+        if self.center.shape != (space.position_dim,):
+            raise ProblemError(
+                f"{name}.center: expected {space.position_dim} coordinates for {space.name}, "
+                f"got {self.center.shape[0]}"
+            )
+
+    def level(self, space, g):
+        d = space.position(g) - self.center
+        return np.sum(d * d, axis=-1) - self.radius**2
+
+    def level_differential(self, space, g):
+        d = space.position(g) - self.center
+        P = space.position_jacobian(g)
+        return 2 * np.einsum("...i,...ij->...j", d, P)
+
+    def clearance(self, space, g):
+        d = space.position(g) - self.center
+        return np.linalg.norm(d, axis=-1) - self.radius
+
+    def __repr__(self):
+        return f"Sphere(center={self.center.tolist()}, radius={self.radius}, tau={self.tau})"
+
+
+class ForbiddenOrientation(Obstacle):
+    """A forbidden orientation Q on SO(3) (or the rotation of SE(3)):
+    V = τ / (|log(Qᵀ R)|² − ρ²), the angle |log(QᵀR)| [rad] being the geodesic distance of
+    the bi-invariant metric. ρ = 0 (default) forbids the single orientation Q, as in the
+    paper; ρ > 0 forbids the ball of angular radius ρ around Q (an exclusion cone).
+
+    Args:
+        Q: 3x3 rotation matrix.
+        tau: τ > 0.
+        radius: ρ [rad], 0 ≤ ρ < π.
+    """
+
+    kind = "forbidden orientation"
+    unit = "rad"
+
+    def __init__(self, Q, tau: float, radius: float = 0.0):
+        self.Q = check_rotation(Q, "Q")
+        self.tau = _positive(tau, "tau")
+        r = float(radius)
+        if not np.isfinite(r) or r < 0 or r >= np.pi:
+            raise ProblemError(f"radius: expected 0 <= radius < pi [rad], got {radius!r}")
+        self.radius = r
+
+    def check_space(self, space, name):
+        if space.rotation_slice is None:
+            raise ProblemError(
+                f"{name}: ForbiddenOrientation needs a space with a 3-D rotation (SO3, SE3); "
+                f"{space.name} has none"
+            )
+
+    def _phi(self, space, g):
+        R = space.rotation(g)
+        return so3_log(np.einsum("ji,...jk->...ik", self.Q, R))
+
+    def level(self, space, g):
+        phi = self._phi(space, g)
+        return np.sum(phi * phi, axis=-1) - self.radius**2
+
+    def level_differential(self, space, g):
+        # d/dε log(QᵀR exp(εω)) = Jr⁻¹(φ) ω and φᵀ Jr⁻¹(φ) = φᵀ, so df = 2 φ on the
+        # rotation coordinates.
+        phi = self._phi(space, g)
+        out = np.zeros(phi.shape[:-1] + (space.dim,))
+        out[..., space.rotation_slice] = 2 * phi
+        return out
+
+    def clearance(self, space, g):
+        phi = self._phi(space, g)
+        return np.linalg.norm(phi, axis=-1) - self.radius
+
+    def __repr__(self):
+        return f"ForbiddenOrientation(tau={self.tau}, radius={self.radius})"

@@ -1,0 +1,116 @@
+"""The dynamic interpolation problem (the paper's Problems 1 and 2), validated.
+
+Minimise J(x) = ∫ ½ (‖D²x/dt²‖² + σ ‖dx/dt‖² + Σ_r V_r(x)) dt over C¹ curves with
+x(T_i) = x_i at the given times and body velocities v0 at T_0 and vT at T_N.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .errors import ProblemError
+from .groups import LieGroup
+from .obstacles import Obstacle
+
+
+class Problem:
+    """A validated planning problem.
+
+    Args:
+        space: a :class:`~planner.groups.LieGroup` (Euclidean, SO3, SE2, SE3, ...).
+        times: waypoint times T_0 < … < T_N [s].
+        waypoints: points x_0 … x_N, of the space's point type.
+        v0, vT: body velocities at T_0 and T_N.
+        sigma: σ ≥ 0, weight of the velocity term [s⁻²].
+        obstacles: potentials (Sphere, ForbiddenOrientation).
+
+    Raises:
+        ProblemError: naming the offending item, for any inadmissible input.
+    """
+
+    def __init__(
+        self,
+        space: LieGroup,
+        times: Sequence[float],
+        waypoints: Sequence,
+        v0,
+        vT,
+        sigma: float = 0.0,
+        obstacles: Sequence[Obstacle] = (),
+    ):
+        if not isinstance(space, LieGroup):
+            raise ProblemError(
+                f"space: expected a planner space (Euclidean, SO3, SE2, SE3), got {type(space).__name__}"
+            )
+        self.space = space
+        try:
+            t = np.array(times, dtype=float)
+        except (TypeError, ValueError):
+            raise ProblemError(f"times: cannot be read as numbers: {times!r}") from None
+        if t.ndim != 1 or t.size < 2:
+            raise ProblemError(f"times: expected a 1-D sequence of at least 2 times, got shape {t.shape}")
+        if not np.all(np.isfinite(t)):
+            raise ProblemError(f"times: contains NaN or inf: {t}")
+        bad = np.nonzero(np.diff(t) <= 0)[0]
+        if bad.size:
+            i = bad[0]
+            raise ProblemError(
+                f"times: not strictly increasing at times[{i + 1}] = {t[i + 1]} "
+                f"(times[{i}] = {t[i]})"
+            )
+        self.times = t
+        waypoints = list(waypoints) if not isinstance(waypoints, np.ndarray) else list(waypoints)
+        if len(waypoints) != t.size:
+            raise ProblemError(
+                f"waypoints: got {len(waypoints)} waypoints for {t.size} times (they must match)"
+            )
+        self.waypoints = np.array(
+            [space.parse_point(p, f"waypoints[{i}]") for i, p in enumerate(waypoints)]
+        )
+        self.v0 = space.parse_velocity(v0, "v0")
+        self.vT = space.parse_velocity(vT, "vT")
+        try:
+            s = float(sigma)
+        except (TypeError, ValueError):
+            raise ProblemError(f"sigma: expected a number, got {sigma!r}") from None
+        if not np.isfinite(s):
+            raise ProblemError(f"sigma: must be finite, got {s}")
+        if s < 0:
+            raise ProblemError(f"sigma: must be >= 0, got {s}")
+        self.sigma = s
+        obstacles = list(obstacles)
+        for j, ob in enumerate(obstacles):
+            if not isinstance(ob, Obstacle):
+                raise ProblemError(f"obstacles[{j}]: expected a Sphere or ForbiddenOrientation, got {ob!r}")
+            ob.check_space(space, f"obstacles[{j}]")
+        self.obstacles = tuple(obstacles)
+        for j, ob in enumerate(self.obstacles):
+            clr = ob.clearance(space, self.waypoints)
+            lvl = ob.level(space, self.waypoints)
+            for i in range(t.size):
+                if lvl[i] <= 0 or clr[i] <= 0:
+                    where = "on" if abs(clr[i]) < 1e-12 else "inside"
+                    raise ProblemError(
+                        f"waypoints[{i}]: {where} obstacle {j} ({ob.kind}, clearance "
+                        f"{clr[i]:+.3g} {ob.unit})"
+                    )
+
+    @property
+    def num_segments(self) -> int:
+        """N, the number of segments between waypoints."""
+        return self.times.size - 1
+
+    def potential(self, g: np.ndarray) -> np.ndarray:
+        """Σ_r V_r(x), batched."""
+        total = np.zeros(np.shape(g)[: np.ndim(g) - len(self.space.point_shape)])
+        for ob in self.obstacles:
+            total = total + ob.value(self.space, g)
+        return total
+
+    def __repr__(self) -> str:
+        return (
+            f"Problem({self.space!r}, times={self.times.tolist()}, sigma={self.sigma}, "
+            f"obstacles={list(self.obstacles)})"
+        )

@@ -1,0 +1,209 @@
+"""A solved trajectory: a C² function of time on the group.
+
+Evaluation at any t ∈ [T_0, T_N] (scalar or array) uses the C² quintic-Hermite
+exponential-chart interpolant of the nodal data (see :mod:`planner.interpolation`), so a
+controller can sample it at any rate: point, body velocity v [(m/s, rad/s)], body
+acceleration v' and covariant acceleration D²x = v' + ∇_v v, all continuous across knots
+and waypoints.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .discretisation import Mesh, evaluate_curve, fine_clearance
+from .interpolation import chart_curve, chart_end_data, curve_state, hermite_basis
+from .problem import Problem
+
+
+@dataclass
+class SolverInfo:
+    """What the solver did: method, iterations, final residual, cost history, time [s]."""
+
+    method: str
+    iterations: int = 0
+    residual: float = float("nan")
+    cost_history: list = field(default_factory=list)
+    solve_time: float = float("nan")
+    converged: bool = True
+    notes: dict = field(default_factory=dict)
+
+
+class Trajectory:
+    """A C² trajectory through nodal data (X, V, A) on a knot mesh.
+
+    Attributes:
+        problem: the :class:`~planner.problem.Problem` it solves.
+        times: knot times [s].
+        cost: J of this trajectory (Gauss quadrature of the interpolant).
+        cost_terms: J by term: ``acceleration``, ``velocity``, ``obstacle j``.
+        info: :class:`SolverInfo`.
+    """
+
+    def __init__(self, problem: Problem, mesh: Mesh, X, V, A, info: SolverInfo | None = None):
+        self.problem = problem
+        self.space = problem.space
+        self.mesh = mesh
+        self.X = np.asarray(X, dtype=float)
+        self.V = np.asarray(V, dtype=float)
+        self.A = np.asarray(A, dtype=float)
+        self.info = info or SolverInfo(method="given")
+        self._chart = chart_end_data(self.space, self.X[:-1], self.X[1:], self.V[1:], self.A[1:])
+        ev = evaluate_curve(problem, mesh, self.X, self.V, self.A)
+        self.cost = float(ev.cost)
+        self.cost_terms = {k: float(v) for k, v in ev.cost_terms.items()}
+
+    # ---- evaluation ---------------------------------------------------------------------
+    @property
+    def times(self) -> np.ndarray:
+        """Knot times [s]."""
+        return self.mesh.knots
+
+    @property
+    def t0(self) -> float:
+        return float(self.mesh.knots[0])
+
+    @property
+    def tf(self) -> float:
+        return float(self.mesh.knots[-1])
+
+    def _check_t(self, t) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        tol = 1e-9 * max(1.0, abs(self.tf))
+        if np.any(~np.isfinite(t)) or np.any(t < self.t0 - tol) or np.any(t > self.tf + tol):
+            from .errors import ProblemError
+
+            raise ProblemError(f"t: outside the trajectory's time range [{self.t0}, {self.tf}]: {t}")
+        return t
+
+    def state(self, t):
+        """Internal arrays (x, v, v', D²x) at times t (any shape), batched."""
+        t = self._check_t(t)
+        k, tau = self.mesh.locate(t)
+        h = self.mesh.h[k]
+        B = hermite_basis(tau, h)
+        xih, d1, s1 = (c[k] for c in self._chart)
+        xi, dxi, ddxi = chart_curve(self.space, B, self.V[k], self.A[k], xih, d1, s1)
+        return curve_state(self.space, self.X[k], xi, dxi, ddxi)
+
+    def __call__(self, t):
+        """Point at t: the waypoints' type for a scalar t (pin.SE3, 3x3 matrix, ndarray);
+        for an array of times, a list of those (SE3) or a stacked ndarray."""
+        x = self.state(t)[0]
+        if np.ndim(t) == 0:
+            return self.space.to_user_point(x)
+        if self.space.name == "SE3":
+            return [self.space.to_user_point(g) for g in x.reshape(-1, 4, 4)]
+        return x
+
+    def velocity(self, t):
+        """Body velocity at t (pin.Motion on SE3 for a scalar t; else an (..., n) array)."""
+        v = self.state(t)[1]
+        return self.space.to_user_velocity(v) if np.ndim(t) == 0 else v
+
+    def body_acceleration(self, t) -> np.ndarray:
+        """dv/dt, the derivative of the body velocity, (..., n)."""
+        return self.state(t)[2]
+
+    def covariant_acceleration(self, t):
+        """D²x/dt² in body coordinates, (..., n) (pin.Motion on SE3 for a scalar t)."""
+        w = self.state(t)[3]
+        return self.space.to_user_velocity(w) if np.ndim(t) == 0 else w
+
+    def points(self, t) -> np.ndarray:
+        """Internal point arrays at t (4x4 on SE3, 3x3 on SO3, (x, y, θ) on SE2)."""
+        return self.state(t)[0]
+
+    def configurations(self, t) -> np.ndarray:
+        """Pinocchio-layout configuration vectors q at t (free-flyer xyz+quat on SE3,
+        quaternion on SO3, (x, y, cos θ, sin θ) on SE2)."""
+        return self.space.configuration(self.points(t))
+
+    def positions(self, t) -> np.ndarray:
+        """Position part p(x(t)) [m] (SE3 translation, SE2 (x, y), Rⁿ point)."""
+        return self.space.position(self.points(t))
+
+    def sample(self, rate: float = 1000.0) -> dict:
+        """Sample uniformly at ``rate`` [Hz]: dict of arrays t, x, v, dv, w2, q."""
+        n = int(np.floor((self.tf - self.t0) * rate + 1e-9)) + 1
+        t = self.t0 + np.arange(n) / rate
+        x, v, a, w2 = self.state(t)
+        return {"t": t, "x": x, "v": v, "dv": a, "w2": w2, "q": self.space.configuration(x)}
+
+    # ---- diagnostics ----------------------------------------------------------------------
+    def clearance(self, samples_per_interval: int = 8) -> np.ndarray:
+        """Minimum signed clearance to each obstacle over the whole trajectory, checked on a
+        grid ``samples_per_interval`` times finer than the knots [m or rad]."""
+        return fine_clearance(self.problem, self.mesh, self.X, self.V, self.A, samples_per_interval)
+
+    def clearance_profile(self, t) -> np.ndarray:
+        """Signed clearance to each obstacle at times t, shape (len(obstacles), ...)."""
+        x = self.points(t)
+        return np.array([ob.clearance(self.space, x) for ob in self.problem.obstacles])
+
+    def waypoint_errors(self) -> np.ndarray:
+        """Metric distance between x(T_i) and each waypoint."""
+        x = self.points(self.problem.times)
+        return self.space.distance(x, self.problem.waypoints) if self.space.name != "SE2" else (
+            _se2_wrapped_error(x, self.problem.waypoints)
+        )
+
+    def end_velocity_errors(self) -> tuple[float, float]:
+        """|v(T_0) − v0| and |v(T_N) − vT| (Euclidean norm of body-velocity coordinates)."""
+        v = self.state(np.array([self.t0, self.tf]))[1]
+        return float(np.linalg.norm(v[0] - self.problem.v0)), float(np.linalg.norm(v[1] - self.problem.vT))
+
+    def summary(self) -> str:
+        """A short readable report: J by term, clearances, errors, solver info."""
+        lines = [f"{self.info.method}: J = {self.cost:.6g}  ({self.mesh.num_intervals} intervals)"]
+        for k, v in self.cost_terms.items():
+            lines.append(f"  {k:>14s}: {v:.6g}")
+        for j, c in enumerate(self.clearance()):
+            ob = self.problem.obstacles[j]
+            lines.append(f"  clearance to obstacle {j} ({ob.kind}): {c:.4g} {ob.unit}")
+        e0, e1 = self.end_velocity_errors()
+        lines.append(f"  max waypoint error: {np.max(self.waypoint_errors()):.2e}; end-velocity errors: {e0:.1e}, {e1:.1e}")
+        lines.append(
+            f"  iterations: {self.info.iterations}, residual: {self.info.residual:.2e}, "
+            f"solve time: {self.info.solve_time * 1e3:.1f} ms"
+        )
+        return "\n".join(lines)
+
+    # ---- export ---------------------------------------------------------------------------
+    def save_npz(self, path, rate: float = 100.0) -> Path:
+        """Write knots, nodal data and a uniform sampling at ``rate`` [Hz] to a .npz file."""
+        path = Path(path)
+        s = self.sample(rate)
+        np.savez(
+            path,
+            knots=self.times, X=self.X, V=self.V, A=self.A,
+            t=s["t"], x=s["x"], v=s["v"], w2=s["w2"], q=s["q"], cost=self.cost,
+        )
+        return path
+
+    def save_csv(self, path, rate: float = 100.0) -> Path:
+        """Write t, configuration q (Pinocchio layout), body velocity and covariant
+        acceleration sampled at ``rate`` [Hz] to a CSV file."""
+        path = Path(path)
+        s = self.sample(rate)
+        n = self.space.dim
+        nq = s["q"].shape[-1]
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["t"] + [f"q{i}" for i in range(nq)] + [f"v{i}" for i in range(n)] + [f"w2_{i}" for i in range(n)])
+            for i in range(s["t"].size):
+                w.writerow([f"{s['t'][i]:.6f}"] + [f"{c:.12g}" for c in np.concatenate([s["q"][i], s["v"][i], s["w2"][i]])])
+        return path
+
+    def __repr__(self) -> str:
+        return f"Trajectory({self.space!r}, {self.mesh.num_intervals} intervals, J={self.cost:.6g})"
+
+
+def _se2_wrapped_error(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    d = x - w
+    d[..., 2] = (d[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    return np.linalg.norm(d, axis=-1)

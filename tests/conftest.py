@@ -1,0 +1,31 @@
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import planner
+
+
+def make_spaces():
+    """One instance of every space, with non-trivial inertias."""
+    I6 = pin.Inertia(1.3, np.array([0.1, -0.05, 0.2]), np.array([[0.5, 0.05, 0.0], [0.05, 0.8, 0.1], [0.0, 0.1, 1.1]]))
+    return {
+        "R3": planner.Euclidean(3),
+        "SO3": planner.SO3(np.diag([1.0, 2.0, 3.0]) + 0.1),
+        "SO3-bi": planner.SO3(),
+        "SE2": planner.SE2(mass=2.0, inertia=0.7),
+        "SE3": planner.SE3(I6),
+        "SE3-id": planner.SE3(),
+    }
+
+
+SPACES = make_spaces()
+
+
+@pytest.fixture(params=list(SPACES), ids=list(SPACES))
+def space(request):
+    return SPACES[request.param]
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
