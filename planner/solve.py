@@ -2,11 +2,23 @@
 
 from __future__ import annotations
 
+import importlib
+
 from .errors import ProblemError
 from .problem import Problem
 from .trajectory import Trajectory
 
-METHODS = ("direct",)
+#: method name -> "module:function" implementing it for the Riemannian spaces
+METHODS = {
+    "direct": "planner.direct:solve_direct",
+    "shooting": "planner.shooting:solve_shooting",
+    "paper": "planner.paper_method:solve_paper",
+}
+
+
+def _load(spec: str):
+    module, func = spec.split(":")
+    return getattr(importlib.import_module(module), func)
 
 
 def solve(problem: Problem, method: str = "direct", dt: float = 0.01, **options) -> Trajectory:
@@ -14,9 +26,11 @@ def solve(problem: Problem, method: str = "direct", dt: float = 0.01, **options)
 
     Args:
         problem: a :class:`~planner.problem.Problem`.
-        method: ``"direct"`` (Gauss–Newton on a C² Hermite discretisation).
+        method: ``"direct"`` (Gauss–Newton on a C² Hermite discretisation),
+            ``"shooting"`` (multiple shooting on the necessary conditions) or ``"paper"``
+            (the paper's single shooting with symplectic Euler, a baseline).
         dt: knot spacing [s].
-        **options: passed to the method (``guess``, ``tol``, ``max_iter``, ``verbose``).
+        **options: passed to the method (``guess``, ``tol``, ``max_iter``, ``verbose``, ...).
 
     Returns:
         A :class:`~planner.trajectory.Trajectory`.
@@ -27,8 +41,10 @@ def solve(problem: Problem, method: str = "direct", dt: float = 0.01, **options)
     """
     if not isinstance(problem, Problem):
         raise ProblemError(f"problem: expected a planner.Problem, got {type(problem).__name__}")
-    if method == "direct":
-        from .direct import solve_direct
-
-        return solve_direct(problem, dt=dt, **options)
-    raise ProblemError(f"method: unknown method {method!r}; valid methods: {', '.join(METHODS)}")
+    if not isinstance(method, str) or method not in METHODS:
+        raise ProblemError(f"method: unknown method {method!r}; valid methods: {', '.join(METHODS)}")
+    # spaces with velocity constraints (sub-Riemannian) bring their own solvers
+    custom = getattr(problem.space, "solve_methods", None)
+    if custom is not None:
+        return custom(problem, method=method, dt=dt, **options)
+    return _load(METHODS[method])(problem, dt=dt, **options)
