@@ -113,6 +113,20 @@ class CurveEvaluation:
     hessian: np.ndarray | None = None  # (M, 6n, 6n) local, per interval
 
 
+def variation_matrices(metric, v: np.ndarray, a: np.ndarray):
+    """Matrices of the linearisation under x → x·Exp(εη) (body coordinates, batched):
+
+        δ(D²x) = η'' + A1 η' + A0 η,   A1 = 2Γ_v,  A0 = Γ_{v'} + Γ_v Γ_v + R(·, v)v,
+        δ(dx/dt) = η' + Γ_v η,
+
+    with Γ_u the matrix of z ↦ ∇_u z and a = v'. Returns (A0, A1, Γ_v).
+    """
+    Gv = metric.connection_matrix(v)
+    Ga = metric.connection_matrix(a)
+    Rv = metric.curvature_matrix_first(v)
+    return Ga + Gv @ Gv + Rv, 2 * Gv, Gv
+
+
 def evaluate_curve(
     problem: Problem,
     mesh: Mesh,
@@ -157,12 +171,7 @@ def evaluate_curve(
     if not derivatives or not feasible:
         return ev
 
-    I = metric.inertia
-    Gv = metric.connection_matrix(v)
-    Ga = metric.connection_matrix(a)
-    Rv = metric.curvature_matrix_first(v)
-    A0 = Ga + Gv @ Gv + Rv
-    A1 = 2 * Gv
+    A0, A1, Gv = variation_matrices(metric, v, a)
     eye = np.eye(n)
     B0, B1, B2 = B[0], B[1], B[2]  # (M, Q, 6)
     # Jacobians w.r.t. local nodal data c = (η_k, η'_k, η''_k, η_{k+1}, η'_{k+1}, η''_{k+1})

@@ -260,7 +260,7 @@ def check_spd(M, name: str, n: int) -> np.ndarray:
     """Raise ProblemError unless M is an n×n symmetric positive-definite matrix."""
     M = _as_float_array(M, name)
     if M.shape != (n, n):
-        raise ProblemError(f"{name}: expected an {n}x{n} matrix, got shape {M.shape}")
+        raise ProblemError(f"{name}: expected a {n}x{n} matrix, got shape {M.shape}")
     asym = np.linalg.norm(M - M.T) / max(1.0, np.linalg.norm(M))
     if asym > 1e-9:
         raise ProblemError(f"{name}: inertia is not symmetric (relative asymmetry {asym:.1e})")
