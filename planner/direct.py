@@ -301,7 +301,7 @@ def solve_direct(
     problem: Problem,
     dt: float = 0.01,
     guess: Trajectory | None = None,
-    tol: float = 1e-10,
+    tol: float = 1e-9,
     max_iter: int = 100,
     verbose: bool = False,
     windings=None,
@@ -328,14 +328,13 @@ def solve_direct(
         X, V, A = _from_guess(problem, mesh, guess, W)
     else:
         X, V, A = geodesic_guess(problem, mesh, W, log_segments)
-        if problem.obstacles:
+        if problem.obstacles and not _clear(problem, mesh, X, V, A):
+            # the obstacle-free interpolation, then (if it still crosses) a repair
             free = Problem.__new__(Problem)
             free.__dict__.update(problem.__dict__)
             free.obstacles = ()
             X, V, A, _ = gauss_newton(free, mesh, X, V, A, tol=1e-8, max_iter=max_iter, label="direct/free")
-    ev = evaluate_curve(problem, mesh, X, V, A)
-    clear = fine_clearance(problem, mesh, X, V, A, 8)
-    if problem.obstacles and (not ev.feasible or np.any(clear <= 0)):
+    if problem.obstacles and not _clear(problem, mesh, X, V, A):
         X, V, A = collision_free_guess(problem, mesh, X, V, A)
     X, V, A, info = gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose)
     info.solve_time = time.perf_counter() - t_start
@@ -350,6 +349,13 @@ def solve_direct(
             j = int(np.argmin(clr))
             raise SolverError(f"trajectory touches obstacle {j} (clearance {clr[j]:.3g})", diag)
     return traj
+
+
+def _clear(problem: Problem, mesh: Mesh, X, V, A) -> bool:
+    """True if the curve is outside every obstacle at the quadrature points and on a fine grid."""
+    if not evaluate_curve(problem, mesh, X, V, A).feasible:
+        return False
+    return bool(np.all(fine_clearance(problem, mesh, X, V, A, 8) > 0))
 
 
 def _from_guess(problem: Problem, mesh: Mesh, guess, W):

@@ -38,6 +38,37 @@ def hat3(w: np.ndarray) -> np.ndarray:
     return out
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis, batched (faster than np.cross for small batches)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _bracket_so3(u, w):
+    return cross3(u, w)
+
+
+def _bracket_se3(u, w):
+    """[(v1, ω1), (v2, ω2)] = (ω1 × v2 + v1 × ω2, ω1 × ω2) — Pinocchio's Motion.cross."""
+    v1, w1 = u[..., :3], u[..., 3:]
+    v2, w2 = w[..., :3], w[..., 3:]
+    return np.concatenate([cross3(w1, v2) + cross3(v1, w2), cross3(w1, w2)], axis=-1)
+
+
+def _bracket_se2(u, w):
+    """[(v1, ω1), (v2, ω2)] = (−ω1 v2y + ω2 v1y, ω1 v2x − ω2 v1x, 0)."""
+    u, w = np.broadcast_arrays(u, w)
+    out = np.zeros(u.shape)
+    out[..., 0] = -u[..., 2] * w[..., 1] + w[..., 2] * u[..., 1]
+    out[..., 1] = u[..., 2] * w[..., 0] - w[..., 2] * u[..., 0]
+    return out
+
+
+def _bracket_zero(u, w):
+    return np.zeros(np.broadcast_shapes(np.shape(u), np.shape(w)))
+
+
 def _so3_coeffs(theta2: np.ndarray):
     """Return a = sinθ/θ, b = (1−cosθ)/θ², c = (θ−sinθ)/θ³ with Taylor near 0."""
     theta = np.sqrt(theta2)
@@ -131,7 +162,10 @@ class LieGroup:
     rotation_slice: slice | None = None
 
     def __init__(self, inertia: np.ndarray):
-        self.metric = LeftInvariantMetric(self.structure_constants(), inertia)
+        self.metric = LeftInvariantMetric(self.structure_constants(), inertia, self.closed_form_bracket)
+
+    #: closed-form batched bracket, or None to use the structure constants
+    closed_form_bracket = None
 
     # ---- algebra ------------------------------------------------------------------------
     def hat(self, xi: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
@@ -280,6 +314,7 @@ class Euclidean(LieGroup):
     """
 
     name = "Euclidean"
+    closed_form_bracket = staticmethod(_bracket_zero)
 
     def __init__(self, dim: int):
         if not isinstance(dim, (int, np.integer)) or dim < 1:
@@ -332,6 +367,7 @@ class SO3(LieGroup):
     """
 
     name = "SO3"
+    closed_form_bracket = staticmethod(_bracket_so3)
     dim = 3
     point_shape = (3, 3)
     rotation_slice = slice(0, 3)
@@ -391,6 +427,7 @@ class SE2(LieGroup):
     """
 
     name = "SE2"
+    closed_form_bracket = staticmethod(_bracket_se2)
     dim = 3
     point_shape = (3,)
     position_dim = 2
@@ -492,6 +529,7 @@ class SE3(LieGroup):
     """
 
     name = "SE3"
+    closed_form_bracket = staticmethod(_bracket_se3)
     dim = 6
     point_shape = (4, 4)
     position_dim = 3

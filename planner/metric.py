@@ -26,9 +26,12 @@ class LeftInvariantMetric:
     Args:
         structure: structure constants, shape (n, n, n), ``structure[i, j] = [e_i, e_j]``.
         inertia: symmetric positive-definite (n, n) matrix 𝕀.
+        bracket: optional closed-form batched bracket (same result as the structure
+            constants, faster); the tests check they agree.
     """
 
-    def __init__(self, structure: np.ndarray, inertia: np.ndarray):
+    def __init__(self, structure: np.ndarray, inertia: np.ndarray, bracket=None):
+        self._fast_bracket = bracket
         self.structure = np.asarray(structure, dtype=float)
         self.inertia = np.asarray(inertia, dtype=float)
         n = self.inertia.shape[0]
@@ -70,6 +73,8 @@ class LeftInvariantMetric:
 
     def bracket(self, u: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Lie bracket [u, w], batched."""
+        if self._fast_bracket is not None:
+            return self._fast_bracket(u, w)
         u, w = np.broadcast_arrays(u, w)
         return (self.ad_matrix(u) @ w[..., None])[..., 0]
 

@@ -72,3 +72,19 @@ def test_se2_heading_is_unwrapped():
     G = planner.SE2()
     g = G.exp(np.array([0.0, 0.0, 3 * np.pi]))
     assert g[2] == pytest.approx(3 * np.pi)
+
+
+def test_closed_form_bracket_matches_structure_constants(space, rng):
+    u, w = rng.normal(size=(2, 7, space.dim))
+    c = space.metric.structure
+    ref = np.einsum("...i,...j,ijk->...k", u, w, c)
+    assert np.allclose(space.metric.bracket(u, w), ref, atol=1e-13)
+    # and the structure constants are those of the matrix commutator of hat matrices
+    if space.name == "Euclidean":
+        return
+    for i in range(space.dim):
+        for j in range(space.dim):
+            E = np.eye(space.dim)
+            Xi, Xj = space.hat(E[i]), space.hat(E[j])
+            if True:
+                assert np.allclose(space.vee(Xi @ Xj - Xj @ Xi), c[i, j])
