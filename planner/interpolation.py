@@ -76,20 +76,33 @@ def hermite_basis(tau: np.ndarray, h: np.ndarray | float, order: int = 2) -> np.
     return np.stack(out, axis=0)
 
 
-def right_jacobian_apply(space: LieGroup, xi: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """J_r(ξ) y = Σ (−1)ⁿ/(n+1)! ad_ξⁿ y, batched."""
-    br = space.metric.bracket
-    term = y
-    total = y.copy()
-    fact = 1.0
-    for n in range(1, _SERIES_MAX):
-        term = br(xi, term)
-        fact *= n + 1
-        add = ((-1) ** n / fact) * term
-        total = total + add
-        if np.max(np.abs(add), initial=0.0) < _SERIES_TOL * (1 + np.max(np.abs(total), initial=0.0)):
+def _num_terms(A: np.ndarray) -> int:
+    """Terms N of Σ_{n≤N} (−A)ⁿ/(n+1)! for a truncation error below _SERIES_TOL (a bound
+    from the largest Frobenius norm ρ in the batch: ρ^{N+1}/(N+2)! < tol)."""
+    rho = float(np.sqrt(np.max(np.sum(A * A, axis=(-2, -1)), initial=0.0)))
+    term, n = 1.0, 0
+    while n < _SERIES_MAX:
+        term *= rho / (n + 2)
+        if term < _SERIES_TOL:
             break
-    return total
+        n += 1
+    return max(n, 1)
+
+
+def _coeffs(N: int) -> np.ndarray:
+    return 1.0 / np.cumprod(np.arange(1, N + 2, dtype=float))  # c_n = 1/(n+1)!
+
+
+def right_jacobian_apply(space: LieGroup, xi: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """J_r(ξ) y = Σ (−1)ⁿ/(n+1)! ad_ξⁿ y, batched (Horner's scheme on the ad matrix)."""
+    A = space.metric.ad_matrix(xi)
+    N = _num_terms(A)
+    c = _coeffs(N)
+    y = np.broadcast_to(y, A.shape[:-1])[..., None]
+    t = c[N] * y
+    for k in range(N - 1, -1, -1):
+        t = c[k] * y - A @ t
+    return t[..., 0]
 
 
 def right_jacobian_derivative_apply(
@@ -97,31 +110,50 @@ def right_jacobian_derivative_apply(
 ) -> np.ndarray:
     """DJ_r(ξ)[z] y = d/dε J_r(ξ + εz) y at ε = 0, batched.
 
-    With u_n = ad_ξⁿ y and its derivative z_n = ad_ξ z_{n−1} + ad_z u_{n−1}.
+    Differentiates Horner's scheme t_k = c_k y − ad_ξ t_{k+1} in the direction ad_z.
     """
-    br = space.metric.bracket
-    u = y
-    dz = np.zeros_like(y)
-    total = np.zeros_like(y)
-    fact = 1.0
-    for n in range(1, _SERIES_MAX):
-        dz = br(xi, dz) + br(z, u)
-        u = br(xi, u)
-        fact *= n + 1
-        add = ((-1) ** n / fact) * dz
-        total = total + add
-        small = np.max(np.abs(add), initial=0.0) < _SERIES_TOL * (1 + np.max(np.abs(total), initial=0.0))
-        if small and np.max(np.abs(u), initial=0.0) / fact < _SERIES_TOL:
-            break
-    return total
+    A = space.metric.ad_matrix(xi)
+    Bz = space.metric.ad_matrix(np.broadcast_to(z, A.shape[:-1]))
+    N = _num_terms(A)
+    c = _coeffs(N)
+    y = np.broadcast_to(y, A.shape[:-1])[..., None]
+    t = c[N] * y
+    dt = np.zeros_like(t)
+    for k in range(N - 1, -1, -1):
+        dt = -(Bz @ t) - A @ dt
+        t = c[k] * y - A @ t
+    return dt[..., 0]
 
 
 def right_jacobian_matrix(space: LieGroup, xi: np.ndarray) -> np.ndarray:
     """J_r(ξ) as a matrix, shape (..., n, n)."""
-    n = space.dim
-    eye = np.broadcast_to(np.eye(n), xi.shape[:-1] + (n, n))
-    cols = [right_jacobian_apply(space, xi, np.ascontiguousarray(eye[..., :, j])) for j in range(n)]
-    return np.stack(cols, axis=-1)
+    A = space.metric.ad_matrix(xi)
+    N = _num_terms(A)
+    c = _coeffs(N)
+    eye = np.eye(space.dim)
+    T = np.broadcast_to(c[N] * eye, A.shape).copy()
+    for k in range(N - 1, -1, -1):
+        T = c[k] * eye - A @ T
+    return T
+
+
+def chart_velocity_acceleration(space: LieGroup, xi, dxi, ddxi):
+    """Body velocity v = J_r(ξ)ξ' and its derivative v' = J_r(ξ)ξ'' + DJ_r(ξ)[ξ']ξ' in one
+    pass of Horner's scheme, batched."""
+    A = space.metric.ad_matrix(xi)
+    Bz = space.metric.ad_matrix(dxi)
+    N = _num_terms(A)
+    c = _coeffs(N)
+    Y = np.stack([dxi, ddxi], axis=-1)  # (..., n, 2)
+    y1 = Y[..., :1]
+    t = c[N] * Y
+    dt = np.zeros_like(y1)
+    for k in range(N - 1, -1, -1):
+        dt = -(Bz @ t[..., :1]) - A @ dt
+        t = c[k] * Y - A @ t
+    v = t[..., 0]
+    a = t[..., 1] + dt[..., 0]
+    return v, a
 
 
 def chart_end_data(
@@ -168,7 +200,6 @@ def curve_state(space: LieGroup, x0: np.ndarray, xi, dxi, ddxi):
     x0·Exp(ξ(t)) from the chart polynomial's values, batched.
     """
     x = space.compose(x0, space.exp(xi))
-    v = right_jacobian_apply(space, xi, dxi)
-    a = right_jacobian_apply(space, xi, ddxi) + right_jacobian_derivative_apply(space, xi, dxi, dxi)
+    v, a = chart_velocity_acceleration(space, xi, dxi, ddxi)
     w2 = a + space.metric.connection(v, v)
     return x, v, a, w2

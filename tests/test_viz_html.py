@@ -28,6 +28,7 @@ from planner.viz import Scene, hector_urdf_path  # noqa: E402
 
 OBSTACLE = 0xCC3333
 DURATION = 2.0  # [s]
+TARGET = (0.0, 0.0, 0.4)  # camera target [m]
 CHROMIUM = next((p for p in map(shutil.which, ("chromium", "chromium-browser",
                                                 "google-chrome", "chrome")) if p), None)
 needs_chromium = pytest.mark.skipif(
@@ -57,15 +58,15 @@ def build_box_scene() -> Scene:
     scene = Scene(title="SE(3) two spheres")
     scene.add_body_box("body", size=(0.4, 0.3, 0.1), color=0x3366CC)
     scene.add_body_axes("body", scale=0.3)
-    scene.add_sphere("obstacles/0", center=(0.0, 0.0, 0.4), radius=0.5, color=OBSTACLE)
-    scene.add_sphere("obstacles/1", center=(1.2, 0.9, 0.5), radius=0.3, color=OBSTACLE,
+    scene.add_sphere("obstacles/0", center=(0.3, -0.9, 0.4), radius=0.45, color=OBSTACLE)
+    scene.add_sphere("obstacles/1", center=(1.3, 0.2, 0.5), radius=0.3, color=OBSTACLE,
                      opacity=0.35)
     t, Ts = trajectory()
     for k in range(3):
         scene.add_frame(f"waypoints/{k}", Ts[20 * k])
     scene.add_line("path", Ts[:, :3, 3])
     scene.set_animation("body", t, Ts, fps=30)
-    scene.set_camera(eye=(1.5, -3.5, 2.5), target=(0.0, 0.0, 0.4))
+    scene.set_camera(eye=(1.5, -3.5, 2.5), target=TARGET)
     return scene
 
 
@@ -75,31 +76,37 @@ class Chromium:
 
     def __init__(self, width: int = 800, height: int = 600) -> None:
         self.profile = tempfile.mkdtemp(prefix="planner-viz-chromium-")
-        cmd_r, self._cmd_w = os.pipe()
-        self._out_r, out_w = os.pipe()
         import fcntl
 
-        hi_r = fcntl.fcntl(cmd_r, fcntl.F_DUPFD_CLOEXEC, 10)
-        hi_w = fcntl.fcntl(out_w, fcntl.F_DUPFD_CLOEXEC, 10)
+        cmd_r, self._cmd_w = os.pipe()
+        self._out_r, out_w = os.pipe()
+        # fds >= 10 so that they cannot collide with 3/4 in the child.
+        hi_r, hi_w = (fcntl.fcntl(fd, fcntl.F_DUPFD_CLOEXEC, 10) for fd in (cmd_r, out_w))
         os.close(cmd_r), os.close(out_w)
-
-        def child_fds() -> None:
-            os.dup2(hi_r, 3)
-            os.dup2(hi_w, 4)
-
-        args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
-                "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update",
-                "--disable-sync", "--disable-extensions", "--mute-audio",
-                "--allow-file-access-from-files", f"--user-data-dir={self.profile}",
+        args = ["--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+                "--disable-quic", "--no-first-run", "--disable-background-networking",
+                "--disable-component-update", "--disable-sync", "--disable-extensions",
+                "--mute-audio", f"--user-data-dir={self.profile}",
                 f"--window-size={width},{height}", "--remote-debugging-pipe", "about:blank"]
-        self.proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.DEVNULL, preexec_fn=child_fds,
-                                     close_fds=False)
+        # Chromium reads DevTools commands from fd 3 and answers on fd 4.
+        shim = ("import os, sys; os.dup2(int(sys.argv[1]), 3); os.dup2(int(sys.argv[2]), 4); "
+                "os.close(int(sys.argv[1])); os.close(int(sys.argv[2])); "
+                "os.execv(sys.argv[3], sys.argv[3:])")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", shim, str(hi_r), str(hi_w), CHROMIUM, *args],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            pass_fds=(hi_r, hi_w), start_new_session=True)
         os.close(hi_r), os.close(hi_w)
         self._buf = b""
         self._id = 0
         self.events: list[dict[str, Any]] = []
+        try:
+            self._attach(width, height)
+        except Exception:
+            self.close()
+            raise
+
+    def _attach(self, width: int, height: int) -> None:
         target = self.call("Target.createTarget", url="about:blank")["targetId"]
         self.session = self.call("Target.attachToTarget", targetId=target,
                                  flatten=True)["sessionId"]
@@ -194,8 +201,22 @@ class Chromium:
                 if e.get("method") == "Network.requestWillBeSent"]
 
     def close(self) -> None:
+        """Close the browser, then kill what is left of its own process group."""
+        import signal
+
         if self.proc.poll() is None:
-            self.proc.kill()
+            try:
+                self.call("Browser.close", timeout=3)
+            except Exception:
+                pass
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                pass
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)  # our session: pgid == pid
+        except ProcessLookupError:
+            pass
         self.proc.wait(timeout=10)
         os.close(self._cmd_w), os.close(self._out_r)
         shutil.rmtree(self.profile, ignore_errors=True)
@@ -218,6 +239,19 @@ def colour_stats(img) -> tuple[int, int]:
     r, g, b = a[..., 0], a[..., 1], a[..., 2]
     red = int(np.count_nonzero((r > 120) & (r > 2 * g) & (r > 2 * b)))
     return distinct, red
+
+
+def check_camera(chromium: Chromium, eye, target) -> None:
+    """The camera is at ``eye`` and looks at ``target`` (meshcat world frame [m])."""
+    cam = chromium.evaluate("""(() => {
+      const V = viewer.camera.position.constructor, p = new V(), d = new V();
+      viewer.camera.getWorldPosition(p); viewer.camera.getWorldDirection(d);
+      return {p: p.toArray(), d: d.toArray()};
+    })()""")
+    to_meshcat = lambda v: np.array([v[0], -v[2], v[1]])  # three.js y-up -> z-up
+    np.testing.assert_allclose(to_meshcat(cam["p"]), eye, atol=1e-6)
+    expected = np.subtract(target, eye) / np.linalg.norm(np.subtract(target, eye))
+    np.testing.assert_allclose(to_meshcat(cam["d"]), expected, atol=1e-6)
 
 
 SEEK_AND_READ = """(() => {{
@@ -250,6 +284,49 @@ def test_html_is_self_contained_and_deterministic(tmp_path):
     assert build_box_scene().write_html(tmp_path / "again.html").read_bytes() == path.read_bytes()
 
 
+URDF = """<?xml version="1.0"?>
+<robot name="toy">
+  <link name="base">
+    <visual><geometry><box size="0.4 0.2 0.1"/></geometry>
+      <material name="blue"><color rgba="0.2 0.4 0.8 1"/></material></visual>
+    <visual><origin xyz="0.3 0 0" rpy="0 1.5708 0"/>
+      <geometry><cylinder radius="0.05" length="0.2"/></geometry></visual>
+    <visual><origin xyz="0 0 0.1"/>
+      <geometry><mesh filename="{stl}" scale="2 2 2"/></geometry></visual>
+  </link>
+  <link name="mast"><visual><geometry><sphere radius="0.1"/></geometry></visual></link>
+  <joint name="fix" type="fixed"><parent link="base"/><child link="mast"/>
+    <origin xyz="0 0 0.5"/></joint>
+</robot>
+"""
+
+
+def test_urdf_primitives_and_placements(tmp_path):
+    stl = hector_urdf_path().parents[1] / "meshes" / "quadrotor" / "quadrotor_base.stl"
+    urdf = tmp_path / "toy.urdf"
+    urdf.write_text(URDF.format(stl=stl))
+    scene = Scene()
+    assert scene.add_body_urdf("body", urdf, package_dirs=[tmp_path]) == 4
+    cmds = scene.commands()
+    objects = {c["path"]: c["object"] for c in cmds if c["type"] == "set_object"}
+    poses = {c["path"]: np.reshape(c["matrix"], (4, 4)).T for c in cmds
+             if c["type"] == "set_transform"}
+    kinds = sorted(o["geometries"][0]["type"] for o in objects.values())
+    assert kinds == ["BoxGeometry", "CylinderGeometry", "SphereGeometry", "_meshfile"]
+    assert all(p.startswith("/meshcat/body/visuals/") for p in objects)
+    mast = next(p for p in poses if p.endswith("mast_0"))
+    np.testing.assert_allclose(poses[mast][:3, 3], [0, 0, 0.5], atol=1e-9)
+    box = next(o for o in objects.values() if o["geometries"][0]["type"] == "BoxGeometry")
+    assert box["materials"][0]["color"] == 0x3366CC
+    mesh = next(o for o in objects.values() if o["geometries"][0]["type"] == "_meshfile")
+    np.testing.assert_allclose(np.reshape(mesh["object"]["matrix"], (4, 4)).diagonal(),
+                               [2, 2, 2, 1])
+    # The hector STL has all-zero facet normals (renders black): they are recomputed.
+    stl_bytes = mesh["geometries"][0]["data"].data
+    normals = np.frombuffer(stl_bytes[84:], dtype=np.dtype([("n", "<f4", 3), ("rest", "V38")]))
+    np.testing.assert_allclose(np.linalg.norm(normals["n"], axis=1), 1.0, atol=1e-5)
+
+
 @needs_chromium
 def test_html_renders_scene_and_animation(tmp_path, chromium):
     path = build_box_scene().write_html(tmp_path / "scene.html")
@@ -261,6 +338,7 @@ def test_html_renders_scene_and_animation(tmp_path, chromium):
                              ".length, clip: viewer.animator.actions[0]._clip.duration})")
     assert anim["n"] == 1
     assert anim["duration"] == pytest.approx(DURATION) and anim["clip"] == pytest.approx(DURATION)
+    check_camera(chromium, eye=(1.5, -3.5, 2.5), target=TARGET)
 
     t, Ts = trajectory()
     state = chromium.evaluate(SEEK_AND_READ.format(t=1.0))  # keyframe 20 is at t = 1 s
@@ -340,6 +418,8 @@ def test_live_viewer_local_only(chromium):
         n = len(scene.commands())
         chromium.wait_for(f"window.viewer && viewer.num_messages_received >= {n}")
         assert chromium.evaluate("viewer.animator.duration") == pytest.approx(DURATION)
+        assert chromium.evaluate("document.title") == scene.title
+        check_camera(chromium, eye=(1.5, -3.5, 2.5), target=TARGET)
         state = chromium.evaluate(SEEK_AND_READ.format(t=1.0))
         np.testing.assert_allclose(state["p"], trajectory()[1][20, :3, 3], atol=1e-5)
         assert colour_stats(chromium.screenshot())[1] > 2000

@@ -8,8 +8,11 @@ listens on 127.0.0.1 only, then connects a ``meshcat.Visualizer`` to it over
 ZeroMQ and sends the scene's recorded commands (the very list the static HTML
 page replays).
 
-The subprocess runs this file as a script (``python -u live.py``), so it does
-not import the ``planner`` package.
+The server serves meshcat's viewer files unchanged, except the page at
+``/static/`` which is :func:`planner.viz.static_html.live_page_html` (the stock
+page plus the camera-target hook). The subprocess runs this file as a script
+(``python -P -u live.py``) and reads that page from its stdin, so it does not
+import the ``planner`` package.
 """
 
 from __future__ import annotations
@@ -43,16 +46,21 @@ class LiveViewer:
         process: The server subprocess.
     """
 
-    def __init__(self, startup_timeout: float = 20.0) -> None:
+    def __init__(self, title: str = "planner", startup_timeout: float = 20.0) -> None:
         """Start the server subprocess and connect to it.
 
         Args:
+            title: Title of the viewer page.
             startup_timeout: Seconds to wait for the server to report its URLs.
         """
+        from planner.viz.static_html import live_page_html
+
         self.process = subprocess.Popen(
-            [sys.executable, "-u", __file__], stdout=subprocess.PIPE,
+            [sys.executable, "-P", "-u", __file__], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL, start_new_session=True)
         atexit.register(self.close)
+        self.process.stdin.write(live_page_html(title).encode("utf-8"))
+        self.process.stdin.close()
         out: queue.Queue[str | None] = queue.Queue()
         threading.Thread(target=_drain, args=(self.process.stdout, out), daemon=True).start()
         lines: dict[str, str] = {}
@@ -113,7 +121,7 @@ def show_live(scene: Any, open_browser: bool = False) -> LiveViewer:
         The :class:`LiveViewer`; call ``close()`` to stop the server (it is
         stopped at interpreter exit anyway).
     """
-    viewer = LiveViewer()
+    viewer = LiveViewer(title=getattr(scene, "title", "planner"))
     viewer.send(scene.commands())
     print(f"planner.viz live viewer: {viewer.url}", flush=True)
     if open_browser:
@@ -126,6 +134,14 @@ def _serve() -> None:
     import tornado.web
     from meshcat.servers import zmqserver
 
+    page = sys.stdin.buffer.read()
+
+    class PageHandler(tornado.web.RequestHandler):
+        def get(self) -> None:
+            self.set_header("Content-Type", "text/html; charset=utf-8")
+            self.set_header("Cache-Control", "no-store")
+            self.write(page)
+
     class LocalApplication(tornado.web.Application):
         def listen(self, port: int, address: str | None = None, **kwargs: Any) -> Any:
             return super().listen(port, address=HOST, **kwargs)
@@ -133,6 +149,7 @@ def _serve() -> None:
     class LocalBridge(zmqserver.ZMQWebSocketBridge):
         def make_app(self) -> tornado.web.Application:
             return LocalApplication([
+                (r"/static/(?:index\.html)?", PageHandler),
                 (r"/static/(.*)", zmqserver.StaticFileHandlerNoCache,
                  {"path": zmqserver.VIEWER_ROOT, "default_filename": zmqserver.VIEWER_HTML}),
                 (r"/", zmqserver.WebSocketHandler, {"bridge": self}),

@@ -153,17 +153,39 @@ def _add_axes(scene: "Scene", name: str, scale: float) -> None:
 def _add_arrow(scene: "Scene", name: str, d: np.ndarray, length: float, color: int,
                opacity: float) -> None:
     """Arrow from the node origin along unit ``d``: a shaft and a conical head."""
-    head = 0.2 * length
-    R = _rot_y_to(d)
-    scene.set_object(f"{name}/shaft", mg.Cylinder(length - head, 0.02 * length),
-                     _phong(color, opacity), intrinsic=R @ _translation((0, (length - head) / 2, 0)))
-    scene.set_object(f"{name}/head", mg.Cylinder(head, radiusTop=0.0, radiusBottom=0.06 * length),
-                     _phong(color, opacity), intrinsic=R @ _translation((0, length - head / 2, 0)))
+    head, R = 0.2 * length, _rot_y_to(d)
+    shaft = mg.Cylinder(length - head, 0.02 * length)
+    tip = mg.Cylinder(head, radiusTop=0.0, radiusBottom=0.06 * length)
+    scene.set_object(f"{name}/shaft", shaft, _phong(color, opacity),
+                     intrinsic=R @ _translation((0, (length - head) / 2, 0)))
+    scene.set_object(f"{name}/head", tip, _phong(color, opacity),
+                     intrinsic=R @ _translation((0, length - head / 2, 0)))
 
 
 def _rgba_to_int(rgba: Sequence[float]) -> int:
     r, g, b = (int(round(255 * min(max(float(x), 0.0), 1.0))) for x in rgba[:3])
     return (r << 16) | (g << 8) | b
+
+
+def _stl_geometry(path: pathlib.Path) -> mg.MeshGeometry:
+    """meshcat STL geometry; zero facet normals of a binary STL are recomputed.
+
+    Some exporters (e.g. the hector STL) write zero normals, which three.js
+    would render black.
+    """
+    raw = path.read_bytes()
+    n = int.from_bytes(raw[80:84], "little") if len(raw) >= 84 else -1
+    if n >= 0 and len(raw) == 84 + 50 * n:  # binary STL
+        dt = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+        facets = np.frombuffer(raw, dtype=dt, count=n, offset=84).copy()
+        bad = ~np.any(facets["n"], axis=1)
+        if bad.any():
+            v = facets["v"][bad].astype(float)
+            nrm = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-30)
+            facets["n"][bad] = nrm
+            raw = raw[:84] + facets.tobytes()
+    return mg.MeshGeometry(umsgpack.Ext(0x12, raw), "stl")  # 0x12: Uint8Array
 
 
 def _dae_object(path: pathlib.Path, intrinsic: np.ndarray, uid: str) -> dict[str, Any]:
@@ -223,9 +245,10 @@ def _add_pinocchio_geometry(scene: "Scene", name: str, gobj: Any, color: int | N
         scene.add_raw_object(path, _dae_object(mesh_path, scale, scene._uuid(path)))
     elif mesh_path is not None and mesh_path.suffix.lower() == ".dae":  # recoloured: geometry only
         scene.set_object(name, mg.MeshGeometry(mesh_path.read_text(), "dae"), mat, intrinsic=scale)
-    elif mesh_path is not None and mesh_path.suffix.lower() in (".stl", ".obj"):
-        loader = mg.StlMeshGeometry if mesh_path.suffix.lower() == ".stl" else mg.ObjMeshGeometry
-        scene.set_object(name, loader.from_file(str(mesh_path)), mat, intrinsic=scale)
+    elif mesh_path is not None and mesh_path.suffix.lower() == ".stl":
+        scene.set_object(name, _stl_geometry(mesh_path), mat, intrinsic=scale)
+    elif mesh_path is not None and mesh_path.suffix.lower() == ".obj":
+        scene.set_object(name, mg.ObjMeshGeometry.from_file(str(mesh_path)), mat, intrinsic=scale)
     else:
         warnings.warn(f"cannot draw geometry {gobj.name!r} ({kind}, {gobj.meshPath!r})",
                       stacklevel=3)
@@ -314,7 +337,6 @@ class Scene:
         """
         size = [float(s) for s in size]
         self.set_object(f"{name}/box", mg.Box(size), _phong(color, opacity))
-        self._points.append(0.5 * np.asarray(size))
 
     def add_body_axes(self, name: str, scale: float = 0.3) -> None:
         """Draw a red/green/blue (x/y/z) axes triad of length ``scale`` [m] on body ``name``."""
@@ -431,7 +453,7 @@ class Scene:
         P = np.asarray(points, dtype=float)
         if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 2:
             raise ValueError(f"points must have shape (P>=2, 3), got {P.shape}")
-        mat = mg.LineBasicMaterial(color=color, linewidth=linewidth)
+        mat = mg.LineBasicMaterial(color=int(color), linewidth=float(linewidth))
         self.set_object(name, mg.PointsGeometry(P.T.astype(np.float32)), mat, obj_cls=mg.Line)
         self._points += [P.min(axis=0), P.max(axis=0)]
 
@@ -491,7 +513,12 @@ class Scene:
 
     # ------------------------------------------------------------------ camera
     def set_camera(self, eye: ArrayLike, target: ArrayLike = (0.0, 0.0, 0.0)) -> None:
-        """Place the camera at ``eye`` [m] looking at (and orbiting) ``target`` [m]."""
+        """Place the camera at ``eye`` [m] looking at (and orbiting) ``target`` [m].
+
+        Without a call, the camera frames everything drawn. The target is
+        honoured by the pages of :mod:`.static_html` and :mod:`.live`; meshcat's
+        stock page always looks at the origin.
+        """
         self._camera = (np.asarray(eye, dtype=float).reshape(3),
                         np.asarray(target, dtype=float).reshape(3))
 
