@@ -210,64 +210,62 @@ def gauss_newton(
     return X, V, A, info
 
 
-def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarray):
-    """Move points out of (inflated) obstacles: positions radially from a sphere's centre
-    (perpendicular to the path where it passes through the centre), rotations along the
-    geodesic away from a forbidden orientation."""
-    space = problem.space
-    X = X.copy()
-    from .obstacles import ForbiddenOrientation, Sphere
-    from .groups import so3_exp, so3_log
+def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarray, sides=None):
+    """Move points out of (inflated) obstacles.
 
+    Sphere: positions inside are moved onto the inflated sphere, sideways to the path
+    (the component of p − c across the path tangent); ``sides[j] = −1`` mirrors the
+    detour around obstacle j to the other side. ForbiddenOrientation: rotations inside are
+    moved along the geodesic away from Q.
+    """
+    from .groups import so3_exp, so3_log
+    from .obstacles import ForbiddenOrientation, Sphere
+
+    space = problem.space
+    sides = sides or {}
+    X = X.copy()
     moved = np.zeros(X.shape[0], dtype=bool)
-    for ob in problem.obstacles:
+    for j, ob in enumerate(problem.obstacles):
         if isinstance(ob, Sphere):
             rad = ob.radius * (1 + margin)
-            p = space.position(X)
-            d = p - ob.center
-            dist = np.linalg.norm(d, axis=-1)
-            inside = dist < rad
-            if not np.any(inside):
+            d = space.position(X) - ob.center
+            inside = np.nonzero(np.linalg.norm(d, axis=-1) < rad)[0]
+            if inside.size == 0:
                 continue
-            # remove the component along the path tangent (in world coordinates) so that
-            # the detour leaves the obstacle sideways
-            T = np.einsum("...ij,...j->...i", space.position_jacobian(X), tangent)
+            T = np.einsum("...ij,...j->...i", space.position_jacobian(X), tangent)[inside]
             Tn = T / np.maximum(np.linalg.norm(T, axis=-1, keepdims=True), 1e-12)
-            dperp = d - np.sum(d * Tn, axis=-1, keepdims=True) * Tn
-            dir_ = np.where(np.linalg.norm(dperp, axis=-1, keepdims=True) > 1e-6 * ob.radius, dperp, d)
-            nd = np.linalg.norm(dir_, axis=-1, keepdims=True)
-            fallback = np.zeros_like(d)
-            fallback[..., -1] = 1.0
-            if d.shape[-1] > 1:
-                fallback = np.roll(fallback, -1, axis=-1) if np.allclose(Tn[..., -1], 1) else fallback
-            dir_ = np.where(nd > 1e-12, dir_ / np.maximum(nd, 1e-12), fallback)
-            newp = ob.center + rad * dir_
-            idx = np.nonzero(inside)[0]
-            for k in idx:
-                moved[k] = True
-                if space.name == "SE3":
-                    X[k, :3, 3] = newp[k]
-                elif space.name == "SE2":
-                    X[k, :2] = newp[k]
-                else:
-                    X[k] = newp[k]
+            dperp = d[inside] - np.sum(d[inside] * Tn, axis=-1, keepdims=True) * Tn
+            ref = np.sum(dperp, axis=0)
+            if np.linalg.norm(ref) < 1e-6 * ob.radius * inside.size:
+                # the path runs through the centre: pick a direction across the mean tangent
+                t = np.sum(Tn, axis=0)
+                t = t / max(np.linalg.norm(t), 1e-12)
+                e = np.eye(d.shape[-1])[np.argmin(np.abs(t))]
+                ref = e - (e @ t) * t
+            ref = ref / np.linalg.norm(ref)
+            u = np.where(np.linalg.norm(dperp, axis=-1, keepdims=True) > 1e-6 * ob.radius, dperp, ref)
+            if sides.get(j, 1) < 0:
+                u = u - 2 * (u @ ref)[:, None] * ref
+            u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+            X[inside] = space.with_position(X[inside], ob.center + rad * u)
+            moved[inside] = True
         elif isinstance(ob, ForbiddenOrientation):
             R = space.rotation(X)
             phi = so3_log(np.einsum("ji,...jk->...ik", ob.Q, R))
             ang = np.linalg.norm(phi, axis=-1)
             lim = ob.radius + margin * max(ob.radius, 0.3)
-            for k in np.nonzero(ang < lim)[0]:
-                axis = phi[k] / ang[k] if ang[k] > 1e-9 else np.array([1.0, 0.0, 0.0])
-                Rk = ob.Q @ so3_exp(lim * axis)
-                moved[k] = True
-                if space.name == "SE3":
-                    X[k, :3, :3] = Rk
-                else:
-                    X[k] = Rk
+            inside = np.nonzero(ang < lim)[0]
+            if inside.size == 0:
+                continue
+            axis = np.where(ang[inside, None] > 1e-9, phi[inside] / np.maximum(ang[inside, None], 1e-12), [1.0, 0.0, 0.0])
+            if sides.get(j, 1) < 0:
+                axis = -axis
+            X[inside] = space.with_rotation(X[inside], ob.Q @ so3_exp(lim * axis))
+            moved[inside] = True
     return X, moved
 
 
-def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8):
+def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8, sides=None):
     """Repair nodal data whose curve crosses an obstacle: push the offending knots out of
     the inflated obstacles, smooth the detour over its neighbours, and rebuild velocities
     from the points. Returns nodal data whose curve is clear at every quadrature point."""
@@ -280,7 +278,7 @@ def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int 
         clear = fine_clearance(problem, mesh, X, V, A, 8)
         if ev.feasible and np.all(clear > 0):
             return X, V, A
-        Xp, moved = _push_out(problem, X, margin, V)
+        Xp, moved = _push_out(problem, X, margin, V, sides)
         for k in list(np.nonzero(moved)[0]):
             if k in wk:
                 moved[k] = False
@@ -301,11 +299,12 @@ def solve_direct(
     problem: Problem,
     dt: float = 0.01,
     guess: Trajectory | None = None,
-    tol: float = 1e-9,
+    tol: float = 1e-8,
     max_iter: int = 100,
     verbose: bool = False,
     windings=None,
     log_segments=None,
+    sides=None,
 ) -> Trajectory:
     """Solve ``problem`` by the direct method (see module docstring).
 
@@ -317,6 +316,8 @@ def solve_direct(
         verbose: print one line per iteration.
         windings: SE(2) only: extra 2π turns of the heading per segment.
         log_segments: initial one-parameter subgroups per segment (homotopy class).
+        sides: {obstacle index: ±1}: on which side a repaired initial guess passes an
+            obstacle that the obstacle-free interpolation crosses.
 
     Raises:
         SolverError: no convergence, or no collision-free trajectory.
@@ -326,16 +327,20 @@ def solve_direct(
     W = internal_waypoints(problem, windings)
     if guess is not None:
         X, V, A = _from_guess(problem, mesh, guess, W)
-    else:
-        X, V, A = geodesic_guess(problem, mesh, W, log_segments)
         if problem.obstacles and not _clear(problem, mesh, X, V, A):
-            # the obstacle-free interpolation, then (if it still crosses) a repair
-            free = Problem.__new__(Problem)
-            free.__dict__.update(problem.__dict__)
-            free.obstacles = ()
-            X, V, A, _ = gauss_newton(free, mesh, X, V, A, tol=1e-8, max_iter=max_iter, label="direct/free")
-    if problem.obstacles and not _clear(problem, mesh, X, V, A):
-        X, V, A = collision_free_guess(problem, mesh, X, V, A)
+            X, V, A = collision_free_guess(problem, mesh, X, V, A)
+    else:
+        coarse = _coarse_mesh(problem, dt)
+        if coarse is not None:
+            # coarse-to-fine: the Hermite curve is accurate to high order, so a solve on a
+            # coarse mesh resampled at the fine knots leaves little for the fine solve
+            Xc, Vc, Ac = _initial_data(problem, coarse, W, log_segments, max_iter, sides)
+            Xc, Vc, Ac, _ = gauss_newton(problem, coarse, Xc, Vc, Ac, tol=1e-7, max_iter=max_iter, label="direct/coarse")
+            X, V, A = _from_guess(problem, mesh, Trajectory(problem, coarse, Xc, Vc, Ac), W)
+            if problem.obstacles and not _clear(problem, mesh, X, V, A):
+                X, V, A = _initial_data(problem, mesh, W, log_segments, max_iter, sides)
+        else:
+            X, V, A = _initial_data(problem, mesh, W, log_segments, max_iter, sides)
     X, V, A, info = gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose)
     info.solve_time = time.perf_counter() - t_start
     diag = SolverDiagnostics("direct", info.iterations, info.residual, info.cost_history)
@@ -349,6 +354,30 @@ def solve_direct(
             j = int(np.argmin(clr))
             raise SolverError(f"trajectory touches obstacle {j} (clearance {clr[j]:.3g})", diag)
     return traj
+
+
+def _coarse_mesh(problem: Problem, dt: float, coarse_dt: float = 0.05, min_steps: int = 4):
+    """A mesh with about ``coarse_dt`` spacing (≥ min_steps per segment), or None when it
+    would not be much coarser than the requested one."""
+    steps = np.maximum(np.round(np.diff(problem.times) / coarse_dt), min_steps)
+    fine = np.round(np.diff(problem.times) / dt)
+    if np.sum(fine) < 2 * np.sum(steps):
+        return None
+    return Mesh.from_steps(problem.times, steps.astype(int))
+
+
+def _initial_data(problem: Problem, mesh: Mesh, W, log_segments, max_iter: int, sides=None):
+    """Geodesic nodal data; if it crosses an obstacle, the obstacle-free solution; if that
+    crosses too, a repaired (pushed-out) version of it."""
+    X, V, A = geodesic_guess(problem, mesh, W, log_segments)
+    if problem.obstacles and not _clear(problem, mesh, X, V, A):
+        free = Problem.__new__(Problem)
+        free.__dict__.update(problem.__dict__)
+        free.obstacles = ()
+        X, V, A, _ = gauss_newton(free, mesh, X, V, A, tol=1e-7, max_iter=max_iter, label="direct/free")
+        if not _clear(problem, mesh, X, V, A):
+            X, V, A = collision_free_guess(problem, mesh, X, V, A, sides=sides)
+    return X, V, A
 
 
 def _clear(problem: Problem, mesh: Mesh, X, V, A) -> bool:

@@ -222,6 +222,14 @@ class LieGroup:
         """P with dp = P η for x → x·exp(η), shape (..., position_dim, dim)."""
         raise ProblemError(f"{self.name} has no position")
 
+    def with_position(self, g: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Copy of the points g with their position part replaced by p."""
+        raise ProblemError(f"{self.name} has no position")
+
+    def with_rotation(self, g: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """Copy of the points g with their rotation part replaced by R."""
+        raise ProblemError(f"{self.name} has no 3-D rotation")
+
     def rotation(self, g: np.ndarray) -> np.ndarray:
         """Rotation part R(x), shape (..., 3, 3)."""
         raise ProblemError(f"{self.name} has no 3-D rotation: ForbiddenOrientation does not apply")
@@ -345,6 +353,9 @@ class Euclidean(LieGroup):
     def position(self, g):
         return g
 
+    def with_position(self, g, p):
+        return np.array(np.broadcast_to(p, np.shape(g)), dtype=float)
+
     def position_jacobian(self, g):
         return np.broadcast_to(np.eye(self.dim), g.shape[:-1] + (self.dim, self.dim))
 
@@ -399,6 +410,9 @@ class SO3(LieGroup):
 
     def rotation(self, g):
         return g
+
+    def with_rotation(self, g, R):
+        return np.array(np.broadcast_to(R, np.shape(g)), dtype=float)
 
     def parse_point(self, p, name):
         return check_rotation(p, name)
@@ -495,6 +509,11 @@ class SE2(LieGroup):
 
     def position(self, g):
         return g[..., :2]
+
+    def with_position(self, g, p):
+        out = np.array(g, dtype=float)
+        out[..., :2] = p
+        return out
 
     def position_jacobian(self, g):
         R = self._rot(np.asarray(g)[..., 2])
@@ -609,6 +628,16 @@ class SE3(LieGroup):
 
     def rotation(self, g):
         return g[..., :3, :3]
+
+    def with_position(self, g, p):
+        out = np.array(g, dtype=float)
+        out[..., :3, 3] = p
+        return out
+
+    def with_rotation(self, g, R):
+        out = np.array(g, dtype=float)
+        out[..., :3, :3] = R
+        return out
 
     def parse_point(self, p, name):
         if isinstance(p, pin.SE3):

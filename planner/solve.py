@@ -21,7 +21,9 @@ def _load(spec: str):
     return getattr(importlib.import_module(module), func)
 
 
-def solve(problem: Problem, method: str = "direct", dt: float = 0.01, **options) -> Trajectory:
+def solve(
+    problem: Problem, method: str = "direct", dt: float = 0.01, explore: bool = False, **options
+) -> Trajectory:
     """Solve a planning problem.
 
     Args:
@@ -30,6 +32,10 @@ def solve(problem: Problem, method: str = "direct", dt: float = 0.01, **options)
             ``"shooting"`` (multiple shooting on the necessary conditions) or ``"paper"``
             (the paper's single shooting with symplectic Euler, a baseline).
         dt: knot spacing [s].
+        explore: search the discrete homotopy choices (long/short rotations, heading
+            windings, sides of obstacles; see :mod:`planner.explore`) and return the
+            lowest-J trajectory, with ``homotopy`` and ``alternatives`` attached. The
+            default keeps the shortest rotations and the direct interpolation.
         **options: passed to the method (``guess``, ``tol``, ``max_iter``, ``verbose``, ...).
 
     Returns:
@@ -43,6 +49,10 @@ def solve(problem: Problem, method: str = "direct", dt: float = 0.01, **options)
         raise ProblemError(f"problem: expected a planner.Problem, got {type(problem).__name__}")
     if not isinstance(method, str) or method not in METHODS:
         raise ProblemError(f"method: unknown method {method!r}; valid methods: {', '.join(METHODS)}")
+    if explore:
+        from .explore import explore as _explore
+
+        return _explore(problem, method=method, dt=dt, **options)
     # spaces with velocity constraints (sub-Riemannian) bring their own solvers
     custom = getattr(problem.space, "solve_methods", None)
     if custom is not None:
