@@ -43,7 +43,8 @@ class ShootingTrajectory(Trajectory):
     Attributes:
         Z: node states (v, w₂, w₃), shape (M+1, 3, n); at interior waypoints w₃ is the
             value on the right.
-        substeps: RKMK4 steps per knot interval used to evaluate between knots.
+        substeps: RKMK4 steps per knot interval, in the solve and in evaluation (the same
+            discrete flow, so the curve arriving at a node meets it to the defect level).
     """
 
     def __init__(self, problem, mesh, X, Z, substeps: int, info=None):
