@@ -234,7 +234,8 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
                 continue
             T = np.einsum("...ij,...j->...i", space.position_jacobian(X), tangent)[inside]
             Tn = T / np.maximum(np.linalg.norm(T, axis=-1, keepdims=True), 1e-12)
-            dperp = d[inside] - np.sum(d[inside] * Tn, axis=-1, keepdims=True) * Tn
+            along = np.sum(d[inside] * Tn, axis=-1, keepdims=True)
+            dperp = d[inside] - along * Tn
             ref = np.sum(dperp, axis=0)
             if np.linalg.norm(ref) < 1e-6 * ob.radius * inside.size:
                 # the path runs through the centre: pick a direction across the mean tangent
@@ -247,7 +248,10 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
             if sides.get(j, 1) < 0:
                 u = u - 2 * (u @ ref)[:, None] * ref
             u = u / np.linalg.norm(u, axis=-1, keepdims=True)
-            X[inside] = space.with_position(X[inside], ob.center + rad * u)
+            # the point of the inflated sphere with the same along-path coordinate (an arc)
+            along = np.clip(along, -0.95 * rad, 0.95 * rad)
+            newp = ob.center + along * Tn + np.sqrt(rad**2 - along**2) * u
+            X[inside] = space.with_position(X[inside], newp)
             moved[inside] = True
         elif isinstance(ob, ForbiddenOrientation):
             R = space.rotation(X)
@@ -273,12 +277,13 @@ def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int 
     wk = set(mesh.waypoint_knots.tolist())
     X = X.copy()
     margin = 0.25
-    for _ in range(max_rounds):
+    for rounds in range(max_rounds):
         ev = evaluate_curve(problem, mesh, X, V, A)
         clear = fine_clearance(problem, mesh, X, V, A, 8)
         if ev.feasible and np.all(clear > 0):
             return X, V, A
-        Xp, moved = _push_out(problem, X, margin, V, sides)
+        # the side choice mirrors the first detour only; later rounds keep that side
+        Xp, moved = _push_out(problem, X, margin, V, sides if rounds == 0 else None)
         for k in list(np.nonzero(moved)[0]):
             if k in wk:
                 moved[k] = False
