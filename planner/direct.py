@@ -83,52 +83,54 @@ def nodal_from_points(space, knots: np.ndarray, X: np.ndarray):
     return V, A
 
 
-class _Fixed:
-    """Mask of the nodal unknowns that are pinned (waypoint points, end velocities)."""
+class _Layout:
+    """Index arrays of the banded Gauss–Newton system, built once per mesh: which nodal
+    unknowns are pinned (waypoint points, end velocities) and where each interval's local
+    6n×6n block lands in the banded (lower) storage."""
 
     def __init__(self, problem: Problem, mesh: Mesh):
         n = problem.space.dim
         M = mesh.num_intervals
+        b = 3 * n
+        self.N = N = (M + 1) * b
+        self.bw = bw = 2 * b
         free = np.ones((M + 1, 3, n), dtype=bool)
         free[mesh.waypoint_knots, 0, :] = False
         free[0, 1, :] = False
         free[-1, 1, :] = False
         self.free = free.reshape(-1)
+        la = np.arange(2 * b)
+        L_r, L_c = np.meshgrid(la, la, indexing="ij")
+        low = L_r >= L_c
+        self.r_loc, self.c_loc = L_r[low], L_c[low]
+        self.parts = []
+        for parity in (0, 1):
+            ks = np.arange(parity, M, 2)
+            gidx = (ks[:, None] * b + la[None, :]).reshape(-1)
+            rows = (ks[:, None] * b + self.r_loc[None, :]).reshape(-1)
+            cols = (ks[:, None] * b + self.c_loc[None, :]).reshape(-1)
+            self.parts.append((ks, gidx, rows - cols, cols))
+        pad = np.concatenate([self.free, np.zeros(bw, dtype=bool)])
+        shifted = np.lib.stride_tricks.sliding_window_view(pad, N)[:bw]  # shifted[d, j] = free[j + d]
+        self.keep = (self.free[None, :] & shifted).astype(float)
 
 
-def _assemble(ev, fixed: _Fixed, n: int, damping: float):
-    """Global gradient and banded (lower) Gauss–Newton matrix from per-interval blocks."""
-    M = ev.gradient.shape[0]
-    b = 3 * n
-    N = (M + 1) * b
+def _assemble(ev, layout: _Layout, n: int, damping: float):
+    """Global gradient and Jacobi-scaled banded (lower) Gauss–Newton matrix."""
+    N, bw = layout.N, layout.bw
     g = np.zeros(N)
-    for parity in (0, 1):
-        ks = np.arange(parity, M, 2)
-        idx = (ks[:, None] * b + np.arange(2 * b)[None, :]).reshape(-1)
-        g[idx] += ev.gradient[ks].reshape(-1)
-    bw = 2 * b  # number of stored diagonals (offsets 0 .. 2b-1)
     ab = np.zeros((bw, N))
-    la = np.arange(2 * b)
-    L_r, L_c = np.meshgrid(la, la, indexing="ij")
-    low = L_r >= L_c
-    r_loc, c_loc = L_r[low], L_c[low]
-    for parity in (0, 1):
-        ks = np.arange(parity, M, 2)
-        rows = (ks[:, None] * b + r_loc[None, :]).reshape(-1)
-        cols = (ks[:, None] * b + c_loc[None, :]).reshape(-1)
-        ab[rows - cols, cols] += ev.hessian[ks][:, r_loc, c_loc].reshape(-1)
-    free = fixed.free
+    for ks, gidx, diag, cols in layout.parts:
+        g[gidx] += ev.gradient[ks].reshape(-1)
+        ab[diag, cols] += ev.hessian[ks][:, layout.r_loc, layout.c_loc].reshape(-1)
+    free = layout.free
     g = np.where(free, g, 0.0)
-    # zero rows/cols of pinned unknowns, unit diagonal
-    for d in range(bw):
-        cols = np.arange(N - d)
-        keep = free[cols] & free[cols + d]
-        ab[d, : N - d] *= keep
-    ab[0] = np.where(free, ab[0] * (1 + damping), 1.0)
+    ab *= layout.keep  # zero rows/cols of pinned unknowns ...
+    ab[0] = np.where(free, ab[0] * (1 + damping), 1.0)  # ... with a unit diagonal
     # symmetric Jacobi scaling: the unknowns η, η', η'' have very different magnitudes
     s = 1.0 / np.sqrt(np.maximum(ab[0], 1e-300))
-    for d in range(bw):
-        ab[d, : N - d] *= s[: N - d] * s[d:]
+    spad = np.concatenate([s, np.zeros(bw)])
+    ab *= s[None, :] * np.lib.stride_tricks.sliding_window_view(spad, N)[:bw]
     return g, ab, s
 
 
@@ -158,7 +160,7 @@ def gauss_newton(
     """Minimise the discrete energy from nodal data (X, V, A). Returns (X, V, A, info)."""
     space = problem.space
     n = space.dim
-    fixed = _Fixed(problem, mesh)
+    fixed = _Layout(problem, mesh)
     ev = evaluate_curve(problem, mesh, X, V, A, derivatives=True)
     if not ev.feasible:
         raise SolverError(

@@ -76,16 +76,28 @@ class Mesh:
                     f"{T:.4g} s long): it needs at least {min_steps} steps, use dt <= {T / min_steps:.4g}"
                 )
             steps.append(k)
+        return cls.from_steps(times, np.array(steps))
+
+    @classmethod
+    def from_steps(cls, times: np.ndarray, steps: np.ndarray) -> Mesh:
+        """Segment i split into steps[i] equal intervals."""
         knots = [np.array([times[0]])]
         seg = []
         for i, k in enumerate(steps):
-            knots.append(np.linspace(times[i], times[i + 1], k + 1)[1:])
-            seg.extend([i] * k)
+            knots.append(np.linspace(times[i], times[i + 1], int(k) + 1)[1:])
+            seg.extend([i] * int(k))
         knots = np.concatenate(knots)
-        # exact waypoint times at the segment ends
-        wp = np.concatenate([[0], np.cumsum(steps)])
-        knots[wp] = times
+        wp = np.concatenate([[0], np.cumsum(steps)]).astype(int)
+        knots[wp] = times  # exact waypoint times at the segment ends
         return cls(knots, np.diff(knots), wp, np.array(seg))
+
+    def basis(self, tau: np.ndarray, order: int = 2) -> np.ndarray:
+        """Hermite basis at local points tau of every interval, (order+1, M, Q, 6), cached."""
+        cache = self.__dict__.setdefault("_basis_cache", {})
+        key = (tau.tobytes(), order)
+        if key not in cache:
+            cache[key] = hermite_basis(tau[None, :], self.h[:, None], order=order)
+        return cache[key]
 
     @property
     def num_intervals(self) -> int:
@@ -145,7 +157,7 @@ def evaluate_curve(
     n = space.dim
     h = mesh.h
     xih, d1, s1 = chart_end_data(space, X[:-1], X[1:], V[1:], A[1:])
-    B = hermite_basis(tau[None, :], h[:, None])  # (3, M, Q, 6)
+    B = mesh.basis(tau)  # (3, M, Q, 6)
     xi, dxi, ddxi = chart_curve(
         space, B, V[:-1, None], A[:-1, None], xih[:, None], d1[:, None], s1[:, None]
     )
