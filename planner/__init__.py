@@ -11,6 +11,7 @@ from .errors import PlannerError, ProblemError, SolverError
 from .groups import SE2, SE3, SO3, Euclidean, LieGroup
 from .obstacles import ForbiddenOrientation, Obstacle, Sphere
 from .problem import Problem
+from .certificate import Certificate, certify
 from .solve import solve
 from .trajectory import Trajectory
 
@@ -27,6 +28,8 @@ __all__ = [
     "Problem",
     "solve",
     "Trajectory",
+    "certify",
+    "Certificate",
     "PlannerError",
     "ProblemError",
     "SolverError",

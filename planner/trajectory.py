@@ -157,6 +157,12 @@ class Trajectory:
         v = self.state(np.array([self.t0, self.tf]))[1]
         return float(np.linalg.norm(v[0] - self.problem.v0)), float(np.linalg.norm(v[1] - self.problem.vT))
 
+    def certify(self):
+        """The optimality certificate of this trajectory (:func:`planner.certify`)."""
+        from .certificate import certify
+
+        return certify(self.problem, self)
+
     def summary(self) -> str:
         """A short readable report: J by term, clearances, errors, solver info."""
         lines = [f"{self.info.method}: J = {self.cost:.6g}  ({self.mesh.num_intervals} intervals)"]
