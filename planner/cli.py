@@ -1,0 +1,400 @@
+"""The ``planner`` command line: ``python -m planner {demo,solve,list}``.
+
+* ``planner demo [NAME] [--out DIR]`` — run one of the paper's examples (default
+  ``se3_two_spheres``): solve, print a report, write the HTML animation, the PNG plots
+  and the trajectory (.npz, .csv) into DIR.
+* ``planner solve SCENARIO.toml --out DIR`` — the same for a scenario file (format:
+  :mod:`planner.scenario`); a bundled scenario may be named without its path.
+* ``planner list`` — the demos and the bundled scenario files.
+
+Exit codes: 0 success, 2 bad input (malformed scenario file, ProblemError, bad command
+line), 3 the solver failed (SolverError), 1 anything else (e.g. an output folder that
+cannot be written). Errors are one line on stderr, without a traceback.
+
+:func:`run_case` is the pipeline shared by the CLI and the scripts in ``demos/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+import textwrap
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_SOLVER = 0, 1, 2, 3
+
+
+# ------------------------------------------------------------------------- demos
+@dataclass
+class Demo:
+    """A demo case: how to build its problem and how to solve and draw it."""
+
+    name: str
+    description: str
+    build: Callable[[], Any]
+    body: str = "auto"
+    dt: float = 0.01
+    fast_dt: float = 0.05
+    options: dict = field(default_factory=dict)
+
+
+def _se3():
+    from planner.examples import paper_se3_problem
+
+    return paper_se3_problem()
+
+
+def _hector():
+    from planner.examples import hector_inertia, paper_se3_problem
+
+    return paper_se3_problem(hector_inertia())
+
+
+def _so3():
+    from planner.examples_so3 import so3_forbidden_problem
+
+    return so3_forbidden_problem()
+
+
+def _unicycle():
+    from planner.examples_unicycle import paper_unicycle_problem
+
+    return paper_unicycle_problem()
+
+
+def _planar():
+    from planner.examples_unicycle import paper_planar_body_problem
+
+    return paper_planar_body_problem()
+
+
+DEMOS: dict[str, Demo] = {d.name: d for d in (
+    Demo("se3_two_spheres", "the paper's SE(3) example: J = M = I, two spheres, T = 1.87 s", _se3),
+    Demo("se3_hector", "the same data with the hector quadrotor's inertia, drawn with its mesh",
+         _hector, body="hector"),
+    Demo("so3_forbidden_orientation", "an attitude on SO(3) (non-symmetric inertia) avoiding a "
+         "forbidden orientation cone", _so3),
+    Demo("unicycle", "the paper's unicycle (knife edge, vy = 0) between two disks "
+         "(nearest admissible data)", _unicycle, dt=0.05, fast_dt=0.08),
+    Demo("planar_body", "a free rigid body on SE(2) on the unicycle's data (no velocity "
+         "constraint)", _planar),
+)}
+DEFAULT_DEMO = "se3_two_spheres"
+
+
+# ---------------------------------------------------------------------- pipeline
+def _save_trajectory(traj, out: pathlib.Path, rate: float = 100.0) -> list[pathlib.Path]:
+    """trajectory.npz and trajectory.csv, by the trajectory's own writers when it has them."""
+    npz, csv_path = out / "trajectory.npz", out / "trajectory.csv"
+    if hasattr(traj, "save_npz") and hasattr(traj, "save_csv"):
+        return [traj.save_npz(npz, rate), traj.save_csv(csv_path, rate)]
+    s = traj.sample(rate)
+    np.savez(npz, knots=np.asarray(traj.times), t=s["t"], x=s["x"], v=s["v"], w2=s["w2"], q=s["q"],
+             cost=traj.cost)
+    n, nq = s["v"].shape[-1], s["q"].shape[-1]
+    header = ["t"] + [f"q{i}" for i in range(nq)] + [f"v{i}" for i in range(n)] + [f"w2_{i}" for i in range(n)]
+    data = np.column_stack([s["t"], s["q"], s["v"], s["w2"]])
+    np.savetxt(csv_path, data, delimiter=",", header=",".join(header), comments="", fmt="%.12g")
+    return [npz, csv_path]
+
+
+def certificate_lines(problem, traj) -> list[str]:
+    """A short summary of :func:`planner.certificate.certify`, if it applies."""
+    try:
+        from planner.certificate import certify
+    except ImportError:
+        return ["  certificate: not available (planner.certificate missing)"]
+    if hasattr(problem.space, "constraint_index"):
+        return ["  certificate: not applicable (velocity-constrained space: the certificate checks "
+                "the unconstrained equations, without the multiplier λ)"]
+    try:
+        c = certify(problem, traj)
+    except Exception as exc:  # e.g. a trajectory type the certificate does not handle
+        return [f"  certificate: not available for this trajectory ({type(exc).__name__}: {exc})"]
+    return [
+        f"  certificate: max residual of the necessary conditions {c.max_residual:.2e} "
+        f"(relative {c.max_relative_residual:.2e}, {c.samples} samples), "
+        f"max D²x jump at waypoints {c.max_jump:.1e}",
+    ]
+
+
+def report(problem, traj, name: str, wall: float) -> str:
+    """The demo report: J by term, clearance per obstacle, errors, certificate, time."""
+    lines = [f"== {name} ==", f"  space: {problem.space!r}, T = {traj.tf - traj.t0:.4g} s, "
+             f"sigma = {problem.sigma:g}, {len(problem.obstacles)} obstacle(s)"]
+    lines += traj.summary().splitlines()
+    lines += certificate_lines(problem, traj)
+    lines.append(f"  wall time (solve): {wall:.2f} s")
+    return "\n".join(lines)
+
+
+def run_case(problem, out: str | pathlib.Path, name: str, body: str = "auto",
+             method: str = "direct", dt: float = 0.01, options: dict | None = None,
+             html: bool = True, plots: bool = True, live: bool = False, open_browser: bool = False,
+             show: bool = False, verbose: bool = False, fps: float = 30.0,
+             stream=None) -> tuple[Any, str, list[pathlib.Path]]:
+    """Solve ``problem``, print a report and write the outputs into ``out``.
+
+    Writes ``trajectory.npz``, ``trajectory.csv``, ``animation.html`` (self-contained
+    meshcat page), ``plot_*.png`` and ``report.txt``.
+
+    Args:
+        problem: a :class:`planner.Problem`.
+        out: output folder (created).
+        name: title of the report and the animation.
+        body: the animation's body (see :func:`planner.viz.animate.animate`).
+        method, dt, options: passed to :func:`planner.solve`.
+        html, plots: write the animation / the figures.
+        live: also serve the animation on 127.0.0.1 and wait for Enter (or Ctrl-C).
+        open_browser: open the HTML page (or the live viewer) in a web browser.
+        show: show the figures on screen.
+        verbose: the solver prints one line per iteration.
+        stream: where to print (default stdout).
+
+    Returns:
+        (trajectory, report text, written files).
+    """
+    import planner
+
+    stream = stream or sys.stdout
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    opts = dict(options or {})
+    if verbose:
+        opts["verbose"] = True
+        print(f"solving {name} ({method}, dt = {dt:g} s) ...", file=stream, flush=True)
+    t0 = time.perf_counter()
+    traj = planner.solve(problem, method=method, dt=dt, **opts)
+    wall = time.perf_counter() - t0
+    text = report(problem, traj, name, wall)
+    print(text, file=stream, flush=True)
+    files = _save_trajectory(traj, out)
+    viewer = None
+    if html or live:
+        from planner.viz.animate import animate
+
+        scene = animate(traj, body=body, fps=fps, title=f"{name}: J = {traj.cost:.5g}")
+        if html:
+            files.append(scene.write_html(out / "animation.html"))
+        if live:
+            viewer = scene.show_live(open_browser=open_browser)
+    if plots:
+        from planner.viz.plots import save_figures
+
+        files += save_figures(traj, out, prefix="plot_", show=show)
+    (out / "report.txt").write_text(text + "\n", encoding="utf-8")
+    files.append(out / "report.txt")
+    print("wrote " + ", ".join(str(f) for f in files), file=stream, flush=True)
+    if open_browser and html and not live:
+        import webbrowser
+
+        webbrowser.open((out / "animation.html").resolve().as_uri(), new=2)
+    if viewer is not None:
+        try:
+            input(f"live viewer at {viewer.url} — press Enter to stop ")
+        except (EOFError, KeyboardInterrupt):
+            pass
+        finally:
+            viewer.close()
+    return traj, text, files
+
+
+def demo_main(name: str, argv: list[str] | None, doc: str | None = None) -> int:
+    """``main(argv)`` of a script in ``demos/``: parse the demo options and run demo ``name``."""
+    demo = DEMOS[name]
+    parser = argparse.ArgumentParser(
+        prog=f"demos/{name}.py", description=doc or demo.description,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    _demo_options(parser, default_out=f"out/{name}")
+    args = parser.parse_args(argv)
+    return _guard(lambda: _run_demo(demo, args))
+
+
+def _demo_options(p: argparse.ArgumentParser, default_out: str | None) -> None:
+    p.add_argument("--out", type=pathlib.Path, default=None if default_out is None else pathlib.Path(default_out),
+                   help="output folder (default: %(default)s)" if default_out else
+                   "output folder (default: out/NAME)")
+    p.add_argument("--dt", type=float, default=None, help="knot spacing [s] (default: the demo's)")
+    p.add_argument("--method", default="direct", help="solver method: direct, shooting, paper (default: %(default)s)")
+    p.add_argument("--fast", action="store_true", help="coarse knots for a quick check")
+    p.add_argument("--live", action="store_true", help="also serve the animation on 127.0.0.1 (meshcat)")
+    p.add_argument("--open", action="store_true", help="open the animation in a web browser")
+    p.add_argument("--show", action="store_true", help="show the figures on screen")
+    p.add_argument("--no-html", action="store_true", help="do not write the HTML animation")
+    p.add_argument("--no-plots", action="store_true", help="do not write the PNG figures")
+    p.add_argument("-q", "--quiet", action="store_true", help="no per-iteration progress")
+
+
+def _run_demo(demo: Demo, args) -> int:
+    try:
+        problem = demo.build()
+    except ImportError as exc:
+        raise _Unavailable(f"demo {demo.name}: its example module is not available yet ({exc})") from None
+    dt = args.dt if args.dt is not None else (demo.fast_dt if args.fast else demo.dt)
+    out = args.out if args.out is not None else pathlib.Path("out") / demo.name
+    run_case(problem, out, demo.name, body=demo.body, method=args.method, dt=dt,
+             options=demo.options, html=not args.no_html, plots=not args.no_plots, live=args.live,
+             open_browser=args.open, show=args.show, verbose=not args.quiet)
+    return EXIT_OK
+
+
+class _Unavailable(Exception):
+    pass
+
+
+def _guard(fn: Callable[[], int]) -> int:
+    """Run ``fn`` and turn planner errors into a one-line message and an exit code."""
+    from planner.errors import ProblemError, SolverError
+
+    try:
+        return fn()
+    except ProblemError as exc:  # includes ScenarioError
+        print(f"planner: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except SolverError as exc:
+        print(f"planner: solver failed: {exc}", file=sys.stderr)
+        return EXIT_SOLVER
+    except _Unavailable as exc:
+        print(f"planner: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except OSError as exc:
+        print(f"planner: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("planner: interrupted", file=sys.stderr)
+        return 130
+
+
+# ------------------------------------------------------------------ subcommands
+def _cmd_demo(args) -> int:
+    if args.name not in DEMOS:
+        print(f"planner: error: unknown demo {args.name!r}; demos: {', '.join(DEMOS)}", file=sys.stderr)
+        return EXIT_INPUT
+    return _run_demo(DEMOS[args.name], args)
+
+
+def _cmd_solve(args) -> int:
+    from planner.scenario import load_scenario, resolve_scenario
+
+    sc = load_scenario(resolve_scenario(args.scenario))
+    solver = dict(sc.solver)
+    method = args.method or solver.pop("method", "direct")
+    solver.pop("method", None)
+    dt = solver.pop("dt", 0.01)
+    if args.fast:
+        dt = max(dt, 0.05)
+    if args.dt is not None:
+        dt = args.dt
+    for k in ("tol", "max_iter"):
+        if getattr(args, k) is not None:
+            solver[k] = getattr(args, k)
+    out = args.out if args.out is not None else pathlib.Path("out") / sc.name
+    if sc.description:
+        print(f"{sc.name}: {sc.description}")
+    run_case(sc.problem, out, sc.name, body=args.body or sc.view.get("body", "auto"), method=method,
+             dt=dt, options=solver, html=not args.no_html, plots=not args.no_plots, live=args.live,
+             open_browser=args.open, show=args.show, verbose=not args.quiet,
+             fps=float(sc.view.get("fps", 30.0)))
+    return EXIT_OK
+
+
+def _cmd_list(args) -> int:
+    from planner.scenario import ScenarioError, bundled_scenarios, load_scenario
+
+    print("demos (planner demo NAME):")
+    for d in DEMOS.values():
+        print(f"  {d.name:<28s} {d.description}")
+    print("\nbundled scenarios (planner solve NAME or PATH):")
+    found = bundled_scenarios()
+    if not found:
+        print("  (none found)")
+    for name, path in found.items():
+        try:
+            desc = load_scenario(path).description
+        except ScenarioError as exc:
+            desc = f"(invalid: {exc})"
+        print(f"  {name:<28s} {path}")
+        if desc:
+            print(textwrap.fill(desc, 96, initial_indent=" " * 31, subsequent_indent=" " * 31))
+    return EXIT_OK
+
+
+EPILOG = """\
+examples:
+  python -m planner demo                          # the paper's SE(3) example into out/se3_two_spheres
+  python -m planner demo se3_hector --out /tmp/h  # the hector quadrotor, drawn with its mesh
+  python -m planner demo unicycle --fast          # coarse knots, quick
+  python -m planner solve models/se3_two_spheres.toml --out out/mine
+  python -m planner solve so3_forbidden --dt 0.02 # a bundled scenario by name
+  python -m planner list
+
+outputs (in --out DIR): animation.html (self-contained meshcat page, open it from disk),
+plot_path.png / plot_attitude.png, plot_clearance.png, plot_profiles.png,
+plot_convergence.png, trajectory.npz, trajectory.csv (t, q in Pinocchio layout, body
+velocity, covariant acceleration at 100 Hz), report.txt.
+
+exit codes: 0 ok, 2 bad input (scenario file, problem, command line), 3 solver failed,
+1 other errors. Scenario-file format: python -c "import planner.scenario as s; help(s)"
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argparse parser of ``python -m planner``."""
+    p = argparse.ArgumentParser(
+        prog="planner",
+        description="Smooth motion planning on Lie groups (SE(3), SO(3), SE(2), unicycle, Rⁿ): "
+                    "solve the paper's examples or your own scenario files, and write an "
+                    "HTML animation, plots and the trajectory.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", metavar="{demo,solve,list}")
+    d = sub.add_parser("demo", help="run one of the paper's examples",
+                       description="Run a demo: solve, print J by term, clearances, certificate "
+                                   "and solve time, and write the outputs.\n\ndemos:\n" +
+                                   "\n".join(f"  {k:<28s} {v.description}" for k, v in DEMOS.items()),
+                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    d.add_argument("name", nargs="?", default=DEFAULT_DEMO, help="demo name (default: %(default)s)")
+    _demo_options(d, default_out=None)
+    d.set_defaults(func=_cmd_demo)
+    s = sub.add_parser("solve", help="solve a TOML scenario file",
+                       description="Solve a scenario file (TOML; see planner.scenario for the format) "
+                                   "and write the outputs. Command-line options override the "
+                                   "file's [solver] table.",
+                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    s.add_argument("scenario", help="path of a .toml scenario file, or the name of a bundled one")
+    s.add_argument("--out", type=pathlib.Path, default=None, help="output folder (default: out/NAME)")
+    s.add_argument("--method", default=None, help="override [solver].method (direct, shooting, paper)")
+    s.add_argument("--dt", type=float, default=None, help="override [solver].dt, knot spacing [s]")
+    s.add_argument("--tol", type=float, default=None, help="override [solver].tol")
+    s.add_argument("--max-iter", dest="max_iter", type=int, default=None, help="override [solver].max_iter")
+    s.add_argument("--body", default=None, help="override [view].body: auto, box, hector, wheel or a .urdf")
+    s.add_argument("--fast", action="store_true", help="coarse knots (dt >= 0.05 s) for a quick check")
+    s.add_argument("--live", action="store_true", help="also serve the animation on 127.0.0.1 (meshcat)")
+    s.add_argument("--open", action="store_true", help="open the animation in a web browser")
+    s.add_argument("--show", action="store_true", help="show the figures on screen")
+    s.add_argument("--no-html", action="store_true", help="do not write the HTML animation")
+    s.add_argument("--no-plots", action="store_true", help="do not write the PNG figures")
+    s.add_argument("-q", "--quiet", action="store_true", help="no per-iteration progress")
+    s.set_defaults(func=_cmd_solve)
+    ls = sub.add_parser("list", help="list the demos and the bundled scenario files",
+                        description="List the demos and the bundled scenario files.")
+    ls.set_defaults(func=_cmd_list)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m planner`` (and of a ``planner`` console script)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return EXIT_OK
+    return _guard(lambda: args.func(args))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,477 @@
+"""Scenario files: a planning problem and its solver options in TOML.
+
+``load_scenario(path)`` reads a TOML file (stdlib ``tomllib``) and returns a
+:class:`Scenario` (``.problem``, ``.solver`` options for :func:`planner.solve`, ``.view``
+options for :func:`planner.viz.animate.animate`). Any malformed entry raises
+:class:`ScenarioError` (a :class:`planner.ProblemError`) naming the file, the key and what
+was expected, e.g. ``models/x.toml: [[obstacles]][1].radius: expected a positive number,
+got -1`` (array-of-table indices count from 0).
+
+Format (lengths in m, angles in rad, times in s)::
+
+    name = "se3_two_spheres"            # optional, default: the file's stem
+    description = "..."                 # optional
+
+    [space]
+    type = "SE3"                        # "SE3" | "SO3" | "SE2" | "Unicycle" | "Euclidean"
+    # SE3 inertia, at most one of (default: the paper's J = M = I):
+    #   urdf = "rigid_body.urdf"        # single-body URDF, relative to this file, or
+    #   urdf = "example-robot-data:hector_description/quadrotor_base.urdf"
+    #   mass = 1.0, com = [0, 0, 0], rotational_inertia = [[...], [...], [...]]
+    #                                   # (3x3 about the CoM, or [Ixx, Iyy, Izz])
+    # SO3:  inertia = [[...], [...], [...]]   or   inertia = [J1, J2, J3]
+    # SE2, Unicycle: mass = 1.0, inertia = 1.0 (about the vertical axis), or urdf = ...
+    #                (mass and Izz of the URDF's body)
+    # Euclidean: dim = 3
+
+    [problem]
+    sigma = 0.5                         # σ >= 0 [1/s²]
+    v0 = { linear = [0, 0, 2], angular = [0, 0, 0] }   # body velocity at the start
+    vT = { linear = [5, -4, -2], angular = [-1, -1, 4] }
+
+    [[waypoints]]                       # one table per waypoint, in time order
+    t = 0.0
+    position = [-1, 1, 0]               # SE3, SE2 (x, y), Euclidean
+    rotation = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]   # SE3, SO3: one of rotation,
+    # rpy = [roll, pitch, yaw]          #   rpy (R = Rz(yaw) Ry(pitch) Rx(roll)),
+    # axis_angle = { axis = [0, 1, 0], angle = -0.52 }   # or a rotation vector:
+    # rotation_vector = [0, -0.52, 0]   #   (default: identity)
+    # theta = 0.0                       # SE2/Unicycle heading (default 0)
+
+    [[obstacles]]
+    type = "sphere"                     # "sphere" (a disk on SE2) or "forbidden_orientation"
+    center = [0, 0, 0]
+    radius = 1.0
+    tau = 1.7
+    # forbidden_orientation: a rotation as for waypoints, tau, radius (cone, default 0)
+
+    [solver]                            # all optional
+    method = "direct"                   # "direct" | "shooting" | "paper"
+    dt = 0.01                           # knot spacing [s]
+    tol = 1e-8
+    max_iter = 100
+    # any other key is passed to the method as a keyword (e.g. windings = [0, 1])
+
+    [view]                              # optional, for the animation
+    body = "auto"                       # "auto" | "box" | "hector" | "wheel" | "x.urdf"
+
+Velocities: SE(3) twists are written as tables ``{ linear = [...], angular = [...] }``
+(or a 6-list in Pinocchio's (linear, angular) order). The paper writes twists as
+(a, b) = (angular, linear): its (a, b) is ``{ linear = b, angular = a }`` here. SO(3):
+body angular velocity ω (3-list); SE(2)/Unicycle: body twist (vx, vy, ω); Euclidean: n-list.
+Omitted ``v0``/``vT`` are zero.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import tomllib
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ProblemError
+
+SPACES = ("SE3", "SO3", "SE2", "Unicycle", "Euclidean")
+SOLVER_KEYS = ("method", "dt", "tol", "max_iter")
+
+
+class ScenarioError(ProblemError):
+    """A malformed scenario file: the message names the file, the key and the expectation."""
+
+
+@dataclass
+class Scenario:
+    """A loaded scenario: name, description, the Problem, solver and view options."""
+
+    name: str
+    description: str
+    problem: Any
+    solver: dict = field(default_factory=dict)
+    view: dict = field(default_factory=dict)
+    path: pathlib.Path | None = None
+
+    def solve(self, **overrides):
+        """``planner.solve(self.problem, **self.solver, **overrides)``."""
+        from .solve import solve
+
+        opts = {**self.solver, **{k: v for k, v in overrides.items() if v is not None}}
+        return solve(self.problem, **opts)
+
+
+def models_dir() -> pathlib.Path:
+    """The folder of the bundled scenario files (``models/`` of the source tree, or
+    ``<prefix>/share/planner/models`` of an installed wheel)."""
+    import sys
+
+    for cand in (pathlib.Path(__file__).resolve().parents[1] / "models",
+                 pathlib.Path(sys.prefix) / "share" / "planner" / "models"):
+        if cand.is_dir() and any(cand.glob("*.toml")):
+            return cand
+    return pathlib.Path(__file__).resolve().parents[1] / "models"
+
+
+def bundled_scenarios() -> dict[str, pathlib.Path]:
+    """name -> path of every bundled scenario file."""
+    d = models_dir()
+    return {p.stem: p for p in sorted(d.glob("*.toml"))} if d.is_dir() else {}
+
+
+def resolve_scenario(name_or_path: str | pathlib.Path) -> pathlib.Path:
+    """A path as given if it exists, else the bundled scenario of that name."""
+    p = pathlib.Path(name_or_path)
+    if p.exists():
+        return p
+    b = bundled_scenarios()
+    if str(name_or_path) in b:
+        return b[str(name_or_path)]
+    if p.suffix == "" and p.stem in b:
+        return b[p.stem]
+    raise ScenarioError(f"{name_or_path}: no such file (bundled scenarios: {', '.join(b) or 'none'})")
+
+
+# ---------------------------------------------------------------------- readers
+class _Reader:
+    def __init__(self, path: pathlib.Path):
+        self.path = path
+
+    def fail(self, key: str, expected: str, got: Any = None, has_got: bool = True):
+        msg = f"{self.path}: {key}: {expected}"
+        if has_got:
+            msg += f", got {got!r}"
+        raise ScenarioError(msg)
+
+    def table(self, d: dict, key: str, name: str, required: bool = False) -> dict:
+        if key not in d:
+            if required:
+                self.fail(name, "missing (expected a table)", has_got=False)
+            return {}
+        v = d[key]
+        if not isinstance(v, dict):
+            self.fail(name, "expected a table", v)
+        return v
+
+    def number(self, d: dict, key: str, name: str, default=None, positive=False,
+               nonneg=False) -> float:
+        if key not in d:
+            if default is None:
+                self.fail(name, "missing (expected a number)", has_got=False)
+            return default
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            self.fail(name, "expected a finite number", v)
+        if positive and v <= 0:
+            self.fail(name, "expected a positive number", v)
+        if nonneg and v < 0:
+            self.fail(name, "expected a number >= 0", v)
+        return float(v)
+
+    def vector(self, v: Any, name: str, n: int | None = None) -> np.ndarray:
+        ok = isinstance(v, list) and all(
+            isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)
+        if not ok or (n is not None and len(v) != n):
+            self.fail(name, f"expected a list of {n if n is not None else 'some'} numbers", v)
+        return np.array(v, dtype=float)
+
+    def matrix3(self, v: Any, name: str) -> np.ndarray:
+        if not (isinstance(v, list) and len(v) == 3 and all(isinstance(r, list) for r in v)):
+            self.fail(name, "expected a 3x3 matrix (a list of 3 rows of 3 numbers)", v)
+        return np.array([self.vector(r, f"{name}[{i}]", 3) for i, r in enumerate(v)])
+
+    def rotation(self, d: dict, name: str, required: bool = False) -> np.ndarray:
+        from .groups import check_rotation, so3_exp
+
+        keys = [k for k in ("rotation", "rpy", "axis_angle", "rotation_vector") if k in d]
+        if len(keys) > 1:
+            self.fail(name, f"give one of rotation, rpy, axis_angle, rotation_vector, not {keys}",
+                      has_got=False)
+        if not keys:
+            if required:
+                self.fail(name, "missing a rotation (rotation, rpy, axis_angle or rotation_vector)",
+                          has_got=False)
+            return np.eye(3)
+        k = keys[0]
+        key = f"{name}.{k}"
+        if k == "rotation":
+            R = self.matrix3(d[k], key)
+        elif k == "rpy":
+            r, p, y = self.vector(d[k], key, 3)
+            R = so3_exp(np.array([0, 0, y])) @ so3_exp(np.array([0, p, 0])) @ so3_exp(np.array([r, 0, 0]))
+        elif k == "rotation_vector":
+            R = so3_exp(self.vector(d[k], key, 3))
+        else:
+            aa = d[k]
+            if not isinstance(aa, dict) or set(aa) != {"axis", "angle"}:
+                self.fail(key, "expected a table { axis = [x, y, z], angle = radians }", aa)
+            axis = self.vector(aa["axis"], key + ".axis", 3)
+            nrm = float(np.linalg.norm(axis))
+            if nrm == 0:
+                self.fail(key + ".axis", "expected a non-zero axis", aa["axis"])
+            angle = self.number(aa, "angle", key + ".angle")
+            R = so3_exp(axis / nrm * angle)
+        try:
+            return check_rotation(R, key)
+        except ProblemError as exc:
+            raise ScenarioError(f"{self.path}: {exc}") from None
+
+    def choice(self, d: dict, key: str, name: str, options, default=None) -> str:
+        v = d.get(key, default)
+        if v is None:
+            self.fail(name, f"missing (expected one of {', '.join(options)})", has_got=False)
+        if v not in options:
+            self.fail(name, f"expected one of {', '.join(map(repr, options))}", v)
+        return v
+
+    def unknown(self, d: dict, allowed, name: str) -> None:
+        extra = [k for k in d if k not in allowed]
+        if extra:
+            where = f"{name}." if name else ""
+            self.fail(f"{where}{extra[0]}", f"unknown key (allowed: {', '.join(allowed)})",
+                      has_got=False)
+
+
+def _space(r: _Reader, d: dict):
+    import planner
+
+    sp = r.table(d, "space", "[space]", required=True)
+    kind = r.choice(sp, "type", "[space].type", SPACES)
+    if kind == "SE3":
+        r.unknown(sp, ("type", "urdf", "mass", "com", "rotational_inertia"), "[space]")
+        if "urdf" in sp:
+            if any(k in sp for k in ("mass", "com", "rotational_inertia")):
+                r.fail("[space]", "give either urdf or mass/com/rotational_inertia, not both",
+                       has_got=False)
+            return planner.SE3(_urdf_inertia(r, sp["urdf"], "[space].urdf"))
+        if any(k in sp for k in ("mass", "com", "rotational_inertia")):
+            import pinocchio as pin
+
+            m = r.number(sp, "mass", "[space].mass", default=1.0, positive=True)
+            c = r.vector(sp.get("com", [0, 0, 0]), "[space].com", 3)
+            I = sp.get("rotational_inertia", [1.0, 1.0, 1.0])
+            if isinstance(I, list) and I and all(isinstance(x, (int, float)) for x in I):
+                I = np.diag(r.vector(I, "[space].rotational_inertia", 3))
+            else:
+                I = r.matrix3(I, "[space].rotational_inertia")
+            return _wrap(r, lambda: planner.SE3(pin.Inertia(m, c, I)))
+        return planner.SE3()
+    if kind == "SO3":
+        r.unknown(sp, ("type", "inertia"), "[space]")
+        if "inertia" not in sp:
+            return planner.SO3()
+        J = sp["inertia"]
+        if isinstance(J, list) and J and all(isinstance(x, (int, float)) for x in J):
+            J = np.diag(r.vector(J, "[space].inertia", 3))
+        else:
+            J = r.matrix3(J, "[space].inertia")
+        return _wrap(r, lambda: planner.SO3(J))
+    if kind in ("SE2", "Unicycle"):
+        r.unknown(sp, ("type", "mass", "inertia", "urdf"), "[space]")
+        if "urdf" in sp:
+            I6 = _urdf_inertia(r, sp["urdf"], "[space].urdf")
+            m, J = float(I6.mass), float(I6.inertia[2, 2])
+        else:
+            m = r.number(sp, "mass", "[space].mass", default=1.0, positive=True)
+            J = r.number(sp, "inertia", "[space].inertia", default=1.0, positive=True)
+        if kind == "SE2":
+            return planner.SE2(m, J)
+        cls = getattr(planner, "Unicycle", None)
+        if cls is None:
+            try:
+                from .unicycle import Unicycle as cls
+            except ImportError:
+                cls = None
+        if cls is None:
+            r.fail("[space].type", "Unicycle is not available in this planner version", kind)
+        return _wrap(r, lambda: cls(m, J))
+    r.unknown(sp, ("type", "dim"), "[space]")
+    n = sp.get("dim", 3)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        r.fail("[space].dim", "expected a positive integer", n)
+    return planner.Euclidean(n)
+
+
+def _wrap(r: _Reader, make):
+    try:
+        return make()
+    except ProblemError as exc:
+        raise ScenarioError(f"{r.path}: {exc}") from None
+
+
+def _urdf_inertia(r: _Reader, spec: Any, name: str):
+    from .models import example_robot_urdf_path, load_urdf_inertia
+
+    if not isinstance(spec, str) or not spec:
+        r.fail(name, "expected a URDF path or 'example-robot-data:<package>/<file>.urdf'", spec)
+    if spec.startswith("example-robot-data:"):
+        rel = spec.split(":", 1)[1]
+        parts = rel.split("/")
+        if len(parts) != 2:
+            r.fail(name, "expected 'example-robot-data:<package>/<file>.urdf'", spec)
+        try:
+            path = example_robot_urdf_path(parts[0], parts[1])
+        except ProblemError as exc:
+            raise ScenarioError(f"{r.path}: {name}: {exc}") from None
+    else:
+        path = pathlib.Path(spec)
+        if not path.is_absolute():
+            path = r.path.parent / path
+        if not path.is_file():
+            r.fail(name, f"URDF file not found ({path})", spec)
+    try:
+        return load_urdf_inertia(path)
+    except ProblemError as exc:
+        raise ScenarioError(f"{r.path}: {name}: {exc}") from None
+    except Exception as exc:  # URDF parser errors
+        raise ScenarioError(f"{r.path}: {name}: cannot read the URDF {path}: {exc}") from None
+
+
+def _velocity(r: _Reader, space, v: Any, name: str) -> np.ndarray:
+    if space.name == "SE3":
+        if isinstance(v, dict):
+            r.unknown(v, ("linear", "angular"), name)
+            lin = r.vector(v.get("linear", [0, 0, 0]), f"{name}.linear", 3)
+            ang = r.vector(v.get("angular", [0, 0, 0]), f"{name}.angular", 3)
+            return np.concatenate([lin, ang])
+        return r.vector(v, name + " (linear, angular)", 6)
+    return r.vector(v, name, space.dim)
+
+
+def _waypoint(r: _Reader, space, w: Any, name: str):
+    import pinocchio as pin
+
+    if not isinstance(w, dict):
+        r.fail(name, "expected a table", w)
+    from .groups import SE2
+
+    t = r.number(w, "t", f"{name}.t")
+    kind = "SE2" if isinstance(space, SE2) else space.name
+    if kind == "SE3":
+        r.unknown(w, ("t", "position", "rotation", "rpy", "axis_angle", "rotation_vector"), name)
+        p = r.vector(w.get("position", [0, 0, 0]), f"{name}.position", 3)
+        return t, pin.SE3(r.rotation(w, name), p)
+    if kind == "SO3":
+        r.unknown(w, ("t", "rotation", "rpy", "axis_angle", "rotation_vector"), name)
+        return t, r.rotation(w, name, required=True)
+    if kind == "SE2":
+        r.unknown(w, ("t", "position", "theta"), name)
+        if "position" not in w:
+            r.fail(f"{name}.position", "missing (expected [x, y])", has_got=False)
+        p = r.vector(w["position"], f"{name}.position", 2)
+        th = r.number(w, "theta", f"{name}.theta", default=0.0)
+        return t, np.array([p[0], p[1], th])
+    r.unknown(w, ("t", "position"), name)
+    if "position" not in w:
+        r.fail(f"{name}.position", f"missing (expected a list of {space.dim} numbers)", has_got=False)
+    return t, r.vector(w["position"], f"{name}.position", space.dim)
+
+
+def _obstacle(r: _Reader, space, o: Any, name: str):
+    from .obstacles import ForbiddenOrientation, Sphere
+
+    if not isinstance(o, dict):
+        r.fail(name, "expected a table", o)
+    kind = r.choice(o, "type", f"{name}.type", ("sphere", "disk", "forbidden_orientation"),
+                    default="sphere")
+    tau = r.number(o, "tau", f"{name}.tau", positive=True)
+    if kind in ("sphere", "disk"):
+        r.unknown(o, ("type", "center", "radius", "tau"), name)
+        if "center" not in o:
+            r.fail(f"{name}.center", "missing (expected a list of numbers)", has_got=False)
+        n = space.position_dim or None
+        c = r.vector(o["center"], f"{name}.center", n)
+        rad = r.number(o, "radius", f"{name}.radius", positive=True)
+        return _wrap(r, lambda: Sphere(c, rad, tau))
+    r.unknown(o, ("type", "rotation", "rpy", "axis_angle", "rotation_vector", "radius", "tau"), name)
+    Q = r.rotation(o, name, required=True)
+    rad = r.number(o, "radius", f"{name}.radius", default=0.0, nonneg=True)
+    if rad >= math.pi:
+        r.fail(f"{name}.radius", "expected 0 <= radius < pi [rad]", o["radius"])
+    return _wrap(r, lambda: ForbiddenOrientation(Q, tau, rad))
+
+
+def parse_scenario(data: dict, path: str | pathlib.Path = "<scenario>") -> Scenario:
+    """Build a :class:`Scenario` from already-parsed TOML data (``path`` for messages)."""
+    from .problem import Problem
+
+    path = pathlib.Path(path)
+    r = _Reader(path)
+    r.unknown(data, ("name", "description", "space", "problem", "waypoints", "obstacles",
+                     "solver", "view"), "")
+    name = data.get("name", path.stem)
+    desc = data.get("description", "")
+    for k, v in (("name", name), ("description", desc)):
+        if not isinstance(v, str):
+            r.fail(k, "expected a string", v)
+    space = _space(r, data)
+    pr = r.table(data, "problem", "[problem]")
+    r.unknown(pr, ("sigma", "v0", "vT"), "[problem]")
+    sigma = r.number(pr, "sigma", "[problem].sigma", default=0.0, nonneg=True)
+    zero = np.zeros(space.dim)
+    v0 = _velocity(r, space, pr["v0"], "[problem].v0") if "v0" in pr else zero
+    vT = _velocity(r, space, pr["vT"], "[problem].vT") if "vT" in pr else zero
+    wps = data.get("waypoints")
+    if not isinstance(wps, list) or len(wps) < 2:
+        r.fail("[[waypoints]]", "expected at least 2 [[waypoints]] tables",
+               wps if wps is not None else "nothing")
+    tw = [_waypoint(r, space, w, f"[[waypoints]][{i}]") for i, w in enumerate(wps)]
+    times = [t for t, _ in tw]
+    for i in range(1, len(times)):
+        if times[i] <= times[i - 1]:
+            r.fail(f"[[waypoints]][{i}].t", f"expected times in increasing order (> {times[i - 1]})",
+                   times[i])
+    obs_raw = data.get("obstacles", [])
+    if not isinstance(obs_raw, list):
+        r.fail("[[obstacles]]", "expected an array of tables", obs_raw)
+    obstacles = [_obstacle(r, space, o, f"[[obstacles]][{j}]") for j, o in enumerate(obs_raw)]
+    try:
+        problem = Problem(space, times, [w for _, w in tw], v0, vT, sigma=sigma, obstacles=obstacles)
+    except ProblemError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+    solver = dict(r.table(data, "solver", "[solver]"))
+    if "method" in solver:
+        from .solve import METHODS
+
+        r.choice(solver, "method", "[solver].method", tuple(METHODS))
+    for k in ("dt", "tol"):
+        if k in solver:
+            r.number(solver, k, f"[solver].{k}", positive=True)
+    if "max_iter" in solver:
+        m = solver["max_iter"]
+        if isinstance(m, bool) or not isinstance(m, int) or m < 1:
+            r.fail("[solver].max_iter", "expected a positive integer", m)
+    view = dict(r.table(data, "view", "[view]"))
+    r.unknown(view, ("body", "fps"), "[view]")
+    if "body" in view:
+        b = view["body"]
+        if not isinstance(b, str):
+            r.fail("[view].body", "expected 'auto', 'box', 'hector', 'wheel' or a .urdf path", b)
+        if b.endswith(".urdf") and not pathlib.Path(b).is_absolute():
+            view["body"] = str(path.parent / b)
+    if "fps" in view:
+        r.number(view, "fps", "[view].fps", positive=True)
+    return Scenario(name=name, description=desc, problem=problem, solver=solver, view=view, path=path)
+
+
+def load_scenario(path: str | pathlib.Path) -> Scenario:
+    """Read a scenario file (see the module docstring for the format).
+
+    Raises:
+        ScenarioError: unreadable file, TOML syntax error or malformed entry.
+    """
+    path = pathlib.Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
+    return parse_scenario(data, path)
+
+
+__all__ = ["Scenario", "ScenarioError", "load_scenario", "parse_scenario", "bundled_scenarios",
+           "resolve_scenario", "models_dir"]

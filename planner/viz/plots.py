@@ -1,0 +1,365 @@
+"""Matplotlib figures of a solved trajectory (the paper's figures and diagnostics).
+
+Every function returns a ``matplotlib.figure.Figure``. Figures are built with the
+object-oriented API (``Figure`` + the Agg canvas), so nothing needs a display and
+``pyplot`` is imported only when ``show=True`` is asked for.
+
+* :func:`plot_path_3d` — SE(3)/R³: the path among the spheres (wireframes), body axes
+  along the path, waypoints marked (the paper's SE(3) figure).
+* :func:`plot_planar` — SE(2)/Unicycle/R²: the path among the disks with headings and
+  waypoints, and θ(t).
+* :func:`plot_attitude` — SO(3): the trace of the body x axis R(t)·e_x on the unit
+  sphere, the forbidden directions Q·e_x with their cones, and the angle to each
+  forbidden orientation over time.
+* :func:`plot_clearance` — clearance to each obstacle over time [m or rad].
+* :func:`plot_profiles` — speed and covariant-acceleration norm over time.
+* :func:`plot_convergence` — the solver's cost history (``traj.info.cost_history``) and
+  its notes.
+* :func:`save_figures` — all figures that apply, as PNG files.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from planner.viz.animate import space_kind
+
+_OBST = "#cc3333"
+_PATH = "#1f4e99"
+
+
+def _figure(show: bool, **kw):
+    if show:
+        import matplotlib.pyplot as plt
+
+        return plt.figure(**kw)
+    from matplotlib.figure import Figure
+
+    return Figure(**kw)
+
+
+def _times(traj, n: int = 600) -> np.ndarray:
+    return np.linspace(traj.t0, traj.tf, n)
+
+
+def _mark_waypoints(ax, traj) -> None:
+    for T in traj.problem.times[1:-1]:
+        ax.axvline(T, color="0.6", lw=0.8, ls="--")
+
+
+def _set_equal_3d(ax, pts: np.ndarray) -> None:
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    c, r = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo))
+    ax.set_xlim(c[0] - r, c[0] + r)
+    ax.set_ylim(c[1] - r, c[1] + r)
+    ax.set_zlim(c[2] - r, c[2] + r)
+    try:
+        ax.set_box_aspect((1, 1, 1))
+    except AttributeError:  # pragma: no cover - old matplotlib
+        pass
+
+
+def _sphere_mesh(center, radius, n: int = 24):
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n // 2))
+    return (center[0] + radius * np.cos(u) * np.sin(v), center[1] + radius * np.sin(u) * np.sin(v),
+            center[2] + radius * np.cos(v))
+
+
+# ------------------------------------------------------------------------- paths
+def plot_path_3d(traj, show: bool = False, frames: int = 12):
+    """SE(3) or R³: the path in 3-D among the spheres, with body axes at ``frames`` instants."""
+    from planner.obstacles import Sphere
+
+    space = traj.space
+    if space.position_dim != 3:
+        raise ValueError(f"plot_path_3d: needs a 3-D position (SE3, R³), not {space.name}")
+    fig = _figure(show, figsize=(7.5, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    t = _times(traj)
+    x = traj.points(t)
+    p = space.position(x)
+    ax.plot(p[:, 0], p[:, 1], p[:, 2], color=_PATH, lw=2, label="path x(t)")
+    pts = [p]
+    for j, ob in enumerate(traj.problem.obstacles):
+        if isinstance(ob, Sphere):
+            X, Y, Z = _sphere_mesh(ob.center, ob.radius)
+            ax.plot_wireframe(X, Y, Z, color=_OBST, lw=0.5, alpha=0.6,
+                              label=f"obstacle {j}: ρ = {ob.radius:.3g} m, τ = {ob.tau:.3g}")
+            pts.append(np.array([ob.center - ob.radius, ob.center + ob.radius]))
+    wp = space.position(traj.problem.waypoints)
+    ax.scatter(wp[:, 0], wp[:, 1], wp[:, 2], color="k", s=40, depthshade=False, label="waypoints")
+    for i, (q, T) in enumerate(zip(wp, traj.problem.times)):
+        ax.text(q[0], q[1], q[2], f"  t={T:.3g} s", fontsize=8)
+    if space_kind(space) == "SE3" and frames:
+        L = 0.08 * float(np.max(np.ptp(np.concatenate(pts), axis=0)))
+        tf = np.linspace(traj.t0, traj.tf, frames)
+        g = traj.points(tf)
+        for k, col in enumerate(("#e02020", "#20b020", "#2040e0")):
+            d = g[:, :3, k] * L
+            ax.quiver(g[:, 0, 3], g[:, 1, 3], g[:, 2, 3], d[:, 0], d[:, 1], d[:, 2], color=col,
+                      lw=1, label="body x, y, z axes" if k == 0 else None)
+    _set_equal_3d(ax, np.concatenate(pts))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(f"{space.name} path, J = {traj.cost:.5g}")
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_planar(traj, show: bool = False, headings: int = 16):
+    """SE(2)/Unicycle/R²: the path among the disks (headings as arrows) and θ(t)."""
+    from planner.obstacles import Sphere
+
+    space = traj.space
+    if space.position_dim != 2:
+        raise ValueError(f"plot_planar: needs a planar position (SE2, R²), not {space.name}")
+    se2 = space_kind(space) == "SE2"
+    fig = _figure(show, figsize=(11, 4.8) if se2 else (6, 5))
+    ax = fig.add_subplot(1, 2 if se2 else 1, 1)
+    t = _times(traj)
+    x = traj.points(t)
+    ax.plot(x[:, 0], x[:, 1], color=_PATH, lw=2, label="path (x, y)")
+    for j, ob in enumerate(traj.problem.obstacles):
+        if isinstance(ob, Sphere):
+            from matplotlib.patches import Circle
+
+            ax.add_patch(Circle(ob.center, ob.radius, color=_OBST, alpha=0.3,
+                                label=f"obstacle {j}: ρ = {ob.radius:.3g} m, τ = {ob.tau:.3g}"))
+    W = traj.problem.waypoints
+    ax.plot(W[:, 0], W[:, 1], "ko", label="waypoints")
+    for i, T in enumerate(traj.problem.times):
+        ax.annotate(f"t={T:.3g} s", W[i, :2], textcoords="offset points", xytext=(5, 5), fontsize=8)
+    if se2:
+        th = np.linspace(traj.t0, traj.tf, headings)
+        g = traj.points(th)
+        span = float(np.max(np.ptp(x[:, :2], axis=0))) or 1.0
+        ax.quiver(g[:, 0], g[:, 1], np.cos(g[:, 2]), np.sin(g[:, 2]), color="#e0a020", width=0.004,
+                  scale=1 / (0.06 * span), scale_units="xy", angles="xy", label="heading")
+        ax.quiver(W[:, 0], W[:, 1], np.cos(W[:, 2]), np.sin(W[:, 2]), color="k", width=0.004,
+                  scale=1 / (0.06 * span), scale_units="xy", angles="xy")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{type(space).__name__} path, J = {traj.cost:.5g}")
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+    if se2:
+        ax2 = fig.add_subplot(1, 2, 2)
+        ax2.plot(t, x[:, 2], color=_PATH, lw=2, label="θ(t)")
+        ax2.plot(traj.problem.times, W[:, 2], "ko", label="waypoint θ (mod 2π)")
+        _mark_waypoints(ax2, traj)
+        ax2.set_xlabel("t [s]")
+        ax2.set_ylabel("θ [rad]")
+        ax2.set_title("heading")
+        ax2.legend(fontsize=8)
+        ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_attitude(traj, show: bool = False):
+    """SO(3): the body x axis R(t)·e_x on the unit sphere (waypoints marked), the forbidden
+    directions Q·e_x with cones of half-angle ρ, and the angle |log(QᵀR(t))| [rad]."""
+    from planner.groups import so3_log
+    from planner.obstacles import ForbiddenOrientation
+
+    space = traj.space
+    if space.rotation_slice is None:
+        raise ValueError(f"plot_attitude: needs a rotation (SO3, SE3), not {space.name}")
+    fig = _figure(show, figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    t = _times(traj)
+    R = space.rotation(traj.points(t))
+    X, Y, Z = _sphere_mesh(np.zeros(3), 1.0, 30)
+    ax.plot_wireframe(X, Y, Z, color="0.8", lw=0.3)
+    for k, (col, lab) in enumerate(zip(("#e02020", "#20b020", "#2040e0"), "xyz")):
+        d = R[:, :, k]
+        ax.plot(d[:, 0], d[:, 1], d[:, 2], color=col, lw=2 if k == 0 else 0.8,
+                alpha=1 if k == 0 else 0.5, label=f"R(t)·e_{lab}")
+    Rw = space.rotation(traj.problem.waypoints)
+    ax.scatter(Rw[:, 0, 0], Rw[:, 1, 0], Rw[:, 2, 0], color="k", s=30, depthshade=False,
+               label="waypoints (x axis)")
+    forb = [(j, ob) for j, ob in enumerate(traj.problem.obstacles) if isinstance(ob, ForbiddenOrientation)]
+    for j, ob in forb:
+        d = ob.Q[:, 0]
+        ax.quiver(0, 0, 0, *(1.15 * d), color=_OBST, lw=2, label=f"obstacle {j}: Q·e_x")
+        if ob.radius > 0:
+            # the circle of directions at angle ρ from Q e_x
+            a = np.linspace(0, 2 * np.pi, 60)
+            u = ob.Q[:, 1][:, None] * np.cos(a) + ob.Q[:, 2][:, None] * np.sin(a)
+            c = np.cos(ob.radius) * d[:, None] + np.sin(ob.radius) * u
+            ax.plot(c[0], c[1], c[2], color=_OBST, lw=1.2, label=f"cone ρ = {ob.radius:.3g} rad")
+    _set_equal_3d(ax, np.array([[-1.0, -1, -1], [1, 1, 1]]))
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    ax.set_title("body axes on the unit sphere")
+    ax.legend(fontsize=7, loc="upper left")
+    ax2 = fig.add_subplot(1, 2, 2)
+    if forb:
+        for j, ob in forb:
+            ang = np.linalg.norm(so3_log(np.einsum("ji,...jk->...ik", ob.Q, R)), axis=-1)
+            ax2.plot(t, ang, lw=2, label=f"|log(QᵀR)|, obstacle {j}")
+            if ob.radius > 0:
+                ax2.axhline(ob.radius, color=_OBST, ls=":", label=f"ρ = {ob.radius:.3g} rad")
+        ax2.set_ylabel("angle to the forbidden orientation [rad]")
+        ax2.set_title("distance to forbidden orientations")
+    else:
+        phi = so3_log(R)
+        for k in range(3):
+            ax2.plot(t, phi[:, k], label=f"log(R)_{'xyz'[k]}")
+        ax2.set_ylabel("rotation vector [rad]")
+        ax2.set_title("attitude")
+    _mark_waypoints(ax2, traj)
+    ax2.set_xlabel("t [s]")
+    ax2.legend(fontsize=8)
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------------------- diagnostics
+def plot_clearance(traj, show: bool = False):
+    """Signed clearance to each obstacle over time (minimum marked)."""
+    fig = _figure(show, figsize=(7, 4))
+    ax = fig.add_subplot()
+    t = _times(traj, 1500)
+    obs = traj.problem.obstacles
+    if obs:
+        C = traj.clearance_profile(t)
+        for j, ob in enumerate(obs):
+            k = int(np.argmin(C[j]))
+            (line,) = ax.plot(t, C[j], lw=2, label=f"obstacle {j} ({ob.kind}), min {C[j][k]:.3g} {ob.unit}")
+            ax.plot(t[k], C[j][k], "o", color=line.get_color())
+        ax.axhline(0.0, color="k", lw=0.8)
+        units = sorted({ob.unit for ob in obs})
+        ax.set_ylabel(f"clearance [{', '.join(units)}]")
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no obstacles", ha="center", va="center", transform=ax.transAxes)
+    _mark_waypoints(ax, traj)
+    ax.set_xlabel("t [s]")
+    ax.set_title("clearance to the obstacles")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def _metric_norm(space, v: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.maximum(space.metric.inner(v, v), 0.0))
+
+
+def plot_profiles(traj, show: bool = False):
+    """Speed (metric norm ‖v‖ and, where they exist, linear [m/s] and angular [rad/s]
+    speeds) and the norm of the covariant acceleration ‖D²x/dt²‖ over time."""
+    space = traj.space
+    t = _times(traj, 1000)
+    _, v, _, w2 = traj.state(t)
+    fig = _figure(show, figsize=(7, 6))
+    ax1 = fig.add_subplot(2, 1, 1)
+    ax1.plot(t, _metric_norm(space, v), lw=2, color="k", label="‖v‖ (inertia metric)")
+    if space_kind(space) == "SE3":
+        ax1.plot(t, np.linalg.norm(v[:, :3], axis=1), label="|linear| [m/s]")
+        ax1.plot(t, np.linalg.norm(v[:, 3:], axis=1), label="|angular| [rad/s]")
+    elif space_kind(space) == "SE2":
+        ax1.plot(t, np.linalg.norm(v[:, :2], axis=1), label="|(vx, vy)| [m/s]")
+        ax1.plot(t, np.abs(v[:, 2]), label="|ω| [rad/s]")
+    elif space_kind(space) == "SO3":
+        ax1.plot(t, np.linalg.norm(v, axis=1), label="|ω| [rad/s]")
+    ax1.set_ylabel("speed")
+    ax1.set_title("speed and covariant acceleration")
+    ax2 = fig.add_subplot(2, 1, 2, sharex=ax1)
+    ax2.plot(t, _metric_norm(space, w2), lw=2, color="k", label="‖D²x/dt²‖ (inertia metric)")
+    if space_kind(space) == "SE3":
+        ax2.plot(t, np.linalg.norm(w2[:, :3], axis=1), label="|linear part| [m/s²]")
+        ax2.plot(t, np.linalg.norm(w2[:, 3:], axis=1), label="|angular part| [rad/s²]")
+    ax2.set_ylabel("covariant acceleration")
+    ax2.set_xlabel("t [s]")
+    for ax in (ax1, ax2):
+        _mark_waypoints(ax, traj)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_convergence(traj, show: bool = False):
+    """The solver's cost history J_k (and J_k − J_final on a log scale), with its notes."""
+    info = traj.info
+    hist = np.asarray(getattr(info, "cost_history", []) or [], dtype=float)
+    fig = _figure(show, figsize=(7, 4))
+    ax = fig.add_subplot()
+    if hist.size:
+        it = np.arange(hist.size)
+        ax.plot(it, hist, "o-", color="k", label="J")
+        ax.set_ylabel("J")
+        if hist.size > 1:
+            ax2 = ax.twinx()
+            gap = hist - hist[-1]
+            ok = gap > 0
+            if np.any(ok):
+                ax2.semilogy(it[ok], gap[ok], "s--", color="#e02020", label="J − J_final")
+                ax2.set_ylabel("J − J_final", color="#e02020")
+                ax2.legend(loc="center right", fontsize=8)
+        ax.legend(loc="upper right", fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no cost history", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("iteration")
+    ax.set_title(f"convergence: {info.method}, {info.iterations} iterations, residual {info.residual:.2e}")
+    notes = getattr(info, "notes", None) or {}
+    if notes:
+        txt = "\n".join(f"{k}: {_short(v)}" for k, v in list(notes.items())[:8])
+        ax.text(0.02, 0.02, txt, transform=ax.transAxes, fontsize=7, va="bottom",
+                family="monospace", bbox=dict(fc="white", alpha=0.8, ec="0.7"))
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def _short(v: Any) -> str:
+    s = f"{v:.4g}" if isinstance(v, float) else str(v)
+    return s if len(s) < 60 else s[:57] + "..."
+
+
+# ------------------------------------------------------------------------ saving
+def figures(traj, show: bool = False) -> dict[str, Any]:
+    """All figures that apply to ``traj``'s space: name -> Figure."""
+    space = traj.space
+    out: dict[str, Any] = {}
+    if space.position_dim == 3:
+        out["path"] = plot_path_3d(traj, show)
+    elif space.position_dim == 2:
+        out["path"] = plot_planar(traj, show)
+    if space_kind(space) == "SO3":
+        out["attitude"] = plot_attitude(traj, show)
+    out["clearance"] = plot_clearance(traj, show)
+    out["profiles"] = plot_profiles(traj, show)
+    out["convergence"] = plot_convergence(traj, show)
+    return out
+
+
+def save_figures(traj, out_dir: str | pathlib.Path, prefix: str = "", dpi: int = 110,
+                 show: bool = False) -> list[pathlib.Path]:
+    """Save every figure of :func:`figures` as ``out_dir/<prefix><name>.png``; with
+    ``show=True`` also open them on screen (blocks until the windows are closed)."""
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, fig in figures(traj, show).items():
+        path = out_dir / f"{prefix}{name}.png"
+        fig.savefig(path, dpi=dpi)
+        paths.append(path)
+    if show:
+        import matplotlib.pyplot as plt
+
+        plt.show()
+    return paths
+
+
+__all__ = ["plot_path_3d", "plot_planar", "plot_attitude", "plot_clearance", "plot_profiles",
+           "plot_convergence", "figures", "save_figures"]

@@ -1,0 +1,48 @@
+"""Every demo runs headless with --fast into a temporary folder and writes its outputs."""
+
+from __future__ import annotations
+
+import importlib.util
+import time
+from pathlib import Path
+
+import pytest
+
+DEMOS = Path(__file__).resolve().parents[1] / "demos"
+NAMES = ["se3_two_spheres", "se3_hector", "so3_forbidden_orientation", "unicycle", "planar_body"]
+NEEDS = {"so3_forbidden_orientation": "planner.examples_so3", "unicycle": "planner.examples_unicycle",
+         "planar_body": "planner.examples_unicycle"}
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(f"demo_{name}", DEMOS / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_demo_fast(name, tmp_path, capsys):
+    if name in NEEDS and importlib.util.find_spec(NEEDS[name]) is None:
+        pytest.skip(f"{NEEDS[name]} does not exist yet")
+    t0 = time.perf_counter()
+    assert load(name).main(["--fast", "-q", "--out", str(tmp_path)]) == 0
+    elapsed = time.perf_counter() - t0
+    out = capsys.readouterr().out
+    assert f"== {name} ==" in out and "J = " in out and "clearance to obstacle 0" in out
+    assert "wall time (solve)" in out and "certificate" in out
+    for f in ("animation.html", "trajectory.npz", "trajectory.csv", "plot_clearance.png",
+              "plot_profiles.png", "plot_convergence.png", "report.txt"):
+        assert (tmp_path / f).stat().st_size > 0, f
+    assert (tmp_path / ("plot_attitude.png" if name.startswith("so3") else "plot_path.png")).exists()
+    # the unicycle's SQP solver (planner/unicycle.py) dominates its demo and is still being tuned
+    limit = 45 if name == "unicycle" else 15
+    assert elapsed < limit, f"{name} took {elapsed:.1f} s"
+
+
+def test_demo_help(capsys):
+    with pytest.raises(SystemExit) as exc:
+        load("se3_two_spheres").main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "--out" in out and "--live" in out and "--fast" in out and "--open" in out

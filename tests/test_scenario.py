@@ -1,0 +1,120 @@
+"""Scenario files: the bundled ones are the paper's examples; malformed ones name the key."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import planner
+from planner.scenario import ScenarioError, bundled_scenarios, load_scenario, parse_scenario
+
+MINIMAL = """
+[space]
+type = "SE3"
+[problem]
+sigma = 0.5
+[[waypoints]]
+t = 0.0
+position = [0, 0, 0]
+[[waypoints]]
+t = 1.0
+position = [3, 0, 0]
+[[obstacles]]
+center = [1.5, 1.0, 0]
+radius = 0.5
+tau = 1.0
+[[obstacles]]
+center = [1.5, -1.0, 0]
+radius = {radius}
+tau = 1.0
+"""
+
+
+def _same_problem(a, b):
+    assert type(a.space) is type(b.space)
+    np.testing.assert_allclose(a.space.metric.inertia, b.space.metric.inertia, atol=1e-12)
+    np.testing.assert_allclose(a.times, b.times)
+    np.testing.assert_allclose(a.waypoints, b.waypoints, atol=1e-12)
+    np.testing.assert_allclose(a.v0, b.v0)
+    np.testing.assert_allclose(a.vT, b.vT)
+    assert a.sigma == b.sigma
+    assert len(a.obstacles) == len(b.obstacles)
+    for p, q in zip(a.obstacles, b.obstacles):
+        assert type(p) is type(q) and p.tau == pytest.approx(q.tau)
+        assert p.radius == pytest.approx(q.radius, abs=1e-12)
+        if hasattr(p, "center"):
+            np.testing.assert_allclose(p.center, q.center)
+        else:
+            np.testing.assert_allclose(p.Q, q.Q, atol=1e-12)
+
+
+def test_bundled_scenarios_are_the_papers_examples():
+    from planner.examples import hector_inertia, paper_se3_problem
+    from planner.examples_so3 import so3_forbidden_problem
+
+    b = bundled_scenarios()
+    assert {"se3_two_spheres", "se3_hector", "so3_forbidden", "unicycle", "planar_body"} <= set(b)
+    _same_problem(load_scenario(b["se3_two_spheres"]).problem, paper_se3_problem())
+    _same_problem(load_scenario(b["se3_hector"]).problem, paper_se3_problem(hector_inertia()))
+    _same_problem(load_scenario(b["so3_forbidden"]).problem, so3_forbidden_problem())
+    eu = pytest.importorskip("planner.examples_unicycle")
+    _same_problem(load_scenario(b["unicycle"]).problem, eu.paper_unicycle_problem())
+    _same_problem(load_scenario(b["planar_body"]).problem, eu.paper_planar_body_problem())
+    for path in b.values():  # every bundled file loads, with a description
+        assert load_scenario(path).description
+
+
+def test_solver_and_view_options():
+    sc = load_scenario(bundled_scenarios()["se3_hector"])
+    assert sc.solver == {"method": "direct", "dt": 0.01, "tol": 1e-8}
+    assert sc.view["body"] == "hector"
+    rb = load_scenario(bundled_scenarios()["se3_rigid_body"])
+    assert rb.problem.space.metric.inertia[0, 0] == pytest.approx(2.0)  # the URDF's mass
+
+
+def test_rotation_forms_agree():
+    base = {"space": {"type": "SO3"}, "waypoints": [{"t": 0.0, "rotation_vector": [0, 0, 0]}]}
+    forms = [{"rpy": [0.0, 0.0, 0.7]}, {"axis_angle": {"axis": [0, 0, 2.0], "angle": 0.7}},
+             {"rotation_vector": [0, 0, 0.7]},
+             {"rotation": np.array([[np.cos(.7), -np.sin(.7), 0], [np.sin(.7), np.cos(.7), 0], [0, 0, 1]]).tolist()}]
+    Rs = []
+    for f in forms:
+        data = {**base, "waypoints": base["waypoints"] + [{"t": 1.0, **f}]}
+        Rs.append(parse_scenario(data, "x.toml").problem.waypoints[1])
+    for R in Rs[1:]:
+        np.testing.assert_allclose(R, Rs[0], atol=1e-12)
+    # rpy = R_z(yaw) R_y(pitch) R_x(roll)
+    data = {**base, "waypoints": base["waypoints"] + [{"t": 1.0, "rpy": [0.3, 0.2, 0.1]}]}
+    import pinocchio as pin
+
+    np.testing.assert_allclose(parse_scenario(data, "x.toml").problem.waypoints[1], pin.rpy.rpyToMatrix(0.3, 0.2, 0.1), atol=1e-12)
+
+
+@pytest.mark.parametrize("text, key", [
+    (MINIMAL.format(radius=-1), "[[obstacles]][1].radius: expected a positive number, got -1"),
+    (MINIMAL.format(radius='"big"'), "[[obstacles]][1].radius: expected a finite number, got 'big'"),
+    (MINIMAL.format(radius=0.5).replace('type = "SE3"', 'type = "SE4"'), "[space].type: expected one of"),
+    (MINIMAL.format(radius=0.5).replace("t = 1.0", "t = -1.0"), "[[waypoints]][1].t: expected times in increasing order"),
+    (MINIMAL.format(radius=0.5).replace("position = [3, 0, 0]", "position = [3, 0]"), "[[waypoints]][1].position: expected a list of 3 numbers"),
+    (MINIMAL.format(radius=0.5).replace("sigma = 0.5", "sigma = 0.5\nsigmaa = 1"), "[problem].sigmaa: unknown key"),
+    (MINIMAL.format(radius=0.5).replace("position = [3, 0, 0]", "position = [3, 0, 0]\nrotation = [[1, 0, 0], [0, 1, 0], [0, 0, -1]]"),
+     "[[waypoints]][1].rotation: rotation has determinant"),
+    (MINIMAL.format(radius=0.5).replace("center = [1.5, 1.0, 0]", "center = [0.0, 0.0, 0]"), "waypoints[0]: inside obstacle 0"),
+    (MINIMAL.format(radius=0.5) + "\n[solver]\nmethod = \"magic\"\n", "[solver].method: expected one of"),
+    ("[space\ntype = 1", "TOML syntax error"),
+    ("[problem]\nsigma = 1\n", "[space]: missing"),
+])
+def test_malformed_files_name_file_and_key(tmp_path, text, key):
+    path = tmp_path / "x.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(path)
+    msg = str(exc.value)
+    assert msg.startswith(f"{path}: "), msg
+    assert key in msg, msg
+    assert isinstance(exc.value, planner.ProblemError)
+
+
+def test_missing_file():
+    with pytest.raises(ScenarioError, match="no such file"):
+        load_scenario("/nonexistent/planner/x.toml")
