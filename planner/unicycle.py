@@ -613,7 +613,7 @@ def sqp(disc: UnicycleDiscretisation, z, targets, tol=1e-9, max_iter=100, verbos
         # Newton step on the exact Lagrangian Hessian when it curves upwards along the
         # step (a cheap stand-in for positive definiteness on the null space); otherwise
         # the Gauss–Newton step
-        near = mu is not None and last_alpha == 1.0 and float(np.max(np.abs(ev.cons))) < 1e-3
+        near = mu is not None
         exact = False
         if near:
             try:
@@ -875,13 +875,13 @@ class UnicycleTrajectory:
         v = self.velocity(np.array([self.t0, self.tf]))
         return float(np.linalg.norm(v[0] - self.problem.v0)), float(np.linalg.norm(v[1] - self.problem.vT))
 
-    def energy(self, points_per_interval: int = 400) -> tuple[float, dict]:
-        """J and its terms by fine Gauss quadrature of the trajectory (independent of the
-        solver's rule)."""
+    def energy(self, max_step: float = 0.005) -> tuple[float, dict]:
+        """J and its terms by 16-point Gauss quadrature on sub-intervals of at most
+        ``max_step`` [s] (independent of the solver's rule)."""
         pr = self.problem
         sp = pr.space
         x, gw = np.polynomial.legendre.leggauss(16)
-        edges = np.linspace(self.t0, self.tf, max(2, points_per_interval // 16) + 1)
+        edges = np.linspace(self.t0, self.tf, max(2, int(np.ceil((self.tf - self.t0) / max_step))) + 1)
         edges = np.union1d(edges, pr.times)
         a, b = edges[:-1, None], edges[1:, None]
         t = 0.5 * (a + b) + 0.5 * (b - a) * x
@@ -936,6 +936,37 @@ class DirectUnicycleTrajectory(UnicycleTrajectory):
         ev = _evaluate(disc, self.z, targets)
         self.cost = ev.cost
         self.cost_terms = ev.terms
+        self._init_multiplier()
+
+    def _init_multiplier(self):
+        """λ = c_i + m∫_{T_i}^t E_y on segment i (the lateral equation λ' = m E_y, which
+        needs only second derivatives), with c_i the |S(v)|²-weighted least-squares fit of
+        the pointwise estimate ⟨E, S⟩/⟨S, S⟩ from the normal components."""
+        mesh = self.mesh
+        M = mesh.num_intervals
+        tq = mesh.knots[:-1, None] + mesh.h[:, None] * GTAU[None, :]
+        wq = mesh.h[:, None] * GW[None, :]
+        Ey, ES, SS = self._lateral(tq)
+        m = self.space.mass
+        full = m * np.sum(wq * Ey, axis=1)
+        self._lamK = np.concatenate([[0.0], np.cumsum(full)])  # m∫_{t_0}^{t_k} E_y
+        loc = m * (mesh.h[:, None] * (Ey @ _gauss_integration_matrix().T))  # m∫_{t_k}^{t_q}
+        Iq = self._lamK[:-1, None] + loc
+        seg = mesh.segment_of_interval
+        wk = mesh.waypoint_knots
+        self._lam_c = np.zeros(self.problem.num_segments)
+        for i in range(self.problem.num_segments):
+            sel = seg == i
+            I_rel = Iq[sel] - self._lamK[wk[i]]
+            den = np.sum(wq[sel] * SS[sel])
+            self._lam_c[i] = np.sum(wq[sel] * (ES[sel] - I_rel * SS[sel])) / den if den > 1e-300 else np.nan
+
+    def _lateral(self, t):
+        s = self.state_arrays(t)
+        v, v1, v2, v3 = self._vel(s)
+        E = world_residual(self.problem, s["p"], s["theta"], v, v1, v2, v3)
+        S = self.space.constraint_tensor(v)
+        return E[..., 1], self.space.metric.inner(E, S), self.space.metric.inner(S, S)
 
     def state_arrays(self, t):
         t = np.asarray(t, float)
@@ -964,14 +995,22 @@ class DirectUnicycleTrajectory(UnicycleTrajectory):
         }
 
     def multiplier(self, t):
-        """λ(t) estimated from the constrained necessary condition: the least-squares fit
-        of E = λS(v) on the components normal to Y (exact for an extremal; NaN where
-        u = ω = 0, where the constraint carries no information on λ)."""
+        """λ(t) estimated from the constrained necessary condition (Theorem 4.1): on segment
+        i, λ = c_i + m∫_{T_i}^t E_y (the lateral component, λ' = m E_y), c_i fitted to
+        ⟨E, S(v)⟩/⟨S(v), S(v)⟩ (the normal components) by |S|²-weighted least squares.
+        NaN on a segment where S(v) ≡ 0 (u = ω = 0: no information on λ)."""
         t = self._check_t(t)
-        s = self.state_arrays(t)
-        v, v1, v2, v3 = self._vel(s)
-        E = body_residual(self.problem, s["p"], s["theta"], v, v1, v2, v3)
-        return multiplier_least_squares(self.space, E, v)
+        shape = t.shape
+        tf = t.reshape(-1)
+        k, tau = self.mesh.locate(tf)
+        h = self.mesh.h[k]
+        sub = tf[:, None] - (tau * h)[:, None] * (1 - GTAU[None, :])  # Gauss nodes of [t_k, t]
+        Ey = self._lateral(sub)[0]
+        m = self.space.mass
+        seg = self.mesh.segment_of_interval[k]
+        wk = self.mesh.waypoint_knots
+        lam = self._lam_c[seg] + self._lamK[k] - self._lamK[wk[seg]] + m * np.sum((tau * h)[:, None] * GW * Ey, axis=1)
+        return lam.reshape(shape)
 
 
 # ======================================================================================

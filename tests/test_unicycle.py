@@ -111,7 +111,7 @@ def test_paper_direct_and_shooting(paper):
     assert cs["lambda_gap"] < 1e-9 * (1 + np.max(np.abs(s.multiplier(t))))
     # λ of the direct solution (fit from its derivatives) follows the shooting λ
     lam_s, lam_d = s.multiplier(t), d.multiplier(t)
-    assert np.nanmax(np.abs(lam_s - lam_d)) < 0.05 * np.ptp(lam_s)
+    assert np.nanmax(np.abs(lam_s - lam_d)) < 1e-4 * np.ptp(lam_s)
 
 
 def test_trajectory_interface(paper):
