@@ -316,3 +316,15 @@ def test_turning_on_the_spot_has_zero_multiplier():
     assert np.max(np.abs(s.velocity(t)[:, 0])) < 1e-12
     assert np.max(np.abs(s.multiplier(t))) < 1e-10
     assert abs(d.cost - s.cost) < 1e-9
+
+
+def test_other_inadmissible_inputs_and_solver_failures():
+    pr = paper_unicycle_problem()
+    with pytest.raises(ProblemError, match="dt: 0.5 s is too coarse for segment 1"):
+        solve_unicycle_direct(pr, dt=0.5)
+    with pytest.raises(ProblemError, match="problem.space: expected a planner.Unicycle"):
+        solve_unicycle_direct(paper_planar_body_problem())
+    with pytest.raises(ProblemError, match="problem.space: expected a planner.Unicycle"):
+        solve_unicycle_shooting(paper_planar_body_problem())
+    with pytest.raises(SolverError, match="did not converge"):
+        solve_unicycle_direct(pr, dt=0.08, max_iter=2)
