@@ -3,7 +3,8 @@
 Unknowns are the nodal data (x_k, v_k, a_k) of :mod:`planner.discretisation`; waypoint
 knots keep x_k = x_i and the end knots keep v = v0, vT, so the waypoints and the end
 velocities hold exactly. Each iteration solves the block-banded Gauss–Newton system
-H c = −g (bandwidth 6·dim, banded Cholesky, O(M) per iteration) for a variation field c,
+H c = −g (bandwidth 6·dim, banded Cholesky, O(M) per iteration; the factor is reused
+while the iteration contracts fast) for a variation field c,
 and updates on the group, x_k ← x_k·Exp(α η_k), with the body velocity and its
 derivative moved to first order with it. The line search refuses any step that puts a
 quadrature point inside an obstacle (the potentials are +∞ on the surface).
@@ -14,9 +15,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy.linalg import solveh_banded
+from scipy.linalg import cho_solve_banded, cholesky_banded
 
-from .discretisation import Mesh, evaluate_curve, fine_clearance
+from .discretisation import Mesh, _evaluate, _hessian, evaluate_curve, fine_clearance
 from .errors import SolverDiagnostics, SolverError
 from .problem import Problem
 from .trajectory import SolverInfo, Trajectory
@@ -103,28 +104,33 @@ class _Layout:
         L_r, L_c = np.meshgrid(la, la, indexing="ij")
         low = L_r >= L_c
         self.r_loc, self.c_loc = L_r[low], L_c[low]
-        self.parts = []
-        for parity in (0, 1):
-            ks = np.arange(parity, M, 2)
-            gidx = (ks[:, None] * b + la[None, :]).reshape(-1)
-            rows = (ks[:, None] * b + self.r_loc[None, :]).reshape(-1)
-            cols = (ks[:, None] * b + self.c_loc[None, :]).reshape(-1)
-            self.parts.append((ks, gidx, rows - cols, cols))
+        self.loc_flat = (self.r_loc * (2 * b) + self.c_loc).astype(np.intp)
+        # flat position in the (bw, N) banded storage of every (interval, local lower entry)
+        ks = np.arange(M)[:, None]
+        rows = ks * b + self.r_loc[None, :]
+        cols = ks * b + self.c_loc[None, :]
+        self.band_flat = ((rows - cols) * N + cols).reshape(-1)
+        self.grad_index = (ks * b + la[None, :]).reshape(-1)
         pad = np.concatenate([self.free, np.zeros(bw, dtype=bool)])
         shifted = np.lib.stride_tricks.sliding_window_view(pad, N)[:bw]  # shifted[d, j] = free[j + d]
         self.keep = (self.free[None, :] & shifted).astype(float)
 
 
+def _assemble_gradient(ev, layout: _Layout):
+    """Global gradient (zero on pinned unknowns)."""
+    g = np.bincount(layout.grad_index, weights=ev.gradient.reshape(-1), minlength=layout.N)
+    g[~layout.free] = 0.0
+    return g
+
+
 def _assemble(ev, layout: _Layout, n: int, damping: float):
     """Global gradient and Jacobi-scaled banded (lower) Gauss–Newton matrix."""
     N, bw = layout.N, layout.bw
-    g = np.zeros(N)
-    ab = np.zeros((bw, N))
-    for ks, gidx, diag, cols in layout.parts:
-        g[gidx] += ev.gradient[ks].reshape(-1)
-        ab[diag, cols] += ev.hessian[ks][:, layout.r_loc, layout.c_loc].reshape(-1)
+    g = _assemble_gradient(ev, layout)
+    M = ev.hessian.shape[0]
+    loc = ev.hessian.reshape(M, -1)[:, layout.loc_flat].reshape(-1)
+    ab = np.bincount(layout.band_flat, weights=loc, minlength=bw * N).reshape(bw, N)
     free = layout.free
-    g = np.where(free, g, 0.0)
     ab *= layout.keep  # zero rows/cols of pinned unknowns ...
     ab[0] = np.where(free, ab[0] * (1 + damping), 1.0)  # ... with a unit diagonal
     # symmetric Jacobi scaling: the unknowns η, η', η'' have very different magnitudes
@@ -157,11 +163,18 @@ def gauss_newton(
     verbose: bool = False,
     label: str = "direct",
 ):
-    """Minimise the discrete energy from nodal data (X, V, A). Returns (X, V, A, info)."""
+    """Minimise the discrete energy from nodal data (X, V, A). Returns (X, V, A, info).
+
+    The banded Cholesky factor of the Gauss–Newton matrix is kept across iterations while
+    full steps contract well (a chord iteration: same fixed point, each iteration then
+    costs one gradient evaluation and one banded back-substitution); it is rebuilt at the
+    current point when a step is shortened by the line search or the contraction slows.
+    Convergence: a full step below ``tol`` × (1 + max |v|).
+    """
     space = problem.space
     n = space.dim
     fixed = _Layout(problem, mesh)
-    ev = evaluate_curve(problem, mesh, X, V, A, derivatives=True)
+    ev = _evaluate(problem, mesh, X, V, A, True, True)
     if not ev.feasible:
         raise SolverError(
             "initial guess touches an obstacle",
@@ -171,41 +184,65 @@ def gauss_newton(
     damping = 1e-12
     gnorm = np.inf
     step_norm = np.inf
+    prev_step = np.inf
+    factor = None  # (Cholesky factor of the scaled banded matrix, scaling)
     it = 0
     for it in range(1, max_iter + 1):
-        g, ab, sc = _assemble(ev, fixed, n, damping)
+        if factor is None:
+            if ev.hessian is None:
+                ev.hessian = _hessian(problem, mesh, ev)
+            g, ab, sc = _assemble(ev, fixed, n, damping)
+            try:
+                factor = (cholesky_banded(ab, lower=True, check_finite=False), sc)
+            except np.linalg.LinAlgError:
+                damping = max(damping * 100, 1e-8)
+                continue
+            fresh = True
+        else:
+            g = _assemble_gradient(ev, fixed)
+            fresh = False
         gnorm = float(np.max(np.abs(g)))
-        try:
-            c = sc * solveh_banded(ab, -sc * g, lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
-            damping = max(damping * 100, 1e-8)
-            continue
+        cb, sc = factor
+        c = sc * cho_solve_banded((cb, True), -sc * g, check_finite=False)
         slope = float(g @ c)
+        if slope >= 0 and not fresh:  # the old matrix gives no descent: rebuild it
+            factor = None
+            continue
         alpha = 1.0
         accepted = False
         while alpha > 1e-10:
             Xn, Vn, An = _retract(space, X, V, A, c, alpha)
-            evn = evaluate_curve(problem, mesh, Xn, Vn, An, derivatives=True)
+            evn = _evaluate(problem, mesh, Xn, Vn, An, True, False)
             if evn.feasible:
                 if evn.cost <= ev.cost + 1e-4 * alpha * slope + 1e-14 * abs(ev.cost):
                     accepted = True
                 else:
-                    gn = _assemble(evn, fixed, n, damping)[0]
+                    gn = _assemble_gradient(evn, fixed)
                     if np.max(np.abs(gn)) < (1 - 1e-4 * alpha) * gnorm and evn.cost <= ev.cost * (1 + 1e-9) + 1e-12:
                         accepted = True
             if accepted:
                 break
+            if not fresh:
+                break  # retry from here with a new matrix before shortening the step
             alpha *= 0.5
         if not accepted:
+            if not fresh:
+                factor = None
+                continue
             break
         step_norm = float(np.max(np.abs(alpha * c)))
         X, V, A, ev = Xn, Vn, An, evn
         history.append(ev.cost)
         if verbose:
             print(f"[{label}] it {it:3d}  J = {ev.cost:.10g}  |g| = {gnorm:.2e}  step = {step_norm:.2e}  alpha = {alpha:g}")
+        first = not np.isfinite(prev_step)
+        rate = 1.0 if first else step_norm / prev_step
+        prev_step = step_norm
         if step_norm < tol * (1 + float(np.max(np.abs(V)))) and alpha == 1.0:
             break
-    g = _assemble(ev, fixed, n, damping)[0]
+        if alpha < 1.0 or (not first and rate > 0.3):
+            factor = None
+    g = _assemble_gradient(ev, fixed)
     gnorm = float(np.max(np.abs(g)))
     converged = step_norm < 1e-6 * (1 + float(np.max(np.abs(V)))) or gnorm < 1e-8 * (1 + ev.cost)
     info = SolverInfo(method=label, iterations=it, residual=gnorm, cost_history=history, converged=converged)

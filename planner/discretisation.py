@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ProblemError
-from .interpolation import chart_curve, chart_end_data, curve_state, hermite_basis
+from .interpolation import chart_end_data, chart_velocity_acceleration, hermite_basis
 from .problem import Problem
 
 GAUSS_POINTS = 5
@@ -99,6 +99,52 @@ class Mesh:
             cache[key] = hermite_basis(tau[None, :], self.h[:, None], order=order)
         return cache[key]
 
+    def stacked_basis(self, tau: np.ndarray) -> np.ndarray:
+        """The basis as (M, 3Q, 6) with rows (derivative, point), cached."""
+        cache = self.__dict__.setdefault("_basis_cache", {})
+        key = (tau.tobytes(), "stacked")
+        if key not in cache:
+            B = self.basis(tau)
+            cache[key] = np.ascontiguousarray(np.transpose(B, (1, 0, 2, 3)).reshape(self.num_intervals, -1, 6))
+        return cache[key]
+
+    def quadrature_basis(self, tau: np.ndarray) -> np.ndarray:
+        """The basis as (M, Q, 6, 3): [m, q, j, d] = B[d, m, q, j], cached."""
+        cache = self.__dict__.setdefault("_basis_cache", {})
+        key = (tau.tobytes(), "quadrature")
+        if key not in cache:
+            cache[key] = np.ascontiguousarray(np.transpose(self.basis(tau), (1, 2, 3, 0)))
+        return cache[key]
+
+    def gradient_basis(self, tau: np.ndarray) -> np.ndarray:
+        """The basis as (M, 6, 3Q): [m, j, 3q + d] = B[d, m, q, j], cached."""
+        cache = self.__dict__.setdefault("_basis_cache", {})
+        key = (tau.tobytes(), "gradient")
+        if key not in cache:
+            B = self.basis(tau)
+            cache[key] = np.ascontiguousarray(np.transpose(B, (1, 3, 2, 0)).reshape(self.num_intervals, 6, -1))
+        return cache[key]
+
+    def half_weighted_b0(self, tau: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """½ ω B0, (M, Q, 6), cached."""
+        cache = self.__dict__.setdefault("_basis_cache", {})
+        key = (tau.tobytes(), weights.tobytes(), "hb0")
+        if key not in cache:
+            om = self.h[:, None] * weights[None, :]
+            cache[key] = 0.5 * om[..., None] * self.basis(tau)[0]
+        return cache[key]
+
+    def b0_outer(self, tau: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """½ ω B0_j B0_k as (M, 36, Q), cached."""
+        cache = self.__dict__.setdefault("_basis_cache", {})
+        key = (tau.tobytes(), weights.tobytes(), "b0b0")
+        if key not in cache:
+            B0 = self.basis(tau)[0]
+            hb = self.half_weighted_b0(tau, weights)
+            BB = np.einsum("mqj,mqk->mjkq", hb, B0).reshape(self.num_intervals, 36, -1)
+            cache[key] = np.ascontiguousarray(BB)
+        return cache[key]
+
     @property
     def num_intervals(self) -> int:
         return self.h.size
@@ -123,6 +169,7 @@ class CurveEvaluation:
     w2: np.ndarray
     gradient: np.ndarray | None = None  # (M, 6n) local, per interval
     hessian: np.ndarray | None = None  # (M, 6n, 6n) local, per interval
+    _lin: tuple | None = None  # linearisation kept for a later Gauss–Newton matrix
 
 
 def variation_matrices(metric, v: np.ndarray, a: np.ndarray):
@@ -152,75 +199,172 @@ def evaluate_curve(
     """Energy of the Hermite curve with nodal data (X, V, A), optionally with the
     per-interval Galerkin gradient and Gauss–Newton matrix.
     """
+    return _evaluate(problem, mesh, X, V, A, derivatives, derivatives, tau, weights)
+
+
+def _sphere_terms(space, x, spheres, om, want):
+    """Feasibility, potential energy and (optionally) the summed body differential and PSD
+    Hessian of sphere potentials V = τ/(|p − c|² − ρ²), all spheres at once (chunked).
+    Same formulas as :class:`~planner.obstacles.Sphere`. Returns (feasible, values,
+    dV, HV)."""
+    p = space.position(x)  # (M, Q, 3)
+    centers = np.array([ob.center for ob in spheres])
+    r2 = np.array([ob.radius**2 for ob in spheres])
+    taus = np.array([ob.tau for ob in spheres])
+    pd = p.shape[-1]
+    vals = np.empty(len(spheres))
+    gsum = np.zeros(p.shape) if want else None  # Σ τ d / f²
+    hsum = np.zeros(p.shape + (pd,)) if want else None  # Σ τ d dᵀ / f³
+    chunk = max(1, int(4e6 // max(p[..., 0].size * pd, 1)))
+    feasible = True
+    for s0 in range(0, len(spheres), chunk):
+        sl = slice(s0, s0 + chunk)
+        d = p[..., None, :] - centers[sl]  # (M, Q, S, pd)
+        f = np.einsum("...i,...i->...", d, d) - r2[sl]
+        if np.any(f <= 0):
+            bad = np.nonzero(np.any(f.reshape(-1, f.shape[-1]) <= 0, axis=0))[0]
+            vals[s0 + bad] = np.inf
+            feasible = False
+            ok = np.ones(f.shape[-1], dtype=bool)
+            ok[bad] = False
+            f = np.where(ok, f, 1.0)
+        else:
+            ok = None
+        inv = 1.0 / f
+        vals[sl] = 0.5 * np.einsum("mq,mqs->s", om, inv) * taus[sl]
+        if ok is not None:
+            vals[s0 + np.nonzero(~ok)[0]] = np.inf
+        if want and feasible:
+            wt = taus[sl] * inv * inv  # τ / f²
+            gsum += np.einsum("...s,...si->...i", wt, d)
+            hsum += np.einsum("...s,...si,...sj->...ij", wt * inv, d, d, optimize=True)
+    if not want or not feasible:
+        return feasible, vals, None, None
+    P = space.position_jacobian(x)  # (M, Q, pd, n)
+    dV = -2.0 * np.einsum("...i,...ij->...j", gsum, P)
+    HV = 8.0 * np.swapaxes(P, -1, -2) @ hsum @ P
+    return feasible, vals, dV, HV
+
+
+def _evaluate(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU, weights=GAUSS_WEIGHTS):
+    """:func:`evaluate_curve` with the gradient and the Gauss–Newton matrix optional
+    separately (the solver reuses a matrix across iterations)."""
+    from .obstacles import Sphere
+
     space = problem.space
     metric = space.metric
     n = space.dim
     h = mesh.h
+    M_ = h.size
     xih, d1, s1 = chart_end_data(space, X[:-1], X[1:], V[1:], A[1:])
-    B = mesh.basis(tau)  # (3, M, Q, 6)
-    xi, dxi, ddxi = chart_curve(
-        space, B, V[:-1, None], A[:-1, None], xih[:, None], d1[:, None], s1[:, None]
-    )
-    x0 = X[:-1][:, None]
-    x, v, a, w2 = curve_state(space, x0, xi, dxi, ddxi)
+    Bs = mesh.stacked_basis(tau)  # (M, 3Q, 6): rows (d, q)
+    Q = tau.size
+    data = np.stack([np.zeros_like(xih), V[:-1], A[:-1], xih, d1, s1], axis=1)  # (M, 6, n)
+    D = (Bs @ data).reshape(M_, 3, Q, n)
+    xi, dxi, ddxi = D[:, 0], D[:, 1], D[:, 2]
+    spheres = [ob for ob in problem.obstacles if isinstance(ob, Sphere)]
+    others = [(j, ob) for j, ob in enumerate(problem.obstacles) if not isinstance(ob, Sphere)]
+    if problem.obstacles:
+        x = space.compose(X[:-1][:, None], space.exp(xi))
+    else:
+        x = None
+    v, a = chart_velocity_acceleration(space, xi, dxi, ddxi)
+    Gv = metric.connection_matrix(v)
+    w2 = a + (Gv @ v[..., None])[..., 0]
     om = h[:, None] * weights[None, :]  # (M, Q)
-    acc = 0.5 * np.sum(om * metric.inner(w2, w2))
-    vel = 0.5 * problem.sigma * np.sum(om * metric.inner(v, v))
+    acc = 0.5 * np.einsum("mq,mqi,mqi->", om, w2 @ metric.inertia, w2)
+    vel = 0.5 * problem.sigma * np.einsum("mq,mqi,mqi->", om, v @ metric.inertia, v)
     terms = {"acceleration": acc, "velocity": vel}
+    want = gradient or hessian
     feasible = True
-    pot_total = 0.0
-    for j, ob in enumerate(problem.obstacles):
+    dV = HV = None
+    pot = {}
+    if spheres:
+        feas_s, vals, dV, HV = _sphere_terms(space, x, spheres, om, want)
+        feasible &= feas_s
+        it = iter(vals)
+        for j, ob in enumerate(problem.obstacles):
+            if isinstance(ob, Sphere):
+                pot[j] = float(next(it))
+    for j, ob in others:
         f = ob.level(space, x)
         if np.any(f <= 0):
             feasible = False
-            terms[f"obstacle {j}"] = np.inf
+            pot[j] = np.inf
             continue
-        val = 0.5 * np.sum(om * ob.tau / f)
-        terms[f"obstacle {j}"] = val
-        pot_total += val
+        pot[j] = 0.5 * np.sum(om * ob.tau / f)
+        if want:
+            dVj = ob.differential(space, x)
+            HVj = ob.gauss_newton_hessian(space, x)
+            dV = dVj if dV is None else dV + dVj
+            HV = HVj if HV is None else HV + HVj
+    pot_total = 0.0
+    for j in range(len(problem.obstacles)):
+        terms[f"obstacle {j}"] = pot[j]
+        if np.isfinite(pot[j]):
+            pot_total += pot[j]
     cost = acc + vel + pot_total if feasible else np.inf
     ev = CurveEvaluation(cost, terms, feasible, x, v, w2)
-    if not derivatives or not feasible:
+    if not want or not feasible:
         return ev
 
-    A0, A1, Gv = variation_matrices(metric, v, a)
-    eye = np.eye(n)
-    B0, B1, B2 = B[0], B[1], B[2]  # (M, Q, 6)
-    # Jacobians w.r.t. local nodal data c = (η_k, η'_k, η''_k, η_{k+1}, η'_{k+1}, η''_{k+1})
-    Jw = (
-        B2[..., :, None, None] * eye
-        + B1[..., :, None, None] * A1[..., None, :, :]
-        + B0[..., :, None, None] * A0[..., None, :, :]
-    )  # (M, Q, 6, n, n): block j maps c_j to δw₂
-    Jv = B1[..., :, None, None] * eye + B0[..., :, None, None] * Gv[..., None, :, :]
-    M_, Q = om.shape
-    Jw = np.transpose(Jw, (0, 1, 3, 2, 4)).reshape(M_, Q, n, 6 * n)
-    Jv = np.transpose(Jv, (0, 1, 3, 2, 4)).reshape(M_, Q, n, 6 * n)
-    C = metric.chol  # 𝕀 = C Cᵀ
-    sq = np.sqrt(om)[..., None, None]
-    Wj = (sq * np.swapaxes(C, 0, 1) @ Jw).reshape(M_, Q * n, 6 * n)  # √ω Cᵀ Jw
-    rw = (np.sqrt(om)[..., None] * (w2 @ C)).reshape(M_, Q * n)  # √ω Cᵀ w₂
-    grad = np.einsum("mia,mi->ma", Wj, rw)
-    hess = np.swapaxes(Wj, 1, 2) @ Wj
-    if problem.sigma > 0:
-        Wv = (sq * np.swapaxes(C, 0, 1) @ Jv).reshape(M_, Q * n, 6 * n)
-        rv = (np.sqrt(om)[..., None] * (v @ C)).reshape(M_, Q * n)
-        grad += problem.sigma * np.einsum("mia,mi->ma", Wv, rv)
-        hess += problem.sigma * (np.swapaxes(Wv, 1, 2) @ Wv)
-    if problem.obstacles:
-        dV = np.zeros(v.shape)
-        HV = np.zeros(v.shape + (n,))
-        for ob in problem.obstacles:
-            dV += ob.differential(space, x)
-            HV += ob.gauss_newton_hessian(space, x)
-        # Jx block j = B0[j] I
-        grad += np.einsum("mqj,mqi->mji", 0.5 * om[..., None] * B0, dV).reshape(M_, 6 * n)
-        BB = np.einsum("mqj,mqk->mqjk", 0.5 * om[..., None] * B0, B0)
-        hpos = np.einsum("mqjk,mqab->mjakb", BB, HV, optimize=True).reshape(M_, 6 * n, 6 * n)
-        hess += hpos
+    # Linearisation at each quadrature point in the variables u = (η, η', η'') there:
+    # δw₂ = A0 u0 + A1 u1 + u2, δv = Γ_v u0 + u1, δx = u0 (variation_matrices), and
+    # u_d = Σ_j B[d, j] c_j for the interval's local nodal data c (6 blocks of n).
+    Ga = metric.connection_matrix(a)
+    A0 = Ga + Gv @ Gv + metric.curvature_matrix_first(v)
+    sig = problem.sigma
+    # gradient in u at each point: (A0ᵀ, A1ᵀ, I) ω𝕀w₂ + σ (Γ_vᵀ, I, 0) ω𝕀v + (½ω dV, 0, 0)
+    gu = np.empty((M_, Q, 3, n))
+    ew = om[..., None] * (w2 @ metric.inertia)
+    gu[:, :, 0] = (ew[..., None, :] @ A0)[..., 0, :]
+    gtv = ew
+    if sig > 0:
+        evv = (sig * om)[..., None] * (v @ metric.inertia)
+        gu[:, :, 1] = 2.0 * (ew[..., None, :] @ Gv)[..., 0, :] + evv
+        gu[:, :, 0] += (evv[..., None, :] @ Gv)[..., 0, :]
+    else:
+        gu[:, :, 1] = 2.0 * (ew[..., None, :] @ Gv)[..., 0, :]
+    gu[:, :, 2] = gtv
+    if dV is not None:
+        gu[:, :, 0] += (0.5 * om)[..., None] * dV
+    grad = (mesh.gradient_basis(tau) @ gu.reshape(M_, 3 * Q, n)).reshape(M_, 6 * n)
     ev.gradient = grad
-    ev.hessian = hess
+    ev._lin = (A0, Gv, HV, om, tau, weights)
+    if hessian:
+        ev.hessian = _hessian(problem, mesh, ev)
     return ev
+
+
+def _hessian(problem, mesh, ev):
+    """Gauss–Newton matrix per interval from the linearisation kept by :func:`_evaluate`."""
+    A0, Gv, HV, om, tau, weights = ev._lin
+    metric = problem.space.metric
+    n = problem.space.dim
+    M_, Q = om.shape
+    sig = problem.sigma
+    sq = np.sqrt(om)[..., None, None]
+    Ct = metric.chol.T  # 𝕀 = C Cᵀ, ‖u‖² = |Cᵀ u|²
+    rows = 2 * n if sig > 0 else n
+    S = np.zeros((M_, Q, 3, rows, n))  # weighted residual Jacobian in u, [m, q, d, r, b]
+    S[:, :, 0, :n] = Ct @ A0
+    S[:, :, 1, :n] = Ct @ (2 * Gv)
+    S[:, :, 2, :n] = Ct
+    if sig > 0:
+        ss = np.sqrt(sig)
+        S[:, :, 0, n:] = ss * (Ct @ Gv)
+        S[:, :, 1, n:] = ss * Ct
+    S *= sq[..., None]
+    Bq = mesh.quadrature_basis(tau)  # (M, Q, 6, 3): Bq[m, q, j, d] = B[d, m, q, j]
+    # Jacobian of the weighted residuals w.r.t. c: W[m, q, r, j, b] = Σ_d B[d, j] S[d, r, b]
+    Wt = Bq @ S.reshape(M_, Q, 3, rows * n)  # (M, Q, 6, rows·n)
+    Wj = np.transpose(Wt.reshape(M_, Q, 6, rows, n), (0, 1, 3, 2, 4)).reshape(M_, Q * rows, 6 * n)
+    hess = np.swapaxes(Wj, 1, 2) @ Wj
+    if HV is not None:
+        BB = mesh.b0_outer(tau, weights)  # (M, 36, Q): ½ω B0_j B0_k
+        hp = (BB @ HV.reshape(M_, Q, n * n)).reshape(M_, 6, 6, n, n)
+        hess += np.transpose(hp, (0, 1, 3, 2, 4)).reshape(M_, 6 * n, 6 * n)
+    return hess
 
 
 def fine_clearance(

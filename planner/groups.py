@@ -40,9 +40,12 @@ def hat3(w: np.ndarray) -> np.ndarray:
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a × b over the last axis, batched (faster than np.cross for small batches)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+    a, b = np.broadcast_arrays(a, b)
+    return a[..., _C1] * b[..., _C2] - a[..., _C2] * b[..., _C1]
+
+
+_C1 = np.array([1, 2, 0])
+_C2 = np.array([2, 0, 1])
 
 
 def _bracket_so3(u, w):
@@ -603,11 +606,16 @@ class SE3(LieGroup):
         return out
 
     def exp(self, xi):
+        # R = I + a ŵ + b ŵ², t = V(w) ρ = ρ + b (w × ρ) + c w × (w × ρ), sharing a, b, c
         xi = np.asarray(xi, float)
-        w = xi[..., 3:]
+        rho, w = xi[..., :3], xi[..., 3:]
+        th2 = np.sum(w * w, axis=-1)
+        a, b, c = _so3_coeffs(th2)
         out = np.zeros(xi.shape[:-1] + (4, 4))
-        out[..., :3, :3] = so3_exp(w)
-        out[..., :3, 3] = np.einsum("...ij,...j->...i", so3_left_jacobian(w), xi[..., :3])
+        W = hat3(w)
+        out[..., :3, :3] = np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+        Wr = W @ rho[..., None]
+        out[..., :3, 3] = rho + b[..., None] * Wr[..., 0] + c[..., None] * (W @ Wr)[..., 0]
         out[..., 3, 3] = 1.0
         return out
 

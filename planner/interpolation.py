@@ -139,20 +139,29 @@ def right_jacobian_matrix(space: LieGroup, xi: np.ndarray) -> np.ndarray:
 
 def chart_velocity_acceleration(space: LieGroup, xi, dxi, ddxi):
     """Body velocity v = J_r(ξ)ξ' and its derivative v' = J_r(ξ)ξ'' + DJ_r(ξ)[ξ']ξ' in one
-    pass of Horner's scheme, batched."""
+    pass of Horner's scheme, batched.
+
+    The pair (t, dt) of Horner's scheme for J_r and its derivative in the direction ad_ξ'
+    evolves linearly, [t; dt] ← [c_k y; 0] − [[ad_ξ, 0], [ad_ξ', ad_ξ]] [t; dt], so each
+    step is one matrix product on the stacked 2n-vectors (columns ξ' and ξ'')."""
+    n = space.dim
     A = space.metric.ad_matrix(xi)
-    Bz = space.metric.ad_matrix(dxi)
+    Bz = space.metric.ad_matrix(np.broadcast_to(dxi, A.shape[:-1]))
     N = _num_terms(A)
     c = _coeffs(N)
-    Y = np.stack([dxi, ddxi], axis=-1)  # (..., n, 2)
-    y1 = Y[..., :1]
+    big = np.zeros(A.shape[:-2] + (2 * n, 2 * n))
+    big[..., :n, :n] = A
+    big[..., n:, n:] = A
+    big[..., n:, :n] = Bz
+    Y = np.zeros(A.shape[:-2] + (2 * n, 2))
+    Y[..., :n, 0] = dxi
+    Y[..., :n, 1] = ddxi
     t = c[N] * Y
-    dt = np.zeros_like(y1)
     for k in range(N - 1, -1, -1):
-        dt = -(Bz @ t[..., :1]) - A @ dt
-        t = c[k] * Y - A @ t
-    v = t[..., 0]
-    a = t[..., 1] + dt[..., 0]
+        t = big @ t
+        np.subtract(c[k] * Y, t, out=t)
+    v = t[..., :n, 0]
+    a = t[..., :n, 1] + t[..., n:, 0]
     return v, a
 
 
@@ -165,10 +174,10 @@ def chart_end_data(
 ):
     """Far-end chart data (ξ_h, ξ'(h), ξ''(h)) of intervals from x0 to (x1, v1, a1), batched."""
     xih = space.difference(x0, x1)
-    Jr = right_jacobian_matrix(space, xih)
-    d1 = np.linalg.solve(Jr, v1[..., None])[..., 0]
+    Jinv = np.linalg.inv(right_jacobian_matrix(space, xih))
+    d1 = (Jinv @ v1[..., None])[..., 0]
     rhs = a1 - right_jacobian_derivative_apply(space, xih, d1, d1)
-    s1 = np.linalg.solve(Jr, rhs[..., None])[..., 0]
+    s1 = (Jinv @ rhs[..., None])[..., 0]
     return xih, d1, s1
 
 

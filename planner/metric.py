@@ -94,11 +94,13 @@ class LeftInvariantMetric:
     def curvature_matrix_first(self, v: np.ndarray) -> np.ndarray:
         """The matrix of z ↦ R(z, v) v, shape (..., n, n)."""
         n = self.dim
-        # T1[..., i, l, k] = Σ_j v_j Rt[i, j, l, k]
-        Rt = np.transpose(self.curvature_tensor, (1, 0, 2, 3)).reshape(n, n * n * n)
-        T1 = (v @ Rt).reshape(v.shape[:-1] + (n, n, n))
-        m = np.einsum("...ilk,...l->...ki", T1, v)
-        return m
+        R2 = self.__dict__.get("_curv_vv")
+        if R2 is None:
+            # R2[(j, l), (k, i)] = Rt[i, j, l, k]: the matrix entries are quadratic in v
+            R2 = np.ascontiguousarray(np.transpose(self.curvature_tensor, (1, 2, 3, 0)).reshape(n * n, n * n))
+            self._curv_vv = R2
+        vv = (v[..., :, None] * v[..., None, :]).reshape(v.shape[:-1] + (n * n,))
+        return (vv @ R2).reshape(v.shape[:-1] + (n, n))
 
     def sharp(self, covector: np.ndarray) -> np.ndarray:
         """𝕀⁻¹ applied to a covector (the gradient of a body-frame differential)."""
