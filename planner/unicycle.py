@@ -24,10 +24,14 @@ frame E = (p'''' − σp'' + ∇_pV/(2m), θ'''' − σθ''), whose body compone
     E_y = 3u''ω + 3u'ω' + uω'' − uω³ − σuω + e⊥·∇V/(2m)   =  λ'/m
     E_θ = ω''' − σω'                                      =  λu/J
 
-(e = (cos θ, sin θ), e⊥ = (−sin θ, cos θ), ∇V = Σ_r ∇_p V_r). The paper's printed
-equations differ (signs, the missing ∇V/m rotation by Rᵀ, the λ'-term placement);
-:func:`body_residual` computes E from the general formulas of :mod:`planner.metric` and the
-tests check it against the world-frame expressions above.
+(e = (cos θ, sin θ), e⊥ = (−sin θ, cos θ), ∇V = Σ_r ∇_p V_r). Against the paper's
+printed system (with λ_paper = −λ): the equation for a''' = ω''' and the first component
+of b''' agree; in the second component of b''' (which, as b₂ ≡ 0, is the equation for λ',
+not an ODE for b₂) the λ'-term has the wrong sign relative to the λa-term, and the force
+of V₂ is printed with Rᵀr instead of Rᵀ(r − p). :func:`body_residual` computes E from the
+general formulas of :mod:`planner.metric`; the tests check it against the world-frame
+expressions above and check the multiplier terms against finite differences of
+δ∫λ vy dt.
 
 Direct method (:func:`solve_unicycle_direct`). Unknowns are the forward speed u(t) and the
 yaw rate ω(t), each a C¹ piecewise quintic Hermite polynomial (nodal value, first and
