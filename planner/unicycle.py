@@ -344,9 +344,10 @@ class _Eval:
     feasible: bool
     cons: np.ndarray
     grad: np.ndarray | None = None
-    hess: np.ndarray | None = None
     jac: np.ndarray | None = None
     hess_exact: np.ndarray | None = None
+    hess_diag: np.ndarray | None = None
+    gn: object = None  # callable: the Gauss–Newton Hessian (computed on demand)
 
 
 def _evaluate(disc: UnicycleDiscretisation, z, targets, derivatives=False, mu=None) -> _Eval:
@@ -415,38 +416,48 @@ def _evaluate(disc: UnicycleDiscretisation, z, targets, derivatives=False, mu=No
     dpx, dpkx = disc.pmul(dXx.reshape(M_, G_, nf))
     dpy, dpky = disc.pmul(dXy.reshape(M_, G_, nf))
     dpx, dpy = dpx.reshape(Q, nf), dpy.reshape(Q, nf)
-    H_gn = H_loc
     a = np.zeros(pn.shape)
-    H_neg = np.zeros((nf, nf))
+    # potentials: Σ_r ½wτ/f; ∂²/∂p² = Σ ½w(2τ/f³ ∇f∇fᵀ − τ/f² ∇²f), ∇f = 2d, ∇²f = 2I
+    Axx, Axy, Ayy, Nn = (np.zeros(Q) for _ in range(4))
     if problem.obstacles:
-        rows = []
         for ob, (d, f) in zip(problem.obstacles, fs):
             a += (0.5 * wq * (-ob.tau / f**2))[..., None] * 2 * d
-            dd = d.reshape(-1, 2)
-            df = 2 * (dd[:, 0, None] * dpx + dd[:, 1, None] * dpy)
-            rows.append(np.sqrt(wf * ob.tau / f.reshape(-1) ** 3)[:, None] * df)
-            gneg = np.sqrt(wf * ob.tau / f.reshape(-1) ** 2)[:, None]
-            H_neg += (gneg * dpx).T @ (gneg * dpx) + (gneg * dpy).T @ (gneg * dpy)
-        F = np.concatenate(rows, axis=0)
-        H_gn = H_gn + F.T @ F
+            dd, ff = d.reshape(-1, 2), f.reshape(-1)
+            wgt = 4 * wf * ob.tau / ff**3
+            Axx += wgt * dd[:, 0] ** 2
+            Axy += wgt * dd[:, 0] * dd[:, 1]
+            Ayy += wgt * dd[:, 1] ** 2
+            Nn += wf * ob.tau / ff**2
         bz = disc.ptmul(a, np.zeros((disc.M + 1, 2))).reshape(Q, 2)
         grad = grad + dXx.T @ bz[:, 0] + dXy.T @ bz[:, 1]
+        Pxy = dpx.T @ (Axy[:, None] * dpy)
     jc = np.concatenate(
         [disc.ThK[wk][:, fr], np.stack([dpkx[wk], dpky[wk]], axis=1).reshape(-1, nf)], axis=0
     )
-    ev.grad, ev.hess, ev.jac = grad, H_gn, jc
-    # Hessian of the Lagrangian: curvature of ωu, of the potentials, of the map z -> p
+    ev.grad, ev.jac = grad, jc
+    ev.hess_diag = np.diag(H_loc) + Axx @ dpx**2 + 2 * Axy @ (dpx * dpy) + Ayy @ dpy**2
+
+    def gauss_newton():
+        if not problem.obstacles:
+            return H_loc
+        return H_loc + dpx.T @ (Axx[:, None] * dpx) + Pxy + Pxy.T + dpy.T @ (Ayy[:, None] * dpy)
+
+    ev.gn = gauss_newton
+    if mu is None:
+        return ev
+    # Hessian of the Lagrangian J + μᵀc: curvature of ωu, of the potentials, of z -> p
     Nw = wk.size
     bk = np.zeros((disc.M + 1, 2))
-    if mu is not None:
-        bk[wk] = np.asarray(mu)[Nw:].reshape(Nw, 2)
+    bk[wk] = np.asarray(mu)[Nw:].reshape(Nw, 2)
     b = disc.ptmul(a, bk).reshape(Q, 2)
     beta = -b[:, 0] * sf + b[:, 1] * cf
     gamma = uq * (b[:, 0] * cf + b[:, 1] * sf)
-    UtB = (U.T @ (beta[:, None] * Th))
-    Hc = UtB + UtB.T - Th.T @ (gamma[:, None] * Th)
+    UtB = U.T @ (beta[:, None] * Th)
     cu = (U.T @ diag(m * wf * rq * uq) @ R).toarray()
-    ev.hess_exact = H_gn - H_neg + Hc + cu + cu.T
+    H = H_loc + UtB + UtB.T - Th.T @ (gamma[:, None] * Th) + cu + cu.T
+    if problem.obstacles:
+        H += dpx.T @ ((Axx - Nn)[:, None] * dpx) + Pxy + Pxy.T + dpy.T @ ((Ayy - Nn)[:, None] * dpy)
+    ev.hess_exact = H
     return ev
 
 
@@ -610,7 +621,7 @@ def sqp(disc: UnicycleDiscretisation, z, targets, tol=1e-9, max_iter=100, verbos
     newton_steps = 0
     last_alpha = 0.0 if mu0 is None else 1.0
     for it in range(1, max_iter + 1):
-        dg = np.sqrt(np.maximum(np.abs(np.diag(ev.hess)), 1e-300))
+        dg = np.sqrt(np.maximum(np.abs(ev.hess_diag), 1e-300))
         sc = 1.0 / dg
         Gs = ev.jac * sc[None, :]
         rhs = np.concatenate([-sc * ev.grad, -ev.cons])
@@ -627,7 +638,7 @@ def sqp(disc: UnicycleDiscretisation, z, targets, tol=1e-9, max_iter=100, verbos
             except np.linalg.LinAlgError:
                 pass
         if not exact:
-            Hs = ev.hess * sc[:, None] * sc[None, :] + 1e-12 * np.eye(nf)
+            Hs = ev.gn() * sc[:, None] * sc[None, :] + 1e-12 * np.eye(nf)
             ds, mu_s = kkt_step(Hs, Gs, sc * ev.grad, ev.cons)
         newton_steps += exact
         d = sc * ds
@@ -721,6 +732,8 @@ def solve_unicycle_direct(problem: Problem, dt: float = 0.02, tol: float = 1e-9,
         targets = coarse.targets
         mu0 = coarse.info.notes["waypoint_multipliers"]
     z, info, mu = sqp(disc, z, targets, tol=tol, max_iter=max_iter, verbose=verbose, mu0=mu0)
+    if mu0 is not None:
+        info.notes["coarse_level"] = {"dt": COARSE_DT, "iterations": coarse.info.iterations}
     info.solve_time = time.perf_counter() - t0
     diag = SolverDiagnostics("unicycle direct", info.iterations, info.residual, info.cost_history)
     if not info.converged:

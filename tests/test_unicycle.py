@@ -188,6 +188,9 @@ def test_direct_lagrangian_hessian_fd(small):
         em = _evaluate(disc, zm, targets, derivatives=True)
         Hfd[:, i] = (ep.grad + ep.jac.T @ mu - em.grad - em.jac.T @ mu) / (2 * h)
     assert np.max(np.abs(Hfd - ev.hess_exact)) < 1e-5 * (1 + np.max(np.abs(ev.hess_exact)))
+    Hgn = ev.gn()
+    assert np.allclose(np.diag(Hgn), ev.hess_diag)
+    assert np.min(np.linalg.eigvalsh(Hgn)) > -1e-9 * np.max(np.abs(Hgn))  # Gauss–Newton: PSD
 
 
 def test_shooting_flow_jacobian_complex_step_vs_fd(small):
