@@ -41,9 +41,20 @@ computed by 8-point Gauss quadrature per knot interval (and on [t_k, t] for eval
 the velocity of the returned curve is (u, 0, ω) at every t: the knife-edge constraint holds
 identically, not only at knots. v' = (u', 0, ω') is continuous, hence so is the covariant
 acceleration (u', ωu, ω'). The cost is integrated by the same Gauss rule; waypoints are
-equality constraints (3 per waypoint) handled by SQP (Newton–KKT with the Gauss–Newton
-Hessian, an ℓ1 merit function and a line search that rejects any step putting a
-quadrature point inside a disk). End velocities are fixed in the nodal data.
+equality constraints (3 per waypoint) handled by SQP: Newton–KKT steps with the exact
+Hessian of the Lagrangian (including the curvature of z ↦ p(z) weighted by the waypoint
+multipliers and the potentials' forces) whenever it is positive definite on the
+constraints' null space, else the Gauss–Newton Hessian; an ℓ1 merit function; a line
+search that rejects any step putting a quadrature point inside a disk. End velocities are
+fixed in the nodal data. Below dt = 0.04 s the solve is two-level (coarse solve, then a
+few Newton steps on the fine mesh). Because p and θ are cumulative integrals the
+Hessian is dense: the cost per iteration grows like dt⁻³ (0.5 s at dt = 0.01 on the
+paper's 2.28 s example); a knot-state formulation with defect constraints would make it
+banded — not done.
+
+Why velocities as unknowns rather than knot poses plus multipliers: the constraint then
+holds identically in t on the returned curve (not only at knots or quadrature points), and
+the trajectory's derivatives are exact derivatives of one C² curve.
 """
 
 from __future__ import annotations
