@@ -14,12 +14,16 @@ from .problem import Problem
 from .certificate import Certificate, certify
 from .solve import solve
 from .trajectory import Trajectory
+from .unicycle import Unicycle, UnicycleTrajectory, unicycle_residual
 
 __all__ = [
     "__version__",
     "Euclidean",
     "SO3",
     "SE2",
+    "Unicycle",
+    "UnicycleTrajectory",
+    "unicycle_residual",
     "SE3",
     "LieGroup",
     "Sphere",
