@@ -1,0 +1,1 @@
+"""Benchmarks of planner against Crocoddyl FDDP, CasADi + IPOPT and the paper's method."""
