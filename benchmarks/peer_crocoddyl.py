@@ -14,8 +14,8 @@ running cost ½|u|² + ½σ|v|² + ½ Σ τ/f(p) is the planner's integrand. Cos
   weight ``w_wp`` (a weighted cost, not a constraint);
 * end velocity: terminal ``ResidualModelState`` on the velocity half, weight ``w_wp``.
 
-x(T_0) = (x_0, v0) is the problem's initial state. Initial guess: the planner's geodesic
-(or repaired collision-free) nodal data on the same mesh, controls from inverse dynamics.
+x(T_0) = (x_0, v0) is the problem's initial state. Initial guess: the rollout of zero
+controls (see :func:`build`).
 
 Needs ``pin==4.0.0`` with ``crocoddyl==3.2.1`` (its wheel is built against libpinocchio
 4.0.0; with 4.1 its residuals return garbage): :func:`sanity_check` verifies a state
@@ -112,8 +112,13 @@ def _weighted_state(state, nu, xref, wq, wv):
     return crocoddyl.CostModelResidual(state, act, crocoddyl.ResidualModelState(state, xref, nu))
 
 
-def build(problem, mesh, guess, w_wp: float = 1e6):
-    """Shooting problem on ``mesh`` and the initial (xs, us) from ``guess`` = (X, V, A)."""
+def build(problem, mesh, guess, w_wp: float = 1e8, init: str = "rollout"):
+    """Shooting problem on ``mesh`` and the initial (xs, us): ``init="rollout"`` (default)
+    the rollout of zero controls from x(T_0) — FDDP's natural warm start, 13 iterations on
+    the paper's example against 37 from the planner's geodesic guess, same solution — or
+    ``"guess"``: ``guess`` = (X, V, A) with inverse-dynamics controls. ``w_wp`` weighs the
+    waypoint costs (Euler integration multiplies running costs by the step, so the
+    effective weight at dt = 0.01 is 1e6; the waypoints are then missed by ~3e-4 m)."""
     space = problem.space
     model = free_flyer_model(space.metric.inertia)
     state = crocoddyl.StateMultibody(model)
@@ -149,6 +154,9 @@ def build(problem, mesh, guess, w_wp: float = 1e6):
     terminal = crocoddyl.IntegratedActionModelEuler(dam_T, 0.0)
     x0 = np.concatenate([space.configuration(problem.waypoints[0]), problem.v0])
     shooting = crocoddyl.ShootingProblem(x0, running, terminal)
+    if init == "rollout":
+        us = [np.zeros(nu) for _ in range(mesh.num_intervals)]
+        return shooting, shooting.rollout(us), us, model
     X, V, A = guess
     xs = [np.concatenate([qs[k], V[k]]) for k in range(X.shape[0])]
     xs[0] = x0

@@ -14,7 +14,8 @@ Columns: median wall time of ``--repeat`` runs, build and solve separately (plan
 separate build, its setup is inside solve); iterations; J by one common evaluator; max
 waypoint error (metric distance); end-velocity error; minimum clearance; path error.
 
-Common evaluator: planner's J (5-point Gauss quadrature of ½(|D²x|² + σ|v|² + ΣV) on the
+Common evaluator (the unicycle's sub-Riemannian trajectories: their own J, on their own
+discretisation): planner's J (5-point Gauss quadrature of ½(|D²x|² + σ|v|² + ΣV) on the
 C² quintic-Hermite curve of nodal data (x_k, v_k, v'_k) at the result's knots). Planner
 results and IPOPT (whose states are x, v and whose control is a = v') give their own
 nodal data; the first-order methods' states (Crocoddyl's Euler, the paper's symplectic
@@ -41,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 import planner
-from planner.direct import _initial_data, internal_waypoints, nodal_from_points
+from planner.direct import _clear, _initial_data, geodesic_guess, internal_waypoints, nodal_from_points
 from planner.discretisation import Mesh
 
 from . import scenarios as sc
@@ -62,7 +63,11 @@ def path_error(problem, traj, ref, rate=1000.0) -> float:
 
 def metrics(problem, traj, ref) -> dict:
     e0, e1 = traj.end_velocity_errors()
-    clr = traj.clearance(16) if problem.obstacles else np.array([np.nan])
+    if not problem.obstacles:
+        clr = np.array([np.nan])
+    else:
+        # planner Trajectories: 16 samples per interval; the unicycle's: its own 2 kHz grid
+        clr = traj.clearance(16) if hasattr(traj, "mesh") else traj.clearance()
     return {
         "J": float(traj.cost),
         "waypoint_err": float(np.max(traj.waypoint_errors())),
@@ -90,6 +95,8 @@ def points_curve(problem, mesh, X, V, A):
 def run_planner(problem, method, dt, repeat):
     times, traj = [], None
     for _ in range(repeat):
+        if sum(times) > 10.0:  # slow methods: fewer repeats
+            break
         gc.collect()
         t0 = time.perf_counter()
         traj = planner.solve(problem, method=method, dt=dt)
@@ -111,16 +118,20 @@ def run_crocoddyl(problem, dt, repeat):
 
     mesh = Mesh.build(problem.times, dt)
     guess = peer_guess(problem, mesh)
+    # zero-control rollout (FDDP's natural start) unless the geodesic crosses an obstacle:
+    # then the planner's repaired collision-free guess (else FDDP takes a far detour)
+    X, V, A = geodesic_guess(problem, mesh, internal_waypoints(problem))
+    init = "rollout" if _clear(problem, mesh, X, V, A) else "guess"
     tb, ts = [], []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        shooting, xs, us, model = pc.build(problem, mesh, guess)
+        shooting, xs, us, model = pc.build(problem, mesh, guess, init=init)
         tb.append(time.perf_counter() - t0)
         solver, t = pc.solve(shooting, xs, us)
         ts.append(t)
     traj = points_curve(problem, mesh, *pc.nodal_data(problem, mesh, solver, model))
     return {"build_s": _median(tb), "solve_s": _median(ts), "iterations": int(solver.iter),
-            "own_cost": float(solver.cost)}, traj
+            "own_cost": float(solver.cost), "init": init}, traj
 
 
 def run_ipopt(problem, dt, repeat):
@@ -204,7 +215,7 @@ def table(args, methods, peers):
                 print(f"  {m}: FAILED {exc}", flush=True)
                 continue
             r.update(metrics(problem, traj, ref))
-            r.update({"scenario": name, "method": m, "dt": args.dt, "knots": int(traj.mesh.num_intervals + 1),
+            r.update({"scenario": name, "method": m, "dt": args.dt, "knots": int(len(traj.times)),
                       "reference": ref_kind})
             rows.append(r)
             print(f"  {m:9s} build {r['build_s']:.4f} s  solve {r['solve_s']:.4f} s  it {r['iterations']:3d}  "
