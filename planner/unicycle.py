@@ -47,10 +47,18 @@ multipliers and the potentials' forces) whenever it is positive definite on the
 constraints' null space, else the Gauss–Newton Hessian; an ℓ1 merit function; a line
 search that rejects any step putting a quadrature point inside a disk. End velocities are
 fixed in the nodal data. Below dt = 0.04 s the solve is two-level (coarse solve, then a
-few Newton steps on the fine mesh). Because p and θ are cumulative integrals the
-Hessian is dense: the cost per iteration grows like dt⁻³ (0.5 s at dt = 0.01 on the
-paper's 2.28 s example); a knot-state formulation with defect constraints would make it
-banded — not done.
+few Newton steps on the fine mesh).
+
+Banded formulation (the default, :func:`solve_unicycle_direct`): the same discrete
+problem with the knot poses x_k = (x, y, θ) as extra unknowns and one defect constraint per
+knot interval, x_{k+1} = x_k ∘ ∫(u, 0, ω) (θ exact, p by the same Gauss rule in the
+interval's local frame); every cost term and constraint couples two neighbouring knots, so
+the KKT matrix (multipliers interleaved between the knots) is banded and is solved by
+LAPACK's banded LU: time linear in the knots (paper example: 0.2 s at dt = 0.01, 1.4 s at
+dt = 0.001; the dense reference :func:`solve_unicycle_direct_dense` takes 4 s at dt = 0.01,
+its Hessian being dense because p and θ are running integrals from t = 0). On [t_k, t] the
+returned curve integrates from the knot pose x_k, so vy ≡ 0 still holds at every t; the
+defects are at round-off (~1e-15).
 
 Why velocities as unknowns rather than knot poses plus multipliers: the constraint then
 holds identically in t on the returned curve (not only at knots or quadrature points), and
@@ -694,9 +702,11 @@ def sqp(disc: UnicycleDiscretisation, z, targets, tol=1e-9, max_iter=100, verbos
     return z, info, (np.zeros(nc) if mu is None else mu)
 
 
-def solve_unicycle_direct(problem: Problem, dt: float = 0.02, tol: float = 1e-9, max_iter: int = 100,
-                          verbose: bool = False, guess=None) -> "UnicycleTrajectory":
-    """The direct method for the unicycle (see the module docstring).
+def solve_unicycle_direct_dense(problem: Problem, dt: float = 0.02, tol: float = 1e-9, max_iter: int = 100,
+                                verbose: bool = False, guess=None) -> "UnicycleTrajectory":
+    """The dense reference formulation of the direct method (velocities only; see the
+    module docstring): the same discrete problem as :func:`solve_unicycle_direct`, whose
+    cost per iteration grows like dt⁻³. Kept as a cross-check and for benchmarks.
 
     Args:
         dt: knot spacing [s] (each segment gets round(T_i/dt) ≥ 2 steps). The quintic
@@ -738,7 +748,7 @@ def solve_unicycle_direct(problem: Problem, dt: float = 0.02, tol: float = 1e-9,
     if guess is None and dt < COARSE_DT and min(np.diff(problem.times)) >= 2 * COARSE_DT:
         # two levels: solve on a coarse mesh, then refine (Newton from the start, with the
         # coarse waypoint multipliers)
-        coarse = solve_unicycle_direct(problem, dt=COARSE_DT, tol=tol, max_iter=max_iter, verbose=verbose)
+        coarse = solve_unicycle_direct_dense(problem, dt=COARSE_DT, tol=tol, max_iter=max_iter, verbose=verbose)
         z = _nodal_from_trajectory(disc, coarse)
         targets = coarse.targets
         mu0 = coarse.info.notes["waypoint_multipliers"]
@@ -1151,3 +1161,601 @@ def unicycle_residual(problem: Problem, traj, per_interval: int = 4) -> dict:
         "end_velocity_error": max(e0, e1),
         "lambda_gap": lam_gap,
     }
+
+
+# ======================================================================================
+# Banded direct method: knot poses + Hermite (u, ω) data, per-interval defects
+# ======================================================================================
+# local variable order of one knot interval [t_k, t_{k+1}] (18 numbers)
+_LP0, _LTH0 = slice(0, 2), 2
+_LDU, _LDR = slice(3, 9), slice(9, 15)
+_LP1, _LTH1 = slice(15, 17), 17
+_NL = 18
+
+
+class BandedLayout:
+    """Unknowns and index maps of the banded direct method.
+
+    Per knot k, in this order: the pose (x, y, θ), then u, u', u'' and ω, ω', ω'' (left
+    limits of the second derivatives), then at an interior waypoint the right limits u'',
+    ω''. Knot interval m couples only the 18 numbers of knots m and m+1 (pose of m, the
+    12 Hermite data of (u, ω) on the interval, pose of m+1), so the cost, its Hessian and
+    the defect Jacobian are block banded. Fixed (not unknowns): the poses at the waypoint
+    knots (the waypoints), u and ω at the two ends (the end velocities).
+    """
+
+    def __init__(self, problem: Problem, mesh: Mesh):
+        self.problem = problem
+        self.mesh = mesh
+        K = mesh.knots.size
+        M = mesh.num_intervals
+        self.K, self.M = K, M
+        wk = mesh.waypoint_knots
+        interior = np.zeros(K, bool)
+        interior[wk[1:-1]] = True
+        size = np.where(interior, 11, 9)
+        start = np.concatenate([[0], np.cumsum(size)[:-1]])
+        self.nz = int(np.sum(size))
+        self.start = start
+        p = start[:, None] + np.arange(3)[None, :]
+        u = start + 3
+        u1, u2 = u + 1, u + 2
+        r, r1, r2 = u + 3, u + 4, u + 5
+        u2r = np.where(interior, start + 9, u2)
+        r2r = np.where(interior, start + 10, r2)
+        self.slots = dict(p=p, u=u, u1=u1, u2=u2, r=r, r1=r1, r2=r2, u2r=u2r, r2r=r2r)
+        ks = np.arange(M)
+        self.idx = np.concatenate([
+            p[ks],
+            np.stack([u[ks], u1[ks], u2r[ks], u[ks + 1], u1[ks + 1], u2[ks + 1]], -1),
+            np.stack([r[ks], r1[ks], r2r[ks], r[ks + 1], r1[ks + 1], r2[ks + 1]], -1),
+            p[ks + 1],
+        ], axis=1)  # (M, 18)
+        free = np.ones(self.nz, bool)
+        free[p[wk].reshape(-1)] = False
+        free[[u[0], r[0], u[-1], r[-1]]] = False
+        self.free = free
+        self.nf = int(free.sum())
+        fmap = -np.ones(self.nz, int)
+        fmap[free] = np.arange(self.nf)
+        self.lidx = fmap[self.idx]  # (M, 18) free index or -1
+        # constant per-interval operators
+        h = mesh.h
+        B = hermite_basis(GTAU[None, :], h[:, None], order=1)  # (2, M, G, 6)
+        G = GAUSS_NODES
+        self.a = np.zeros((M, G, _NL))  # du/dL at the nodes
+        self.a[..., _LDU] = B[0]
+        self.a1 = np.zeros((M, G, _NL))
+        self.a1[..., _LDU] = B[1]
+        self.br = np.zeros((M, G, _NL))
+        self.br[..., _LDR] = B[0]
+        self.br1 = np.zeros((M, G, _NL))
+        self.br1[..., _LDR] = B[1]
+        self.b = np.zeros((M, G, _NL))  # dψ/dL, ψ = θ_k + ∫_{t_k} ω
+        self.b[..., _LTH0] = 1.0
+        self.b[..., _LDR] = integrated_basis(GTAU[None, :], h[:, None])
+        self.IB1 = integrated_basis(np.ones(1)[None, :], h[:, None])[:, 0]  # (M, 6)
+        self.A = _gauss_integration_matrix()
+        self.wq = h[:, None] * GW[None, :]
+        # sparsity pattern of the local blocks (free entries only)
+        li = self.lidx
+        ok = (li[:, :, None] >= 0) & (li[:, None, :] >= 0)
+        self._hmask = ok
+        self._hrows = np.broadcast_to(li[:, :, None], ok.shape)[ok]
+        self._hcols = np.broadcast_to(li[:, None, :], ok.shape)[ok]
+        okc = np.broadcast_to((li >= 0)[:, None, :], (M, 3, _NL))
+        self._cmask = okc
+        self._crows = np.broadcast_to((3 * np.arange(M))[:, None, None] + np.arange(3)[None, :, None], okc.shape)[okc]
+        self._ccols = np.broadcast_to(li[:, None, :], okc.shape)[okc]
+
+    def local(self, z):
+        return z[self.idx]
+
+    def assemble_vector(self, gl):
+        ok = self.lidx >= 0
+        return np.bincount(self.lidx[ok], weights=gl[ok], minlength=self.nf)
+
+    def assemble_matrix(self, Hl):
+        return sparse.csc_matrix((Hl[self._hmask], (self._hrows, self._hcols)), shape=(self.nf, self.nf))
+
+    def assemble_jacobian(self, Jl):
+        return sparse.csc_matrix((Jl[self._cmask], (self._crows, self._ccols)), shape=(3 * self.M, self.nf))
+
+
+def _outer(c, X, Y):
+    """Σ_g c[m, g] X[m, g, :] Y[m, g, :]ᵀ, (M, 18, 18)."""
+    return np.matmul((X * c[..., None]).transpose(0, 2, 1), Y)
+
+
+def _sym_outer(c, X, Y):
+    O = _outer(c, X, Y)
+    return O + O.transpose(0, 2, 1)
+
+
+@dataclass
+class _BEval:
+    cost: float
+    terms: dict
+    feasible: bool
+    cons: np.ndarray
+    grad: np.ndarray | None = None
+    jac: object = None
+    hess_gn: object = None
+    hess_exact: object = None
+
+
+def _banded_evaluate(lay: BandedLayout, z, derivatives=False, mu=None) -> _BEval:
+    """Cost, defects c (3 per interval: θ, x, y) and optionally the gradient, the defect
+    Jacobian, the Gauss–Newton Hessian of the cost and (given defect multipliers μ) the
+    exact Hessian of the Lagrangian J + μᵀc, all assembled from 18×18 interval blocks."""
+    problem = lay.problem
+    sp = problem.space
+    m, J, sig = sp.mass, sp.inertia_scalar, problem.sigma
+    L = lay.local(z)
+    h = lay.mesh.h
+    wq = lay.wq
+    u = np.einsum("mgi,mi->mg", lay.a, L)
+    u1 = np.einsum("mgi,mi->mg", lay.a1, L)
+    r = np.einsum("mgi,mi->mg", lay.br, L)
+    r1 = np.einsum("mgi,mi->mg", lay.br1, L)
+    psi = np.einsum("mgi,mi->mg", lay.b, L)
+    e = np.stack([np.cos(psi), np.sin(psi)], -1)  # (M, G, 2)
+    q = u[..., None] * e
+    pn = L[:, None, _LP0] + h[:, None, None] * np.einsum("ag,mgc->mac", lay.A, q)
+    cons = np.concatenate([
+        (L[:, _LTH1] - L[:, _LTH0] - np.sum(lay.IB1 * L[:, _LDR], -1))[:, None],
+        L[:, _LP1] - L[:, _LP0] - h[:, None] * np.einsum("g,mgc->mc", GW, q),
+    ], axis=1)  # (M, 3)
+    terms = {
+        "acceleration": 0.5 * float(np.sum(wq * (m * u1**2 + m * (r * u) ** 2 + J * r1**2))),
+        "velocity": 0.5 * sig * float(np.sum(wq * (m * u**2 + J * r**2))),
+    }
+    feasible = True
+    fs = []
+    for j, ob in enumerate(problem.obstacles):
+        d = pn - ob.center
+        f = np.sum(d * d, -1) - ob.radius**2
+        fs.append((d, f))
+        if np.any(f <= 0):
+            feasible = False
+            terms[f"obstacle {j}"] = np.inf
+        else:
+            terms[f"obstacle {j}"] = 0.5 * float(np.sum(wq * ob.tau / f))
+    cost = float(sum(terms.values())) if feasible else np.inf
+    ev = _BEval(cost, terms, feasible, cons.reshape(-1))
+    if not derivatives or not feasible:
+        return ev
+    a, a1, br, br1, b = lay.a, lay.a1, lay.br, lay.br1, lay.b
+    en = np.stack([-e[..., 1], e[..., 0]], -1)
+    dq = e[..., :, None] * a[..., None, :] + (u[..., None] * en)[..., :, None] * b[..., None, :]  # (M, G, 2, 18)
+    ru = r[..., None] * a + u[..., None] * br  # d(ru)/dL
+    gl = np.einsum("mg,mgi->mi", wq * m * u1, a1) + np.einsum("mg,mgi->mi", wq * m * r * u, ru) \
+        + np.einsum("mg,mgi->mi", wq * J * r1, br1)
+    Hl = _outer(wq * m, a1, a1) + _outer(wq * m, ru, ru) + _outer(wq * J, br1, br1)
+    if sig > 0:
+        gl += np.einsum("mg,mgi->mi", wq * sig * m * u, a) + np.einsum("mg,mgi->mi", wq * sig * J * r, br)
+        Hl += _outer(wq * sig * m, a, a) + _outer(wq * sig * J, br, br)
+    Hx = np.zeros_like(Hl)  # exact-only parts
+    if problem.obstacles:
+        dpn = h[:, None, None, None] * np.einsum("ag,mgci->maci", lay.A, dq)
+        dpn[..., 0, 0] += 1.0
+        dpn[..., 1, 1] += 1.0
+        gV = np.zeros(pn.shape)  # ½ wq ∇_p(τ/f)
+        Axx, Axy, Ayy, Nn = (np.zeros(wq.shape) for _ in range(4))
+        for ob, (d, f) in zip(problem.obstacles, fs):
+            gV += (wq * (-ob.tau / f**2))[..., None] * d
+            wgt = 4 * wq * ob.tau / f**3
+            Axx += wgt * d[..., 0] ** 2
+            Axy += wgt * d[..., 0] * d[..., 1]
+            Ayy += wgt * d[..., 1] ** 2
+            Nn += wq * ob.tau / f**2
+        gl += np.einsum("mgc,mgci->mi", gV, dpn)
+        dx, dy = dpn[..., 0, :], dpn[..., 1, :]
+        Hl += _outer(Axx, dx, dx) + _sym_outer(Axy, dx, dy) + _outer(Ayy, dy, dy)
+        Hx += -_outer(Nn, dx, dx) - _outer(Nn, dy, dy)
+        Wq = h[:, None, None] * np.einsum("ag,mac->mgc", lay.A, gV)  # weights on q_g
+    else:
+        Wq = np.zeros(q.shape)
+    Jl = np.zeros((lay.M, 3, _NL))
+    Jl[:, 0, _LTH1] = 1.0
+    Jl[:, 0, _LTH0] = -1.0
+    Jl[:, 0, _LDR] = -lay.IB1
+    Jl[:, 1:, _LP1] = np.eye(2)
+    Jl[:, 1:, _LP0] = -np.eye(2)
+    Jl[:, 1:, :] -= h[:, None, None] * np.einsum("g,mgci->mci", GW, dq)
+    ev.grad = lay.assemble_vector(gl)
+    ev.jac = lay.assemble_jacobian(Jl)
+    ev.hess_gn = lay.assemble_matrix(Hl)
+    if mu is None:
+        return ev
+    mu = np.asarray(mu).reshape(lay.M, 3)
+    Wq = Wq - (h[:, None] * GW[None, :])[..., None] * mu[:, None, 1:]
+    # cᵀ∇²q for q = u e(ψ): (c·e⊥)(a bᵀ + b aᵀ) − u (c·e) b bᵀ
+    Hx += _sym_outer(np.sum(Wq * en, -1), a, b) - _outer(u * np.sum(Wq * e, -1), b, b)
+    Hx += _sym_outer(wq * m * r * u, a, br)
+    ev.hess_exact = ev.hess_gn + lay.assemble_matrix(Hx)
+    return ev
+
+
+def _banded_upper(A: sparse.spmatrix):
+    """Upper banded storage (for scipy.linalg.cholesky_banded) of a symmetric sparse A."""
+    C = sparse.triu(A).tocoo()
+    u = int(np.max(C.col - C.row)) if C.nnz else 0
+    ab = np.zeros((u + 1, A.shape[0]))
+    np.add.at(ab, (u + C.row - C.col, C.col), C.data)
+    return ab
+
+
+def _positive_on_null_space(Hs, Gs, c: float = 1e3) -> bool:
+    """Whether Hs is positive definite on the null space of Gs (rows normalised), tested
+    by a banded Cholesky factorisation of Hs + c·GsᵀGs (banded: the unknowns are ordered
+    knot by knot)."""
+    from scipy.linalg import LinAlgError, cholesky_banded
+
+    try:
+        cholesky_banded(_banded_upper((Hs + c * (Gs.T @ Gs)).tocsc()), lower=False, check_finite=False)
+        return True
+    except LinAlgError:
+        return False
+
+
+def _kkt_order(lay: BandedLayout) -> np.ndarray:
+    """Permutation of the KKT unknowns (free variables, then the 3M defect multipliers)
+    that interleaves each interval's multipliers between its two knots: the KKT matrix is
+    then banded with half-bandwidths ≈ 2 knot blocks."""
+    if getattr(lay, "_kkt_perm", None) is None:
+        knot = np.repeat(np.arange(lay.K), np.diff(np.append(lay.start, lay.nz)))[lay.free].astype(float)
+        defect = np.repeat(np.arange(lay.M), 3) + 0.5
+        lay._kkt_perm = np.argsort(np.concatenate([knot, defect]), kind="stable")
+    return lay._kkt_perm
+
+
+def banded_kkt_step(Hs, Gs, gs, cs, perm=None):
+    """:func:`_banded_kkt_solve`; if the KKT matrix is singular (the defect Jacobian loses
+    rank at rest: a nonholonomic system cannot move sideways to first order), again with
+    −1e-12·I in the multiplier block (a least-squares-like multiplier)."""
+    try:
+        return _banded_kkt_solve(Hs, Gs, gs, cs, perm)
+    except (RuntimeError, np.linalg.LinAlgError):
+        return _banded_kkt_solve(Hs, Gs, gs, cs, perm, delta=1e-12)
+
+
+def _banded_kkt_solve(Hs, Gs, gs, cs, perm=None, delta=0.0):
+    """Solve [Hs Gsᵀ; Gs 0] (d, ν) = (−gs, −cs). With ``perm`` (:func:`_kkt_order`) the
+    permuted matrix is banded and is solved by LAPACK's banded LU with partial pivoting
+    (gbsv: O(knots · bandwidth²)); otherwise by sparse LU (SuperLU)."""
+    n = Hs.shape[0]
+    Kkt = sparse.bmat([[Hs, Gs.T], [Gs, -delta * sparse.identity(Gs.shape[0]) if delta else None]], format="csr")
+    rhs = np.concatenate([-gs, -cs])
+    if perm is None:
+        from scipy.sparse.linalg import splu
+
+        sol = splu(Kkt.tocsc()).solve(rhs)
+    else:
+        from scipy.linalg import solve_banded
+
+        C = Kkt[perm][:, perm].tocoo()
+        lo = int(np.max(C.row - C.col))
+        up = int(np.max(C.col - C.row))
+        ab = np.zeros((lo + up + 1, C.shape[0]))
+        np.add.at(ab, (up + C.row - C.col, C.col), C.data)
+        sol = np.empty_like(rhs)
+        sol[perm] = solve_banded((lo, up), ab, rhs[perm], overwrite_ab=True, check_finite=False)
+    return sol[:n], sol[n:]
+
+
+def banded_sqp(lay: BandedLayout, z, tol=1e-9, max_iter=100, verbose=False, mu0=None):
+    """SQP on the banded discrete problem (same strategy as :func:`sqp`): Newton–KKT steps
+    with the exact Hessian of the Lagrangian when it is positive definite on the defects'
+    null space (banded Cholesky test), else the Gauss–Newton Hessian of the cost; ℓ1 merit;
+    line search rejecting quadrature points inside a disk. Returns (z, info, μ)."""
+    fr = lay.free
+    mu = mu0
+    ev = _banded_evaluate(lay, z, derivatives=True, mu=mu)
+    if not ev.feasible:
+        raise SolverError(
+            "unicycle direct: the initial guess enters an obstacle",
+            SolverDiagnostics(method="unicycle direct", message="infeasible start"),
+        )
+    pose = np.zeros(lay.nz, bool)
+    pose[lay.slots["p"].reshape(-1)] = True
+    pose = pose[fr]
+    perm = _kkt_order(lay)
+    prev_step = np.inf
+    rho = 1.0
+    history = [ev.cost]
+    step = kkt = np.inf
+    it = 0
+    converged = False
+    newton_steps = 0
+    ctol = 1e-12
+    for it in range(1, max_iter + 1):
+        dg = ev.hess_gn.diagonal()
+        sc = np.where(pose | (dg <= 0), 1.0, 1.0 / np.sqrt(np.where(dg > 0, dg, 1.0)))
+        S = sparse.diags(sc)
+        Gs = ev.jac @ S
+        rn = np.sqrt(np.asarray(Gs.multiply(Gs).sum(axis=1)).reshape(-1))
+        rn = np.where(rn > 0, rn, 1.0)
+        Rn = sparse.diags(1.0 / rn)
+        Gs = (Rn @ Gs).tocsc()
+        cs = ev.cons / rn
+        gs = sc * ev.grad
+        exact = False
+        if mu is not None:
+            # exact Newton step when the Lagrangian curves upwards along it (the tangential
+            # part; a cheap stand-in for positive definiteness on the null space — a
+            # Cholesky test of Hs + c·GsᵀGs needs c ~ ‖H‖·(knots per segment)², see
+            # _positive_on_null_space); otherwise Gauss–Newton
+            Hs = (S @ ev.hess_exact @ S).tocsc()
+            try:
+                ds, nus = banded_kkt_step(Hs, Gs, gs, cs, perm)
+                exact = bool(np.all(np.isfinite(ds))) and float(ds @ (Hs @ ds)) > 0 \
+                    and float(ev.grad @ (sc * ds)) - max(rho, 2.0 * float(np.max(np.abs(nus / rn)))) \
+                    * float(np.sum(np.abs(ev.cons))) < 0
+            except (RuntimeError, np.linalg.LinAlgError):  # singular KKT matrix
+                exact = False
+        if not exact:
+            Hs = (S @ ev.hess_gn @ S + 1e-12 * sparse.identity(lay.nf)).tocsc()
+            ds, nus = banded_kkt_step(Hs, Gs, gs, cs, perm)
+        newton_steps += exact
+        d = sc * ds
+        mu_new = nus / rn
+        kkt = float(np.max(np.abs(ev.grad + ev.jac.T @ mu_new)))
+        rho = max(rho, 2.0 * float(np.max(np.abs(mu_new), initial=0.0)))
+        gl1 = float(np.sum(np.abs(ev.cons)))
+        phi = ev.cost + rho * gl1
+        dphi = float(ev.grad @ d) - rho * gl1
+        alpha = 1.0
+        accepted = False
+        while alpha > 1e-12:
+            zt = z.copy()
+            zt[fr] += alpha * d
+            et = _banded_evaluate(lay, zt)
+            if et.feasible:
+                phit = et.cost + rho * float(np.sum(np.abs(et.cons)))
+                if phit <= phi + 1e-4 * alpha * dphi + 1e-12 * abs(phi):
+                    accepted = True
+                    break
+            alpha *= 0.5
+        if not accepted:
+            step = float(np.max(np.abs(d) / (1 + np.abs(z[fr]))))
+            break
+        z = zt
+        mu = mu_new
+        step = float(np.max(np.abs(alpha * d) / (1 + np.abs(z[fr]))))
+        ev = _banded_evaluate(lay, z, derivatives=True, mu=mu)
+        history.append(ev.cost)
+        cmax = float(np.max(np.abs(ev.cons)))
+        if verbose:
+            print(f"[unicycle direct] it {it:3d} J = {ev.cost:.12g} |c| = {cmax:.2e} "
+                  f"kkt = {kkt:.2e} step = {step:.2e} alpha = {alpha:g} {'newton' if exact else 'gauss-newton'}")
+        # converged: step below tol, or (Newton) steps no longer contracting below 1e-6 —
+        # the round-off floor of the step, ~1e-8 at dt = 0.001
+        floor = exact and step < 1e-6 and step > 0.25 * prev_step
+        if (step < tol or floor) and cmax < ctol:
+            converged = True
+            break
+        prev_step = step
+    cmax = float(np.max(np.abs(ev.cons)))
+    if not converged and step < 1e-7 and cmax < ctol:
+        converged = True
+    info = UnicycleSolverInfo("unicycle direct", it, kkt, history, converged=converged)
+    info.notes.update(constraint_violation=cmax, step=step, newton_steps=newton_steps, unknowns=lay.nf,
+                      defects=3 * lay.M)
+    return z, info, (np.zeros(3 * lay.M) if mu is None else mu)
+
+
+def _knot_guess(problem: Problem, lay: BandedLayout, targets, speed_scale=1.0) -> np.ndarray:
+    """Banded unknowns of a C² planar curve through the waypoints, tangent to the
+    headings (as :func:`_planar_guess`): knot positions on the curve, knot headings its
+    tangent's angle plus, where the targets wind an extra 2πn on a segment, a smooth
+    ramp 2πn·(10τ³ − 15τ⁴ + 6τ⁵) (added to ω and its derivatives too). The poses need not
+    be consistent with (u, ω): the SQP closes the defects."""
+    mesh = lay.mesh
+    T = problem.times
+    P = targets[:, :2]
+    th = targets[:, 2]
+    N = problem.num_segments
+    chord = np.linalg.norm(np.diff(P, axis=0), axis=1) / np.diff(T)
+    s = np.empty(N + 1)
+    s[0], s[-1] = problem.v0[0], problem.vT[0]
+    for i in range(1, N):
+        s[i] = speed_scale * 0.5 * (chord[i - 1] + chord[i])
+    e = np.stack([np.cos(th), np.sin(th)], -1)
+    en = np.stack([-np.sin(th), np.cos(th)], -1)
+    acc = np.zeros((N + 1, 2))
+    acc[0] = problem.v0[0] * problem.v0[2] * en[0]
+    acc[-1] = problem.vT[0] * problem.vT[2] * en[-1]
+    z = np.zeros(lay.nz)
+    sl = lay.slots
+    for i in range(N):
+        k0, k1 = mesh.waypoint_knots[i], mesh.waypoint_knots[i + 1]
+        hseg = T[i + 1] - T[i]
+        s0 = s[i] if abs(s[i]) > 1e-9 else 1e-3 * chord[i]
+        s1 = s[i + 1] if abs(s[i + 1]) > 1e-9 else 1e-3 * chord[i]
+        ks = np.arange(k0, k1 + 1)
+        tau = (mesh.knots[ks] - T[i]) / hseg
+        Bq = hermite_basis(tau, np.full(tau.shape, hseg), order=2)
+        B4 = _hermite_higher(tau, hseg)
+        data = np.stack([P[i], s0 * e[i], acc[i], P[i + 1], s1 * e[i + 1], acc[i + 1]], 0)
+        d0, d1, d2, d3, d4 = Bq[0] @ data, Bq[1] @ data, Bq[2] @ data, B4[0] @ data, B4[1] @ data
+        sgn = np.sign(s0) if s0 != 0 else 1.0
+        uu = sgn * np.linalg.norm(d1, axis=-1)
+        old_err = np.seterr(all="ignore")
+        cr = lambda a, b: a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]  # noqa: E731
+        dot = lambda a, b: np.sum(a * b, -1)  # noqa: E731
+        u1 = dot(d1, d2) / uu
+        u2 = (dot(d2, d2) + dot(d1, d3) - u1**2) / uu
+        Nn, N1, N2 = cr(d1, d2), cr(d1, d3), cr(d2, d3) + cr(d1, d4)
+        r = Nn / uu**2
+        r1 = N1 / uu**2 - 2 * Nn * u1 / uu**3
+        r2 = N2 / uu**2 - 4 * N1 * u1 / uu**3 - 2 * Nn * u2 / uu**3 + 6 * Nn * u1**2 / uu**4
+        ang = np.unwrap(np.arctan2(sgn * d1[:, 1], sgn * d1[:, 0]))
+        np.seterr(**old_err)
+        if not np.all(np.isfinite([u1, u2, r, r1, r2])) or np.min(np.abs(uu)) < 1e-6 * (1 + chord[i]):
+            dth = np.array([th[i], problem.v0[2] if i == 0 else (th[i + 1] - th[i]) / hseg, 0.0,
+                            th[i + 1], problem.vT[2] if i == N - 1 else (th[i + 1] - th[i]) / hseg, 0.0])
+            dsp = np.array([s[i], 0.0, 0.0, s[i + 1], 0.0, 0.0])
+            uu, u1, u2 = Bq[0] @ dsp, Bq[1] @ dsp, Bq[2] @ dsp
+            r, r1, r2 = Bq[1] @ dth, Bq[2] @ dth, B4[0] @ dth
+            theta = Bq[0] @ dth
+        else:
+            ang = ang + th[i] - ang[0]
+            n = ang[-1] - th[i + 1]  # extra turns the tangent does not make (a multiple of 2π)
+            theta = ang - n * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+            r = r - n * (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / hseg
+            r1 = r1 - n * (60 * tau - 180 * tau**2 + 120 * tau**3) / hseg**2
+            r2 = r2 - n * (60 - 360 * tau + 360 * tau**2) / hseg**3
+        z[sl["p"][ks, 0]], z[sl["p"][ks, 1]], z[sl["p"][ks, 2]] = d0[:, 0], d0[:, 1], theta
+        z[sl["u"][ks]], z[sl["u1"][ks]] = uu, u1
+        z[sl["r"][ks]], z[sl["r1"][ks]] = r, r1
+        z[sl["u2"][ks[1:]]], z[sl["r2"][ks[1:]]] = u2[1:], r2[1:]
+        z[sl["u2r"][k0]], z[sl["r2r"][k0]] = u2[0], r2[0]
+    wk = mesh.waypoint_knots
+    z[sl["p"][wk]] = targets
+    z[sl["u"][0]], z[sl["r"][0]] = problem.v0[0], problem.v0[2]
+    z[sl["u"][-1]], z[sl["r"][-1]] = problem.vT[0], problem.vT[2]
+    return z
+
+
+def _banded_from_trajectory(lay: BandedLayout, traj, targets) -> np.ndarray:
+    """Banded unknowns sampled from a trajectory (knot poses, one-sided Hermite data)."""
+    mesh = lay.mesh
+    z = np.zeros(lay.nz)
+    sl = lay.slots
+    t = mesh.knots
+    eps = 1e-12 * max(1.0, abs(t[-1]))
+    left = traj.state_arrays(np.clip(t - eps, t[0], t[-1]))
+    right = traj.state_arrays(np.clip(t + eps, t[0], t[-1]))
+    cur = traj.state_arrays(t)
+    z[sl["p"][:, 0]], z[sl["p"][:, 1]], z[sl["p"][:, 2]] = cur["p"][:, 0], cur["p"][:, 1], cur["theta"]
+    for name, key in (("u", "u"), ("r", "r")):
+        z[sl[name]], z[sl[name + "1"]], z[sl[name + "2"]] = left[key][:, 0], left[key][:, 1], left[key][:, 2]
+        z[sl[name + "2r"]] = np.where(sl[name + "2r"] != sl[name + "2"], right[key][:, 2], z[sl[name + "2r"]])
+    pr = lay.problem
+    z[sl["p"][mesh.waypoint_knots]] = targets
+    z[sl["u"][0]], z[sl["r"][0]] = pr.v0[0], pr.v0[2]
+    z[sl["u"][-1]], z[sl["r"][-1]] = pr.vT[0], pr.vT[2]
+    return z
+
+
+def _winding_targets(problem: Problem, windings) -> np.ndarray:
+    targets = unicycle_targets(problem)
+    if windings is not None:
+        w = np.asarray(windings)
+        if w.shape != (problem.num_segments,) or not np.all(np.isfinite(w)) or np.any(w != np.round(w)):
+            raise ProblemError(
+                f"windings: expected {problem.num_segments} integers (extra 2π turns of the heading per "
+                f"segment), got {windings!r}")
+        targets[1:, 2] += 2 * np.pi * np.cumsum(w)
+    return targets
+
+
+def solve_unicycle_direct(problem: Problem, dt: float = 0.01, tol: float = 1e-9, max_iter: int = 100,
+                          verbose: bool = False, guess=None, windings=None) -> "UnicycleTrajectory":
+    """The direct method for the unicycle, banded formulation (time linear in the knots).
+
+    Unknowns per knot: the pose (x, y, θ) and the Hermite data (value, first and second
+    derivative) of the forward speed u and the yaw rate ω (the second derivatives doubled at
+    interior waypoints). Per knot interval a defect constraint x_{k+1} = x_k ∘ ∫ (u, 0, ω):
+    θ_{k+1} = θ_k + ∫ω (exact), p_{k+1} = p_k + ∫ u e(θ) (8-point Gauss, the same rule as
+    :func:`solve_unicycle_direct_dense`, in the interval's local frame). The cost, the
+    obstacle terms at the quadrature points and the defects each couple two neighbouring
+    knots, so the KKT system is block banded and is factorised by sparse LU; the
+    discrete problem is the dense formulation's (same minimiser), solved with the same
+    SQP strategy. The returned curve is evaluated from the left knot's pose, so its
+    velocity is (u, 0, ω) at every t (vy ≡ 0) and the defects are at round-off.
+
+    Args:
+        dt: knot spacing [s] (each segment gets round(T_i/dt) ≥ 2 steps). Below 0.04 s the
+            solve is two-level (coarse solve at dt = 0.04, then Newton on the fine mesh).
+        tol: relative step tolerance.
+        guess: optional UnicycleTrajectory to start from (its headings fix the windings).
+        windings: per segment, extra 2π turns of the heading (integers; default 0: each
+            segment turns the short way).
+
+    Raises:
+        ProblemError: not a Unicycle problem, bad dt, bad windings.
+        SolverError: no collision-free start, no convergence, clearance lost.
+    """
+    t0 = time.perf_counter()
+    check_unicycle_problem(problem)
+    mesh = Mesh.build(problem.times, dt)
+    targets = _winding_targets(problem, windings)
+    lay = BandedLayout(problem, mesh)
+    mu0 = None
+    coarse = None
+    if guess is not None:
+        if not isinstance(guess, UnicycleTrajectory):
+            raise ProblemError(f"guess: expected a UnicycleTrajectory, got {type(guess).__name__}")
+        th_guess = guess.state_arrays(problem.times)["theta"]
+        targets[:, 2] = targets[:, 2] + 2 * np.pi * np.round((th_guess - targets[:, 2]) / (2 * np.pi))
+        z = _banded_from_trajectory(lay, guess, targets)
+    elif dt < COARSE_DT and min(np.diff(problem.times)) >= 2 * COARSE_DT:
+        # two levels: solve on a coarse mesh, then Newton on the fine one, started from the
+        # coarse curve and its defect multipliers (costates: independent of the mesh)
+        coarse = solve_unicycle_direct(problem, dt=COARSE_DT, tol=tol, max_iter=max_iter, verbose=verbose,
+                                       windings=windings)
+        z = _banded_from_trajectory(lay, coarse, targets)
+        tm = mesh.knots[:-1] + 0.5 * mesh.h
+        kc, _ = coarse.mesh.locate(tm)
+        mu0 = coarse.info.notes["defect_multipliers"].reshape(-1, 3)[kc].reshape(-1)
+    else:
+        z = None
+        for scale in (1.0, 0.7, 1.4, 0.5, 2.0):
+            zc = _knot_guess(problem, lay, targets, scale)
+            if _banded_evaluate(lay, zc).feasible:
+                z = zc
+                break
+        if z is None:
+            raise SolverError(
+                "unicycle direct: could not build a collision-free initial guess (planar curves "
+                "tangent to the waypoint headings all cross an obstacle); pass guess=",
+                SolverDiagnostics(method="unicycle direct", message="no collision-free guess"),
+            )
+    z, info, mu = banded_sqp(lay, z, tol=tol, max_iter=max_iter, verbose=verbose, mu0=mu0)
+    if coarse is not None:
+        info.notes["coarse_level"] = {"dt": COARSE_DT, "iterations": coarse.info.iterations,
+                                      "solve_time": coarse.info.solve_time}
+    info.solve_time = time.perf_counter() - t0
+    diag = SolverDiagnostics("unicycle direct", info.iterations, info.residual, info.cost_history)
+    if not info.converged:
+        diag.message = "not converged"
+        raise SolverError(
+            f"unicycle direct method did not converge (defect {info.notes['constraint_violation']:.2e}, "
+            f"last step {info.notes['step']:.2e})", diag)
+    info.notes["defect_multipliers"] = mu
+    info.notes["windings"] = np.round((targets[1:, 2] - targets[:-1, 2]
+                                       - wrap(problem.waypoints[1:, 2] - problem.waypoints[:-1, 2])) / (2 * np.pi)
+                                      ).astype(int).tolist()
+    traj = BandedUnicycleTrajectory(problem, lay, z, targets, info)
+    if problem.obstacles:
+        clr = traj.clearance()
+        if np.any(clr <= 0):
+            j = int(np.argmin(clr))
+            raise SolverError(f"unicycle direct: trajectory touches obstacle {j} (clearance {clr[j]:.3g} m)", diag)
+    return traj
+
+
+class BandedUnicycleTrajectory(DirectUnicycleTrajectory):
+    """The banded direct method's curve: piecewise quintic Hermite (u, ω); on [t_k, t],
+    θ = θ_k + ∫ω exactly and p = p_k + ∫ u e(θ) by Gauss quadrature from the knot pose."""
+
+    def __init__(self, problem, lay: BandedLayout, z, targets, info):
+        self.problem = problem
+        self.layout = lay
+        self.mesh = lay.mesh
+        self.z = np.asarray(z, float)
+        self.targets = targets
+        self.info = info
+        self._times = lay.mesh.knots
+        L = lay.local(self.z)
+        self.Du = L[:, _LDU]
+        self.Dr = L[:, _LDR]
+        P = self.z[lay.slots["p"]]
+        self.pK, self.thK = P[:, :2], P[:, 2]
+        ev = _banded_evaluate(lay, self.z)
+        self.cost = ev.cost
+        self.cost_terms = ev.terms
+        self.defects = ev.cons
+        self._init_multiplier()

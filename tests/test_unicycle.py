@@ -331,3 +331,43 @@ def test_other_inadmissible_inputs_and_solver_failures():
         solve_unicycle_shooting(paper_planar_body_problem())
     with pytest.raises(SolverError, match="did not converge"):
         solve_unicycle_direct(pr, dt=0.08, max_iter=2)
+
+
+# ---- the banded formulation ------------------------------------------------------------------
+def test_banded_derivatives_fd(small):
+    from planner.unicycle import BandedLayout, _banded_evaluate, _knot_guess
+
+    pr = small[0]
+    lay = BandedLayout(pr, Mesh.build(pr.times, 0.2))
+    z = _knot_guess(pr, lay, unicycle_targets(pr)) + 0.01 * np.random.default_rng(3).normal(size=lay.nz) * lay.free
+    mu = np.random.default_rng(5).normal(size=3 * lay.M)
+    ev = _banded_evaluate(lay, z, True, mu)
+    fr = np.nonzero(lay.free)[0]
+    h = 1e-6
+    g, jac, H = np.zeros(fr.size), np.zeros((3 * lay.M, fr.size)), np.zeros((fr.size, fr.size))
+    for i, k in enumerate(fr):
+        zp, zm = z.copy(), z.copy()
+        zp[k] += h
+        zm[k] -= h
+        ep, em = _banded_evaluate(lay, zp, True), _banded_evaluate(lay, zm, True)
+        g[i] = (ep.cost - em.cost) / (2 * h)
+        jac[:, i] = (ep.cons - em.cons) / (2 * h)
+        H[:, i] = (ep.grad + ep.jac.T @ mu - em.grad - em.jac.T @ mu) / (2 * h)
+    assert np.max(np.abs(g - ev.grad)) < 1e-6 * (1 + np.max(np.abs(ev.grad)))
+    assert np.max(np.abs(jac - ev.jac.toarray())) < 1e-7
+    assert np.max(np.abs(H - ev.hess_exact.toarray())) < 1e-6 * (1 + np.max(np.abs(H)))
+
+
+def test_banded_equals_dense_and_scales(paper):
+    from planner.unicycle import solve_unicycle_direct_dense
+
+    pr, d, _ = paper
+    ref = solve_unicycle_direct_dense(pr, dt=0.04)
+    t = np.linspace(pr.times[0], pr.times[-1], 1001)
+    assert abs(d.cost - ref.cost) < 1e-9 * ref.cost  # the same discrete problem
+    assert np.max(np.abs(d(t) - ref(t))) < 1e-7
+    assert np.max(np.abs(d.defects)) < 1e-12
+    f = solve_unicycle_direct(pr, dt=0.005)
+    assert f.info.iterations <= 6 and f.info.notes["coarse_level"]["dt"] == 0.04
+    assert np.max(np.abs(f.sample(1000.0)["v"][:, 1])) < 1e-12
+    assert unicycle_residual(pr, f)["constraint_violation"] < 1e-8
