@@ -6,7 +6,9 @@ SE(3) each segment may turn the short way (|angle| ≤ π, the default) or the l
 segment; and a path may pass an obstacle in its way on either side.
 
 Strategy (not 3^N blindly): greedy coordinate descent. Start from the default class
-(shortest rotations, the direct interpolation); sweep the segments in order and, for each
+(shortest rotations, the direct interpolation); a space with its own solvers
+(``space.solve_methods``: the Unicycle) is solved through them, with windings 0, ±1 per
+segment and no obstacle sides (its initial guess has no side option); sweep the segments in order and, for each
 one, solve the alternatives with every other choice kept, on a coarse mesh with a loose
 tolerance and an iteration cap (a candidate that does not converge there is dropped);
 keep any choice that lowers J. Then flip the side of each obstacle that the current
@@ -48,7 +50,7 @@ class HomotopyClass:
     def describe(self, space_name: str) -> str:
         if space_name in ("SO3", "SE3"):
             seg = ", ".join("long" if t else "short" for t in self.turns)
-        elif space_name == "SE2":
+        elif space_name in ("SE2", "Unicycle"):
             seg = ", ".join(f"{t:+d}·2π" if t else "0" for t in self.turns)
         else:
             seg = "-"
@@ -80,7 +82,7 @@ class ExplorationReport:
 def _choices(space_name: str) -> tuple[int, ...]:
     if space_name in ("SO3", "SE3"):
         return (0, 1)
-    if space_name == "SE2":
+    if space_name in ("SE2", "Unicycle"):
         return (0, 1, -1)
     return (0,)
 
@@ -101,8 +103,8 @@ def _long_way(space, xi: np.ndarray) -> np.ndarray | None:
 
 def _solver_args(problem: Problem, cls: HomotopyClass) -> dict:
     space = problem.space
-    args: dict = {"sides": dict(cls.sides) or None}
-    if space.name == "SE2":
+    args: dict = {} if _own_solvers(problem) else {"sides": dict(cls.sides) or None}
+    if space.name in ("SE2", "Unicycle"):
         args["windings"] = list(cls.turns)
     elif space.name in ("SO3", "SE3"):
         W = internal_waypoints(problem)
@@ -119,9 +121,29 @@ def _solver_args(problem: Problem, cls: HomotopyClass) -> dict:
     return args
 
 
+def _own_solvers(problem: Problem) -> bool:
+    """Whether the space brings its own solvers (``space.solve_methods``, e.g. the
+    Unicycle's constrained ones): then every solve goes through them — the Riemannian
+    ``solve_direct`` would ignore the velocity constraint."""
+    return getattr(problem.space, "solve_methods", None) is not None
+
+
+def _solve_class(problem: Problem, method: str, dt: float, cls: HomotopyClass, **options):
+    args = _solver_args(problem, cls)
+    if _own_solvers(problem):
+        if method != "direct":
+            options = dict(options)
+            options["guess"] = problem.space.solve_methods(
+                problem, method="direct", dt=dt, **args, **{k: v for k, v in options.items() if k in ("tol", "max_iter")})
+            return problem.space.solve_methods(problem, method=method, dt=dt, **options)
+        return problem.space.solve_methods(problem, method="direct", dt=dt, **args, **options)
+    return solve_direct(problem, dt=dt, **args, **options)
+
+
 def _crossed_obstacles(problem: Problem, dt: float, cls: HomotopyClass) -> list[int]:
-    """Obstacles that the obstacle-free solution of this class crosses."""
-    if not problem.obstacles:
+    """Obstacles that the obstacle-free solution of this class crosses (none for spaces
+    with their own solvers: the unicycle's initial guess has no side option)."""
+    if not problem.obstacles or _own_solvers(problem):
         return []
     free = Problem.__new__(Problem)
     free.__dict__.update(problem.__dict__)
@@ -167,7 +189,7 @@ def explore(
             return cache[cls].cost
         report_solves += 1
         try:
-            traj = solve_direct(problem, dt=cdt, tol=1e-6, max_iter=40, **_solver_args(problem, cls))
+            traj = _solve_class(problem, "direct", cdt, cls, tol=1e-6, max_iter=40)
             alt = Alternative(cls, traj.cost, "solved", description=cls.describe(space.name))
         except (SolverError, ProblemError) as exc:
             alt = Alternative(cls, np.inf, f"dropped: {str(exc).splitlines()[0][:80]}", description=cls.describe(space.name))
@@ -204,6 +226,8 @@ def explore(
         raise SolverError("explore: no class could be solved")
 
     def final(cls: HomotopyClass) -> Trajectory:
+        if _own_solvers(problem):
+            return _solve_class(problem, method, dt, cls, **options)
         traj = solve_direct(problem, dt=dt, **_solver_args(problem, cls), **{k: v for k, v in options.items() if k in ("tol", "max_iter")})
         if method != "direct":
             traj = _solve(problem, method=method, dt=dt, guess=traj, **options)
