@@ -178,8 +178,71 @@ def _clearance(problem: Problem, traj: Trajectory, per_interval: int = 16):
     return np.array([float(np.min(ob.clearance(problem.space, x))) for ob in problem.obstacles])
 
 
+@dataclass
+class UnicycleCertificate:
+    """The constrained necessary condition E = λ'Y + λS(v) of a Unicycle trajectory
+    (:func:`planner.unicycle.unicycle_residual`): per segment the residual (metric norm,
+    absolute and relative to max(1, max‖E‖)) and the range of the fitted λ, and the
+    knife-edge violation max |vy| (from finite differences of the positions, and of the
+    returned velocities) at 1 kHz. ``data`` is unicycle_residual's dict."""
+
+    method: str
+    data: dict
+    clearance: np.ndarray
+    cost: float
+    cost_terms: dict = field(default_factory=dict)
+
+    @property
+    def residual(self) -> np.ndarray:
+        return np.array([s["residual"] for s in self.data["segments"]])
+
+    @property
+    def relative_residual(self) -> np.ndarray:
+        return np.array([s["relative"] for s in self.data["segments"]])
+
+    @property
+    def max_residual(self) -> float:
+        return float(self.data["max_residual"])
+
+    @property
+    def max_relative_residual(self) -> float:
+        return float(self.data["max_relative"])
+
+    @property
+    def constraint_violation(self) -> float:
+        return float(self.data["constraint_violation"])
+
+    @property
+    def waypoint_errors(self) -> float:
+        return self.data["waypoint_error"]
+
+    def __str__(self) -> str:
+        d = self.data
+        lines = [f"certificate ({self.method}), constrained condition E = lambda' Y + lambda S(v)"]
+        lines.append(f"  {'segment':>8s} {'residual':>12s} {'relative':>12s} {'lambda min':>12s} {'lambda max':>12s}")
+        for sgm in d["segments"]:
+            if sgm["degenerate"]:
+                lines.append(f"  {sgm['segment']:>8d} {'degenerate: S(v) = 0, no information on lambda':>52s}")
+                continue
+            lo, hi = sgm["lambda_range"]
+            lines.append(f"  {sgm['segment']:>8d} {sgm['residual']:12.3e} {sgm['relative']:12.3e} {lo:12.5g} {hi:12.5g}")
+        lines.append(f"  constraint violation max |vy| at 1 kHz: {d['constraint_violation']:.3e} (finite differences "
+                     f"of the positions), {d['vy_max']:.1e} (returned velocities)")
+        lines.append(f"  max waypoint error: {d['waypoint_error']:.3e}; end-velocity error: {d['end_velocity_error']:.3e}")
+        for j, c in enumerate(self.clearance):
+            lines.append(f"  clearance to obstacle {j}: {c:.6g}")
+        lines.append(f"  J = {self.cost:.10g}  (" + ", ".join(f"{k} {v:.6g}" for k, v in self.cost_terms.items()) + ")")
+        return "\n".join(lines)
+
+
 def certify(problem: Problem, traj: Trajectory) -> Certificate:
-    """The :class:`Certificate` of ``traj`` as a solution of ``problem``."""
+    """The :class:`Certificate` of ``traj`` as a solution of ``problem`` (for a Unicycle
+    problem a :class:`UnicycleCertificate` of the constrained condition)."""
+    from .unicycle import Unicycle, unicycle_residual
+
+    if isinstance(problem.space, Unicycle):
+        cost, terms = traj.energy()
+        return UnicycleCertificate(traj.info.method, unicycle_residual(problem, traj), traj.clearance(), cost, terms)
     res, sc, ns = _residual_samples(problem, traj)
     jumps, jsc = _jumps(problem, traj)
     cost, terms = _cost(problem, traj)
