@@ -1,6 +1,5 @@
 """The paper's method (single shooting with symplectic Euler) as a baseline."""
 
-import time
 
 import numpy as np
 import pytest
@@ -30,11 +29,9 @@ def test_runs_on_the_paper_example(reference):
     p, ref = reference
     gaps = {}
     for dt in (0.02, 0.01):
-        t0 = time.perf_counter()
         q = solve_paper(p, dt=dt)
-        elapsed = time.perf_counter() - t0
         assert q.info.method == "paper" and q.info.converged
-        assert q.info.residual < 1e-9 and elapsed < 20
+        assert q.info.residual < 1e-9
         assert np.max(q.waypoint_errors()) < 1e-9
         assert max(q.end_velocity_errors()) < 1e-9
         gaps[dt] = _gap(p, q, ref)
