@@ -186,6 +186,8 @@ def gauss_newton(
     step_norm = np.inf
     prev_step = np.inf
     factor = None  # (Cholesky factor of the scaled banded matrix, scaling)
+    # rounding level of the summed energy (grows like √(number of quadrature points))
+    slack = max(1e-14, 20 * np.finfo(float).eps * np.sqrt(mesh.num_intervals * 5.0))
     it = 0
     for it in range(1, max_iter + 1):
         if factor is None:
@@ -214,7 +216,7 @@ def gauss_newton(
             Xn, Vn, An = _retract(space, X, V, A, c, alpha)
             evn = _evaluate(problem, mesh, Xn, Vn, An, True, False)
             if evn.feasible:
-                if evn.cost <= ev.cost + 1e-4 * alpha * slope + 1e-14 * abs(ev.cost):
+                if evn.cost <= ev.cost + 1e-4 * alpha * slope + slack * abs(ev.cost):
                     accepted = True
                 else:
                     gn = _assemble_gradient(evn, fixed)

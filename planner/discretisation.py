@@ -336,9 +336,26 @@ def _evaluate(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU, weights=
     return ev
 
 
+_CHUNK = 1024  # intervals per block of the Gauss–Newton matrix (bounded temporaries)
+
+
 def _hessian(problem, mesh, ev):
-    """Gauss–Newton matrix per interval from the linearisation kept by :func:`_evaluate`."""
+    """Gauss–Newton matrix per interval from the linearisation kept by :func:`_evaluate`,
+    built in blocks of intervals so that the temporaries stay small (cache-sized)."""
     A0, Gv, HV, om, tau, weights = ev._lin
+    n = problem.space.dim
+    M_ = om.shape[0]
+    out = np.empty((M_, 6 * n, 6 * n))
+    Bq = mesh.quadrature_basis(tau)
+    BB = mesh.b0_outer(tau, weights) if HV is not None else None
+    for s0 in range(0, M_, _CHUNK):
+        sl = slice(s0, min(s0 + _CHUNK, M_))
+        out[sl] = _hessian_block(problem, A0[sl], Gv[sl], None if HV is None else HV[sl], om[sl],
+                                 Bq[sl], None if BB is None else BB[sl])
+    return out
+
+
+def _hessian_block(problem, A0, Gv, HV, om, Bq, BB):
     metric = problem.space.metric
     n = problem.space.dim
     M_, Q = om.shape
@@ -355,13 +372,13 @@ def _hessian(problem, mesh, ev):
         S[:, :, 0, n:] = ss * (Ct @ Gv)
         S[:, :, 1, n:] = ss * Ct
     S *= sq[..., None]
-    Bq = mesh.quadrature_basis(tau)  # (M, Q, 6, 3): Bq[m, q, j, d] = B[d, m, q, j]
+    # Bq (M, Q, 6, 3): Bq[m, q, j, d] = B[d, m, q, j]
     # Jacobian of the weighted residuals w.r.t. c: W[m, q, r, j, b] = Σ_d B[d, j] S[d, r, b]
     Wt = Bq @ S.reshape(M_, Q, 3, rows * n)  # (M, Q, 6, rows·n)
     Wj = np.transpose(Wt.reshape(M_, Q, 6, rows, n), (0, 1, 3, 2, 4)).reshape(M_, Q * rows, 6 * n)
     hess = np.swapaxes(Wj, 1, 2) @ Wj
     if HV is not None:
-        BB = mesh.b0_outer(tau, weights)  # (M, 36, Q): ½ω B0_j B0_k
+        # BB (M, 36, Q): ½ω B0_j B0_k
         hp = (BB @ HV.reshape(M_, Q, n * n)).reshape(M_, 6, 6, n, n)
         hess += np.transpose(hp, (0, 1, 3, 2, 4)).reshape(M_, 6 * n, 6 * n)
     return hess

@@ -145,8 +145,14 @@ def chart_velocity_acceleration(space: LieGroup, xi, dxi, ddxi):
     evolves linearly, [t; dt] ← [c_k y; 0] − [[ad_ξ, 0], [ad_ξ', ad_ξ]] [t; dt], so each
     step is one matrix product on the stacked 2n-vectors (columns ξ' and ξ'')."""
     n = space.dim
+    xi, dxi, ddxi = np.broadcast_arrays(xi, dxi, ddxi)
+    if xi.ndim > 2 and xi[..., 0].size > 8192:  # bounded temporaries: blocks along axis 0
+        step = max(1, 8192 * xi.shape[0] // xi[..., 0].size)
+        parts = [chart_velocity_acceleration(space, xi[i:i + step], dxi[i:i + step], ddxi[i:i + step])
+                 for i in range(0, xi.shape[0], step)]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
     A = space.metric.ad_matrix(xi)
-    Bz = space.metric.ad_matrix(np.broadcast_to(dxi, A.shape[:-1]))
+    Bz = space.metric.ad_matrix(dxi)
     N = _num_terms(A)
     c = _coeffs(N)
     big = np.zeros(A.shape[:-2] + (2 * n, 2 * n))
