@@ -105,17 +105,17 @@ def _save_trajectory(traj, out: pathlib.Path, rate: float = 100.0) -> list[pathl
 
 def certificate_lines(problem, traj) -> list[str]:
     """A short summary of :func:`planner.certificate.certify`, if it applies."""
-    try:
-        from planner.certificate import certify
-    except ImportError:
-        return ["  certificate: not available (planner.certificate missing)"]
-    if hasattr(problem.space, "constraint_index"):
-        return ["  certificate: not applicable (velocity-constrained space: the certificate checks "
-                "the unconstrained equations, without the multiplier λ)"]
+    from planner.certificate import UnicycleCertificate, certify
+
     try:
         c = certify(problem, traj)
     except Exception as exc:  # e.g. a trajectory type the certificate does not handle
         return [f"  certificate: not available for this trajectory ({type(exc).__name__}: {exc})"]
+    if isinstance(c, UnicycleCertificate):
+        return [
+            f"  certificate: max residual of the constrained necessary conditions {c.max_residual:.2e} "
+            f"(relative {c.max_relative_residual:.2e}), constraint violation {c.constraint_violation:.1e}",
+        ]
     return [
         f"  certificate: max residual of the necessary conditions {c.max_residual:.2e} "
         f"(relative {c.max_relative_residual:.2e}, {c.samples} samples), "
