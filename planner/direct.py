@@ -164,6 +164,16 @@ def gauss_newton(
     label: str = "direct",
 ):
     """Minimise the discrete energy from nodal data (X, V, A). Returns (X, V, A, info).
+    See :func:`_gauss_newton`."""
+    X, V, A, info, _ = _gauss_newton(problem, mesh, X, V, A, tol, max_iter, verbose, label)
+    return X, V, A, info
+
+
+def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False, label="direct", ev=None):
+    """:func:`gauss_newton`, also returning the :class:`CurveEvaluation` of the result;
+    ``ev``: the evaluation of (X, V, A) with its gradient and matrix, if already made.
+
+    Minimise the discrete energy from nodal data (X, V, A). Returns (X, V, A, info).
 
     The banded Cholesky factor of the Gauss–Newton matrix is kept across iterations while
     full steps contract well (a chord iteration: same fixed point, each iteration then
@@ -174,7 +184,8 @@ def gauss_newton(
     space = problem.space
     n = space.dim
     fixed = _Layout(problem, mesh)
-    ev = _evaluate(problem, mesh, X, V, A, True, True)
+    if ev is None:
+        ev = _evaluate(problem, mesh, X, V, A, True, True)
     if not ev.feasible:
         raise SolverError(
             "initial guess touches an obstacle",
@@ -248,7 +259,7 @@ def gauss_newton(
     gnorm = float(np.max(np.abs(g)))
     converged = step_norm < 1e-6 * (1 + float(np.max(np.abs(V)))) or gnorm < 1e-8 * (1 + ev.cost)
     info = SolverInfo(method=label, iterations=it, residual=gnorm, cost_history=history, converged=converged)
-    return X, V, A, info
+    return X, V, A, info, ev
 
 
 def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarray, sides=None):
@@ -370,6 +381,7 @@ def solve_direct(
     """
     t_start = time.perf_counter()
     mesh = Mesh.build(problem.times, dt)
+    ev0 = None
     W = internal_waypoints(problem, windings)
     if guess is not None:
         X, V, A = _from_guess(problem, mesh, guess, W)
@@ -381,19 +393,22 @@ def solve_direct(
             # coarse-to-fine: the Hermite curve is accurate to high order, so a solve on a
             # coarse mesh resampled at the fine knots leaves little for the fine solve
             Xc, Vc, Ac = _initial_data(problem, coarse, W, log_segments, max_iter, sides)
-            Xc, Vc, Ac, _ = gauss_newton(problem, coarse, Xc, Vc, Ac, tol=1e-7, max_iter=max_iter, label="direct/coarse")
-            X, V, A = _from_guess(problem, mesh, Trajectory(problem, coarse, Xc, Vc, Ac), W)
-            if problem.obstacles and not _clear(problem, mesh, X, V, A):
+            Xc, Vc, Ac, _, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=1e-7, max_iter=max_iter, label="direct/coarse")
+            X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, Xc, Vc, Ac, None, evc), W)
+            # the fine solve starts from this evaluation (with its gradient and matrix) if clear
+            ev0 = _evaluate(problem, mesh, X, V, A, True, True)
+            if problem.obstacles and not (ev0.feasible and _clear_grid(problem, mesh, X, V, A, ev0.chart)):
                 X, V, A = _initial_data(problem, mesh, W, log_segments, max_iter, sides)
+                ev0 = None
         else:
             X, V, A = _initial_data(problem, mesh, W, log_segments, max_iter, sides)
-    X, V, A, info = gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose)
+    X, V, A, info, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose, ev=ev0)
     info.solve_time = time.perf_counter() - t_start
     diag = SolverDiagnostics("direct", info.iterations, info.residual, info.cost_history)
     if not info.converged:
         diag.message = "not converged"
         raise SolverError("direct method did not converge", diag)
-    traj = Trajectory(problem, mesh, X, V, A, info)
+    traj = Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
     if problem.obstacles:
         clr = traj.clearance(16)
         if np.any(clr <= 0):
@@ -428,9 +443,13 @@ def _initial_data(problem: Problem, mesh: Mesh, W, log_segments, max_iter: int, 
 
 def _clear(problem: Problem, mesh: Mesh, X, V, A) -> bool:
     """True if the curve is outside every obstacle at the quadrature points and on a fine grid."""
-    if not evaluate_curve(problem, mesh, X, V, A).feasible:
-        return False
-    return bool(np.all(fine_clearance(problem, mesh, X, V, A, 8) > 0))
+    ev = evaluate_curve(problem, mesh, X, V, A)
+    return ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)
+
+
+def _clear_grid(problem: Problem, mesh: Mesh, X, V, A, chart=None) -> bool:
+    """True if the curve is outside every obstacle on a grid 8 times finer than the knots."""
+    return bool(np.all(fine_clearance(problem, mesh, X, V, A, 8, chart) > 0))
 
 
 def _from_guess(problem: Problem, mesh: Mesh, guess, W):

@@ -170,6 +170,7 @@ class CurveEvaluation:
     gradient: np.ndarray | None = None  # (M, 6n) local, per interval
     hessian: np.ndarray | None = None  # (M, 6n, 6n) local, per interval
     _lin: tuple | None = None  # linearisation kept for a later Gauss–Newton matrix
+    chart: tuple | None = None  # far-end chart data (ξ_h, ξ'(h), ξ''(h)) per interval
 
 
 def variation_matrices(metric, v: np.ndarray, a: np.ndarray):
@@ -304,7 +305,7 @@ def _evaluate(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU, weights=
         if np.isfinite(pot[j]):
             pot_total += pot[j]
     cost = acc + vel + pot_total if feasible else np.inf
-    ev = CurveEvaluation(cost, terms, feasible, x, v, w2)
+    ev = CurveEvaluation(cost, terms, feasible, x, v, w2, chart=(xih, d1, s1))
     if not want or not feasible:
         return ev
 
@@ -385,17 +386,22 @@ def _hessian_block(problem, A0, Gv, HV, om, Bq, BB):
 
 
 def fine_clearance(
-    problem: Problem, mesh: Mesh, X, V, A, samples_per_interval: int = 8
+    problem: Problem, mesh: Mesh, X, V, A, samples_per_interval: int = 8, chart=None
 ) -> np.ndarray:
-    """Minimum signed clearance to each obstacle on a grid finer than the knots."""
+    """Minimum signed clearance to each obstacle on a grid finer than the knots.
+
+    ``chart``: the far-end chart data of (X, V, A) if already known
+    (:attr:`CurveEvaluation.chart`), else computed here."""
     if not problem.obstacles:
         return np.zeros(0)
     tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
     space = problem.space
-    xih, d1, s1 = chart_end_data(space, X[:-1], X[1:], V[1:], A[1:])
-    B = hermite_basis(tau[None, :], mesh.h[:, None], order=0)
+    if chart is None:
+        chart = chart_end_data(space, X[:-1], X[1:], V[1:], A[1:])
+    xih, d1, s1 = chart
+    B0 = mesh.basis(tau, order=0)[0]  # (M, Q, 6), cached
     zero = np.zeros_like(xih)
     data = np.stack([zero, V[:-1], A[:-1], xih, d1, s1], axis=-2)
-    xi = np.einsum("mqj,mjn->mqn", B[0], data)
+    xi = B0 @ data
     x = space.compose(X[:-1][:, None], space.exp(xi))
     return np.array([np.min(ob.clearance(space, x)) for ob in problem.obstacles])

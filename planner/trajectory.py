@@ -57,6 +57,23 @@ class Trajectory:
         self.cost = float(ev.cost)
         self.cost_terms = {k: float(v) for k, v in ev.cost_terms.items()}
 
+    @classmethod
+    def _from_evaluation(cls, problem: Problem, mesh: Mesh, X, V, A, info, ev) -> Trajectory:
+        """The trajectory through (X, V, A) whose :func:`evaluate_curve` result ``ev`` the
+        solver already has (same attributes as the constructor, without evaluating again)."""
+        self = cls.__new__(cls)
+        self.problem = problem
+        self.space = problem.space
+        self.mesh = mesh
+        self.X = np.asarray(X, dtype=float)
+        self.V = np.asarray(V, dtype=float)
+        self.A = np.asarray(A, dtype=float)
+        self.info = info or SolverInfo(method="given")
+        self._chart = ev.chart
+        self.cost = float(ev.cost)
+        self.cost_terms = {k: float(v) for k, v in ev.cost_terms.items()}
+        return self
+
     # ---- evaluation ---------------------------------------------------------------------
     @property
     def times(self) -> np.ndarray:
@@ -138,7 +155,7 @@ class Trajectory:
     def clearance(self, samples_per_interval: int = 8) -> np.ndarray:
         """Minimum signed clearance to each obstacle over the whole trajectory, checked on a
         grid ``samples_per_interval`` times finer than the knots [m or rad]."""
-        return fine_clearance(self.problem, self.mesh, self.X, self.V, self.A, samples_per_interval)
+        return fine_clearance(self.problem, self.mesh, self.X, self.V, self.A, samples_per_interval, self._chart)
 
     def clearance_profile(self, t) -> np.ndarray:
         """Signed clearance to each obstacle at times t, shape (len(obstacles), ...)."""
