@@ -238,7 +238,7 @@ def _sphere_terms(space, x, spheres, om, want):
         if want and feasible:
             wt = taus[sl] * inv * inv  # τ / f²
             gsum += np.einsum("...s,...si->...i", wt, d)
-            hsum += np.einsum("...s,...si,...sj->...ij", wt * inv, d, d, optimize=True)
+            hsum += np.swapaxes((wt * inv)[..., None] * d, -1, -2) @ d
     if not want or not feasible:
         return feasible, vals, None, None
     P = space.position_jacobian(x)  # (M, Q, pd, n)
@@ -351,12 +351,13 @@ def _hessian(problem, mesh, ev):
     BB = mesh.b0_outer(tau, weights) if HV is not None else None
     for s0 in range(0, M_, _CHUNK):
         sl = slice(s0, min(s0 + _CHUNK, M_))
-        out[sl] = _hessian_block(problem, A0[sl], Gv[sl], None if HV is None else HV[sl], om[sl],
-                                 Bq[sl], None if BB is None else BB[sl])
+        _hessian_block(problem, A0[sl], Gv[sl], None if HV is None else HV[sl], om[sl],
+                       Bq[sl], None if BB is None else BB[sl], out[sl])
     return out
 
 
-def _hessian_block(problem, A0, Gv, HV, om, Bq, BB):
+def _hessian_block(problem, A0, Gv, HV, om, Bq, BB, out):
+    """Write the Gauss–Newton matrices of a block of intervals into ``out`` (M, 6n, 6n)."""
     metric = problem.space.metric
     n = problem.space.dim
     M_, Q = om.shape
@@ -364,25 +365,28 @@ def _hessian_block(problem, A0, Gv, HV, om, Bq, BB):
     sq = np.sqrt(om)[..., None, None]
     Ct = metric.chol.T  # 𝕀 = C Cᵀ, ‖u‖² = |Cᵀ u|²
     rows = 2 * n if sig > 0 else n
-    S = np.zeros((M_, Q, 3, rows, n))  # weighted residual Jacobian in u, [m, q, d, r, b]
-    S[:, :, 0, :n] = Ct @ A0
-    S[:, :, 1, :n] = Ct @ (2 * Gv)
-    S[:, :, 2, :n] = Ct
+    # weighted residual Jacobian in u, stored [m, q, r, b, d] (d innermost, the
+    # derivative order contracted with the basis below)
+    S = np.zeros((M_, Q, rows, n, 3))
+    S[:, :, :n, :, 0] = Ct @ A0
+    S[:, :, :n, :, 1] = Ct @ (2 * Gv)
+    S[:, :, :n, :, 2] = Ct
     if sig > 0:
         ss = np.sqrt(sig)
-        S[:, :, 0, n:] = ss * (Ct @ Gv)
-        S[:, :, 1, n:] = ss * Ct
+        S[:, :, n:, :, 0] = ss * (Ct @ Gv)
+        S[:, :, n:, :, 1] = ss * Ct
     S *= sq[..., None]
-    # Bq (M, Q, 6, 3): Bq[m, q, j, d] = B[d, m, q, j]
-    # Jacobian of the weighted residuals w.r.t. c: W[m, q, r, j, b] = Σ_d B[d, j] S[d, r, b]
-    Wt = Bq @ S.reshape(M_, Q, 3, rows * n)  # (M, Q, 6, rows·n)
-    Wj = np.transpose(Wt.reshape(M_, Q, 6, rows, n), (0, 1, 3, 2, 4)).reshape(M_, Q * rows, 6 * n)
-    hess = np.swapaxes(Wj, 1, 2) @ Wj
+    # Jacobian of the weighted residuals w.r.t. c: W[m, q, r, b, j] = Σ_d S[r, b, d] B[d, j]
+    # (Bq[m, q, j, d] = B[d, m, q, j]); rows (q, r), columns (b, j)
+    Wj = (S.reshape(M_, Q, rows * n, 3) @ np.swapaxes(Bq, -1, -2)).reshape(M_, Q * rows, n * 6)
+    hess = np.swapaxes(Wj, 1, 2) @ Wj  # [(b, j), (c, k)]
+    o = out.reshape(M_, 6, n, 6, n)
+    o[...] = hess.reshape(M_, n, 6, n, 6).transpose(0, 2, 1, 4, 3)  # to [(j, b), (k, c)]
     if HV is not None:
         # BB (M, 36, Q): ½ω B0_j B0_k
         hp = (BB @ HV.reshape(M_, Q, n * n)).reshape(M_, 6, 6, n, n)
-        hess += np.transpose(hp, (0, 1, 3, 2, 4)).reshape(M_, 6 * n, 6 * n)
-    return hess
+        o += hp.transpose(0, 1, 3, 2, 4)
+    return out
 
 
 def fine_clearance(
