@@ -58,22 +58,22 @@ def hermite_basis(tau: np.ndarray, h: np.ndarray | float, order: int = 2) -> np.
         Σ_j B[d, ..., j] · data_j, for data (p0, v0, a0, p1, v1, a1) given as t-derivatives.
     """
     tau, h = np.broadcast_arrays(np.asarray(tau, dtype=float), np.asarray(h, dtype=float))
-    C = _hermite_monomial_coeffs()
     # τ-derivative data scale: dp/dτ = h dp/dt, d²p/dτ² = h² d²p/dt²
     scale = np.stack([np.ones_like(h), h, h**2, np.ones_like(h), h, h**2], axis=-1)
-    out = []
+    P = tau[..., None] ** np.arange(6)  # (..., 6) monomials in τ
+    out = np.empty((order + 1,) + tau.shape + (6,))
     for d in range(order + 1):
-        powers = []
-        for k in range(6):
-            if k < d:
-                powers.append(np.zeros_like(tau))
-            else:
-                f = np.prod(np.arange(k - d + 1, k + 1)) if d else 1.0
-                powers.append(f * tau ** (k - d))
-        P = np.stack(powers, axis=-1)  # (..., 6) monomial derivatives in τ
-        B = np.einsum("...k,kj->...j", P, C) * scale / (h[..., None] ** d)
-        out.append(B)
-    return np.stack(out, axis=0)
+        out[d] = (P @ _hermite_derivative_coeffs(d)) * scale / (h[..., None] ** d)
+    return out
+
+
+@lru_cache(maxsize=None)
+def _hermite_derivative_coeffs(d: int) -> np.ndarray:
+    """(6, 6): the d-th τ-derivative of the basis is Σ_k τᵏ · out[k, j]."""
+    D = np.zeros((6, 6))  # D[k − d, k] = k!/(k − d)!: d-th derivative of τᵏ
+    for k in range(d, 6):
+        D[k - d, k] = np.prod(np.arange(k - d + 1, k + 1)) if d else 1.0
+    return D @ _hermite_monomial_coeffs()
 
 
 def _num_terms(A: np.ndarray) -> int:
