@@ -148,6 +148,74 @@ def so3_left_jacobian_inv(w: np.ndarray) -> np.ndarray:
     return np.eye(3) - 0.5 * W + d[..., None, None] * (W @ W)
 
 
+# Closed-form inverse right Jacobians J_r(ξ)⁻¹ (Pinocchio's Jlog3/Jlog6 formulas, with
+# Taylor series for θ < _TAYLOR_JINV and 1 − cos θ = 2 sin²(θ/2) to avoid cancellation).
+# β(θ) = 1/θ² − sin θ/(2θ(1 − cos θ)) = Σ_{n≥1} |B_2n|/(2n)! θ^{2n−2} (Bernoulli numbers)
+_B2N_ABS = (1 / 6, 1 / 30, 1 / 42, 1 / 30, 5 / 66, 691 / 2730, 7 / 6, 3617 / 510, 43867 / 798)
+_BETA_TAYLOR = np.array([b / np.prod(np.arange(1.0, 2 * n + 3)) for n, b in enumerate(_B2N_ABS)])
+_BDOT_TAYLOR = np.array([2 * n * _BETA_TAYLOR[n] for n in range(1, _BETA_TAYLOR.size)])  # β'(θ)/θ
+# c(θ) = (θ − sin θ)/θ³ = Σ (−1)ⁿ θ^{2n}/(2n + 3)!
+_C_TAYLOR = np.array([(-1) ** n / np.prod(np.arange(1.0, 2 * n + 4)) for n in range(9)])
+_TAYLOR_JINV = 0.5
+
+
+def _poly(c: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Σ c_k x^k by Horner's scheme."""
+    r = np.full_like(x, c[-1])
+    for a in c[-2::-1]:
+        r = r * x + a
+    return r
+
+
+def _jinv_coeffs(t2: np.ndarray):
+    """β(θ) and β'(θ)/θ of Pinocchio's Jlog6, and the SO(3) coefficients b = (1 − cos θ)/θ²,
+    c = (θ − sin θ)/θ³ of V(w), all to rounding accuracy for every θ."""
+    t = np.sqrt(t2)
+    small = t < _TAYLOR_JINV
+    ts = np.where(small, 1.0, t)
+    st = np.sin(ts)
+    sh = np.sin(0.5 * ts)
+    inv_2_2ct = 0.25 / (sh * sh)  # 1/(2(1 − cos θ))
+    t2s = ts * ts
+    beta = np.where(small, _poly(_BETA_TAYLOR, t2), 1 / t2s - st / ts * inv_2_2ct)
+    bdot = np.where(small, _poly(_BDOT_TAYLOR, t2), -2 / (t2s * t2s) + (1 + st / ts) * inv_2_2ct / t2s)
+    half = np.where(t > 0, np.sin(0.5 * t) / np.where(t > 0, 0.5 * t, 1.0), 1.0)
+    b = 0.5 * half * half
+    c = np.where(small, _poly(_C_TAYLOR, t2), (ts - st) / (t2s * ts))
+    return beta, bdot, b, c
+
+
+def so3_right_jacobian_inv(w: np.ndarray) -> np.ndarray:
+    """J_r(w)⁻¹ = I + ½ŵ + β(θ) ŵ² (Pinocchio's Jlog3), batched."""
+    w = np.asarray(w, dtype=float)
+    beta = _jinv_coeffs(np.sum(w * w, axis=-1))[0]
+    W = hat3(w)
+    return np.eye(3) + 0.5 * W + beta[..., None, None] * (W @ W)
+
+
+def se3_right_jacobian_inv(xi: np.ndarray) -> np.ndarray:
+    """J_r(ξ)⁻¹ for ξ = (ρ, w) in (linear, angular) order (Pinocchio's Jlog6 of Exp(ξ)),
+    batched: [[A, C A], [0, A]] with A = J_r(w)⁻¹, p = V(w) ρ the translation of Exp(ξ) and
+    C = (β' wᵀp/θ) w wᵀ − (θ β'/θ + 2β) p wᵀ + β w pᵀ + β wᵀp I + ½ p̂ (β' = dβ/dθ)."""
+    xi = np.asarray(xi, dtype=float)
+    rho, w = xi[..., :3], xi[..., 3:]
+    t2 = np.sum(w * w, axis=-1)
+    beta, bdot, b, c = _jinv_coeffs(t2)
+    W = hat3(w)
+    wr = cross3(w, rho)
+    p = rho + b[..., None] * wr + c[..., None] * cross3(w, wr)
+    A = np.eye(3) + 0.5 * W + beta[..., None, None] * (W @ W)
+    wTp = np.sum(w * p, axis=-1)
+    v3 = (bdot * wTp)[..., None] * w - (t2 * bdot + 2 * beta)[..., None] * p
+    C = v3[..., :, None] * w[..., None, :] + beta[..., None, None] * (w[..., :, None] * p[..., None, :])
+    C += (wTp * beta)[..., None, None] * np.eye(3) + 0.5 * hat3(p)
+    out = np.zeros(xi.shape[:-1] + (6, 6))
+    out[..., :3, :3] = A
+    out[..., 3:, 3:] = A
+    out[..., :3, 3:] = C @ A
+    return out
+
+
 class LieGroup:
     """A Lie group with a left-invariant metric, batched.
 
@@ -169,6 +237,8 @@ class LieGroup:
 
     #: closed-form batched bracket, or None to use the structure constants
     closed_form_bracket = None
+    #: closed-form batched J_r(ξ)⁻¹, or None to invert the series (planner.interpolation)
+    closed_form_right_jacobian_inv = None
 
     # ---- algebra ------------------------------------------------------------------------
     def hat(self, xi: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
@@ -382,6 +452,7 @@ class SO3(LieGroup):
 
     name = "SO3"
     closed_form_bracket = staticmethod(_bracket_so3)
+    closed_form_right_jacobian_inv = staticmethod(so3_right_jacobian_inv)
     dim = 3
     point_shape = (3, 3)
     rotation_slice = slice(0, 3)
@@ -552,6 +623,7 @@ class SE3(LieGroup):
 
     name = "SE3"
     closed_form_bracket = staticmethod(_bracket_se3)
+    closed_form_right_jacobian_inv = staticmethod(se3_right_jacobian_inv)
     dim = 6
     point_shape = (4, 4)
     position_dim = 3

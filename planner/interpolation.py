@@ -180,7 +180,8 @@ def chart_end_data(
 ):
     """Far-end chart data (ξ_h, ξ'(h), ξ''(h)) of intervals from x0 to (x1, v1, a1), batched."""
     xih = space.difference(x0, x1)
-    Jinv = np.linalg.inv(right_jacobian_matrix(space, xih))
+    jinv = space.closed_form_right_jacobian_inv
+    Jinv = np.linalg.inv(right_jacobian_matrix(space, xih)) if jinv is None else jinv(xih)
     d1 = (Jinv @ v1[..., None])[..., 0]
     rhs = a1 - right_jacobian_derivative_apply(space, xih, d1, d1)
     s1 = (Jinv @ rhs[..., None])[..., 0]
