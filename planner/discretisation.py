@@ -337,7 +337,7 @@ def _evaluate(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU, weights=
     return ev
 
 
-_CHUNK = 1024  # intervals per block of the Gauss–Newton matrix (bounded temporaries)
+_CHUNK = 32  # intervals per block of the Gauss–Newton matrix (bounded temporaries)
 
 
 def _hessian(problem, mesh, ev):
