@@ -239,6 +239,9 @@ class LieGroup:
     closed_form_bracket = None
     #: closed-form batched J_r(ξ)⁻¹, or None to invert the series (planner.interpolation)
     closed_form_right_jacobian_inv = None
+    #: closed-form batched upper bound of the operator norm ‖ad_ξ‖₂, or None (the series
+    #: of planner.interpolation then bound it by the Frobenius norm)
+    ad_norm_bound = None
 
     # ---- algebra ------------------------------------------------------------------------
     def hat(self, xi: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
@@ -453,6 +456,8 @@ class SO3(LieGroup):
     name = "SO3"
     closed_form_bracket = staticmethod(_bracket_so3)
     closed_form_right_jacobian_inv = staticmethod(so3_right_jacobian_inv)
+    #: ‖ad_w‖₂ = ‖ŵ‖₂ = |w|
+    ad_norm_bound = staticmethod(lambda w: np.linalg.norm(w, axis=-1))
     dim = 3
     point_shape = (3, 3)
     rotation_slice = slice(0, 3)
@@ -624,6 +629,8 @@ class SE3(LieGroup):
     name = "SE3"
     closed_form_bracket = staticmethod(_bracket_se3)
     closed_form_right_jacobian_inv = staticmethod(se3_right_jacobian_inv)
+    #: ad_ξ = diag(ŵ, ŵ) + [[0, ρ̂], [0, 0]], so ‖ad_ξ‖₂ ≤ |w| + |ρ|
+    ad_norm_bound = staticmethod(lambda xi: np.linalg.norm(xi[..., 3:], axis=-1) + np.linalg.norm(xi[..., :3], axis=-1))
     dim = 6
     point_shape = (4, 4)
     position_dim = 3

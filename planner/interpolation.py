@@ -76,10 +76,17 @@ def _hermite_derivative_coeffs(d: int) -> np.ndarray:
     return D @ _hermite_monomial_coeffs()
 
 
-def _num_terms(A: np.ndarray) -> int:
+def _num_terms(A: np.ndarray, space: LieGroup | None = None, xi: np.ndarray | None = None) -> int:
     """Terms N of Σ_{n≤N} (−A)ⁿ/(n+1)! for a truncation error below _SERIES_TOL (a bound
-    from the largest Frobenius norm ρ in the batch: ρ^{N+1}/(N+2)! < tol)."""
-    rho = float(np.sqrt(np.max(np.sum(A * A, axis=(-2, -1)), initial=0.0)))
+    from the largest operator norm ρ of A = ad_ξ in the batch: ρ^{N+1}/(N+2)! < tol).
+
+    ρ is the group's closed-form bound on ‖ad_ξ‖₂ if it has one (``space.ad_norm_bound``
+    with ``xi``), else the Frobenius norm (an upper bound of ‖A‖₂)."""
+    bound = None if space is None or xi is None else space.ad_norm_bound
+    if bound is not None:
+        rho = float(np.max(bound(xi), initial=0.0))
+    else:
+        rho = float(np.sqrt(np.max(np.sum(A * A, axis=(-2, -1)), initial=0.0)))
     term, n = 1.0, 0
     while n < _SERIES_MAX:
         term *= rho / (n + 2)
@@ -96,7 +103,7 @@ def _coeffs(N: int) -> np.ndarray:
 def right_jacobian_apply(space: LieGroup, xi: np.ndarray, y: np.ndarray) -> np.ndarray:
     """J_r(ξ) y = Σ (−1)ⁿ/(n+1)! ad_ξⁿ y, batched (Horner's scheme on the ad matrix)."""
     A = space.metric.ad_matrix(xi)
-    N = _num_terms(A)
+    N = _num_terms(A, space, xi)
     c = _coeffs(N)
     y = np.broadcast_to(y, A.shape[:-1])[..., None]
     t = c[N] * y
@@ -114,7 +121,7 @@ def right_jacobian_derivative_apply(
     """
     A = space.metric.ad_matrix(xi)
     Bz = space.metric.ad_matrix(np.broadcast_to(z, A.shape[:-1]))
-    N = _num_terms(A)
+    N = _num_terms(A, space, xi)
     c = _coeffs(N)
     y = np.broadcast_to(y, A.shape[:-1])[..., None]
     t = c[N] * y
@@ -128,7 +135,7 @@ def right_jacobian_derivative_apply(
 def right_jacobian_matrix(space: LieGroup, xi: np.ndarray) -> np.ndarray:
     """J_r(ξ) as a matrix, shape (..., n, n)."""
     A = space.metric.ad_matrix(xi)
-    N = _num_terms(A)
+    N = _num_terms(A, space, xi)
     c = _coeffs(N)
     eye = np.eye(space.dim)
     T = np.broadcast_to(c[N] * eye, A.shape).copy()
@@ -153,7 +160,7 @@ def chart_velocity_acceleration(space: LieGroup, xi, dxi, ddxi):
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
     A = space.metric.ad_matrix(xi)
     Bz = space.metric.ad_matrix(dxi)
-    N = _num_terms(A)
+    N = _num_terms(A, space, xi)
     c = _coeffs(N)
     big = np.zeros(A.shape[:-2] + (2 * n, 2 * n))
     big[..., :n, :n] = A
