@@ -25,7 +25,7 @@ from planner.unicycle import (
     unicycle_targets,
     world_residual,
 )
-from planner.unicycle_shooting import flow, rhs, solve_unicycle_shooting
+from planner.unicycle.shooting import flow, rhs, solve_unicycle_shooting
 from planner.discretisation import Mesh
 
 

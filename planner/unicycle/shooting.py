@@ -1,7 +1,7 @@
 """Multiple shooting on the normal extremals of the unicycle (Theorem 4.1 / Cor. 4.4).
 
 State y = (x, y, θ, u, u', u'', ω, ω', ω'', λ) (10 numbers). With v = (u, 0, ω) and
-E = v''' + F(x, v, v', v'') the Riemannian residual of :func:`planner.unicycle.body_residual`
+E = v''' + F(x, v, v', v'') the Riemannian residual of :func:`planner.unicycle.residual.body_residual`
 (F is E with v''' = 0: the general formulas D⁴x + R(D²x, v)v − σD²x + ½ grad V), the
 constrained necessary condition E = λ'Y + λS(v) reads
 
@@ -30,15 +30,12 @@ import time
 
 import numpy as np
 
-from .errors import SolverDiagnostics, SolverError
-from .problem import Problem
-from .unicycle import (
-    UnicycleSolverInfo,
-    UnicycleTrajectory,
-    body_residual,
-    check_unicycle_problem,
-    solve_unicycle_direct,
-)
+from ..errors import SolverDiagnostics, SolverError
+from ..problem import Problem
+from .direct import solve_unicycle_direct
+from .residual import body_residual
+from .space import check_unicycle_problem
+from .trajectory import UnicycleSolverInfo, UnicycleTrajectory, check_clearance
 
 NSTATE = 10
 
@@ -288,11 +285,7 @@ def solve_unicycle_shooting(
                       jacobian_condition=cond)
     traj = ShootingUnicycleTrajectory(problem, lay, Y, steps, info)
     info.solve_time = time.perf_counter() - t0
-    if problem.obstacles:
-        clr = traj.clearance()
-        if np.any(clr <= 0):
-            j = int(np.argmin(clr))
-            raise SolverError(f"unicycle shooting: trajectory touches obstacle {j} (clearance {clr[j]:.3g} m)", diag)
+    check_clearance(traj, diag, "unicycle shooting")
     return traj
 
 
