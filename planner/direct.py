@@ -85,14 +85,16 @@ def nodal_from_points(space, knots: np.ndarray, X: np.ndarray):
 
 
 class _Layout:
-    """Index arrays of the banded Gauss–Newton system, built once per mesh: which nodal
-    unknowns are pinned (waypoint points, end velocities) and where each interval's local
-    6n×6n block lands in the banded (lower) storage."""
+    """The banded Gauss–Newton system's layout, built once per mesh: which nodal unknowns
+    are pinned (waypoint points, end velocities). Interval k's local 6n×6n block couples
+    knots k and k+1, i.e. global unknowns k·3n … k·3n + 6n − 1, so its local entry (r, c)
+    lands in the banded (lower) storage at ab[r − c, k·3n + c]."""
 
     def __init__(self, problem: Problem, mesh: Mesh):
         n = problem.space.dim
         M = mesh.num_intervals
-        b = 3 * n
+        self.b = b = 3 * n
+        self.M = M
         self.N = N = (M + 1) * b
         self.bw = bw = 2 * b
         free = np.ones((M + 1, 3, n), dtype=bool)
@@ -100,17 +102,6 @@ class _Layout:
         free[0, 1, :] = False
         free[-1, 1, :] = False
         self.free = free.reshape(-1)
-        la = np.arange(2 * b)
-        L_r, L_c = np.meshgrid(la, la, indexing="ij")
-        low = L_r >= L_c
-        self.r_loc, self.c_loc = L_r[low], L_c[low]
-        self.loc_flat = (self.r_loc * (2 * b) + self.c_loc).astype(np.intp)
-        # flat position in the (bw, N) banded storage of every (interval, local lower entry)
-        ks = np.arange(M)[:, None]
-        rows = ks * b + self.r_loc[None, :]
-        cols = ks * b + self.c_loc[None, :]
-        self.band_flat = ((rows - cols) * N + cols).reshape(-1)
-        self.grad_index = (ks * b + la[None, :]).reshape(-1)
         pad = np.concatenate([self.free, np.zeros(bw, dtype=bool)])
         shifted = np.lib.stride_tricks.sliding_window_view(pad, N)[:bw]  # shifted[d, j] = free[j + d]
         self.keep = (self.free[None, :] & shifted).astype(float)
@@ -118,18 +109,29 @@ class _Layout:
 
 def _assemble_gradient(ev, layout: _Layout):
     """Global gradient (zero on pinned unknowns)."""
-    g = np.bincount(layout.grad_index, weights=ev.gradient.reshape(-1), minlength=layout.N)
+    b, M = layout.b, layout.M
+    loc = ev.gradient.reshape(M, 2 * b)
+    g = np.zeros((M + 1, b))
+    g[:M] += loc[:, :b]
+    g[1:] += loc[:, b:]
+    g = g.reshape(-1)
     g[~layout.free] = 0.0
     return g
 
 
 def _assemble(ev, layout: _Layout, n: int, damping: float):
     """Global gradient and Jacobi-scaled banded (lower) Gauss–Newton matrix."""
-    N, bw = layout.N, layout.bw
+    N, bw, b, M = layout.N, layout.bw, layout.b, layout.M
     g = _assemble_gradient(ev, layout)
-    M = ev.hessian.shape[0]
-    loc = ev.hessian.reshape(M, -1)[:, layout.loc_flat].reshape(-1)
-    ab = np.bincount(layout.band_flat, weights=loc, minlength=bw * N).reshape(bw, N)
+    H = ev.hessian
+    ab = np.zeros((bw, M + 1, b))  # ab[d, k, c] = banded entry (d, k·b + c)
+    for d in range(bw):
+        # local entries (c + d, c): columns c < b belong to knot k, c ≥ b to knot k + 1
+        diag = np.diagonal(H, offset=-d, axis1=1, axis2=2)  # (M, 2b − d): [k, c] = H[k, c + d, c]
+        ab[d, :M, : min(b, bw - d)] += diag[:, :b]
+        if d < b:
+            ab[d, 1:, : b - d] += diag[:, b:]
+    ab = ab.reshape(bw, N)
     free = layout.free
     ab *= layout.keep  # zero rows/cols of pinned unknowns ...
     ab[0] = np.where(free, ab[0] * (1 + damping), 1.0)  # ... with a unit diagonal
