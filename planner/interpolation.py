@@ -117,19 +117,26 @@ def right_jacobian_derivative_apply(
 ) -> np.ndarray:
     """DJ_r(ξ)[z] y = d/dε J_r(ξ + εz) y at ε = 0, batched.
 
-    Differentiates Horner's scheme t_k = c_k y − ad_ξ t_{k+1} in the direction ad_z.
+    Differentiates Horner's scheme t_k = c_k y − ad_ξ t_{k+1} in the direction ad_z: the
+    pair evolves as [t; dt] ← [c_k y; 0] − [[ad_ξ, 0], [ad_z, ad_ξ]] [t; dt], one matrix
+    product per step on the stacked 2n-vector.
     """
+    n = space.dim
     A = space.metric.ad_matrix(xi)
     Bz = space.metric.ad_matrix(np.broadcast_to(z, A.shape[:-1]))
     N = _num_terms(A, space, xi)
     c = _coeffs(N)
-    y = np.broadcast_to(y, A.shape[:-1])[..., None]
-    t = c[N] * y
-    dt = np.zeros_like(t)
+    big = np.zeros(A.shape[:-2] + (2 * n, 2 * n))
+    big[..., :n, :n] = A
+    big[..., n:, n:] = A
+    big[..., n:, :n] = Bz
+    Y = np.zeros(A.shape[:-2] + (2 * n, 1))
+    Y[..., :n, 0] = np.broadcast_to(y, A.shape[:-1])
+    t = c[N] * Y
     for k in range(N - 1, -1, -1):
-        dt = -(Bz @ t) - A @ dt
-        t = c[k] * y - A @ t
-    return dt[..., 0]
+        t = big @ t
+        np.subtract(c[k] * Y, t, out=t)
+    return t[..., n:, 0]
 
 
 def right_jacobian_matrix(space: LieGroup, xi: np.ndarray) -> np.ndarray:
