@@ -394,15 +394,15 @@ def solve_direct(
         if coarse is not None:
             # coarse-to-fine: the Hermite curve is accurate to high order, so a solve on a
             # coarse mesh resampled at the fine knots leaves little for the fine solve
-            Xc, Vc, Ac, evc = _initial_data(problem, coarse, W, log_segments, max_iter, sides)
+            Xc, Vc, Ac, evc = _initial_data_evaluated(problem, coarse, W, log_segments, max_iter, sides)
             Xc, Vc, Ac, _, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=1e-7, max_iter=max_iter, label="direct/coarse", ev=evc)
             X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, Xc, Vc, Ac, None, evc), W)
             # the fine solve starts from this evaluation (with its gradient and matrix) if clear
             ev0 = _evaluate(problem, mesh, X, V, A, True, True)
             if problem.obstacles and not (ev0.feasible and _clear_grid(problem, mesh, X, V, A, ev0.chart)):
-                X, V, A, ev0 = _initial_data(problem, mesh, W, log_segments, max_iter, sides)
+                X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, sides)
         else:
-            X, V, A, ev0 = _initial_data(problem, mesh, W, log_segments, max_iter, sides)
+            X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, sides)
     X, V, A, info, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose, ev=ev0)
     info.solve_time = time.perf_counter() - t_start
     diag = SolverDiagnostics("direct", info.iterations, info.residual, info.cost_history)
@@ -430,9 +430,14 @@ def _coarse_mesh(problem: Problem, dt: float, coarse_dt: float = 0.05, min_steps
 
 def _initial_data(problem: Problem, mesh: Mesh, W, log_segments, max_iter: int, sides=None):
     """Geodesic nodal data; if it crosses an obstacle, the obstacle-free solution; if that
-    crosses too, a repaired (pushed-out) version of it. Returns (X, V, A, ev): ev is the
-    evaluation of the data with its gradient and Gauss–Newton matrix when the clearance
-    check made it (the solve starts from it), else None."""
+    crosses too, a repaired (pushed-out) version of it. Returns (X, V, A)."""
+    return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, sides)[:3]
+
+
+def _initial_data_evaluated(problem: Problem, mesh: Mesh, W, log_segments, max_iter: int, sides=None):
+    """:func:`_initial_data` as (X, V, A, ev): ev is the evaluation of the data with its
+    gradient and Gauss–Newton matrix when the clearance check made it (the solve starts
+    from it), else None."""
     X, V, A = geodesic_guess(problem, mesh, W, log_segments)
     if not problem.obstacles:
         return X, V, A, None
