@@ -48,11 +48,8 @@ def build(problem, mesh, guess, tol: float = 1e-10, print_level: int = 0):
     gamma = space.metric.gamma  # ∇_{e_i} e_j = gamma[i, j]
     sig = problem.sigma
     obst = [(np.asarray(o.center), o.radius**2, o.tau) for o in problem.obstacles]
-    s = ca.SX.sym("s", 13)  # p, q, v
-    a = ca.SX.sym("a", 6)
-
     def f(s, a):
-        p, q, v = s[0:3], s[3:7], s[7:13]
+        q, v = s[3:7], s[7:13]
         dq = 0.5 * _quat_mul(q, ca.vertcat(v[3], v[4], v[5], 0))
         return ca.vertcat(ca.mtimes(_rot(q), v[0:3]), dq, a)
 

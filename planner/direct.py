@@ -18,7 +18,7 @@ import numpy as np
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
 from .discretisation import Mesh, _evaluate, _hessian, evaluate_curve, fine_clearance
-from .errors import SolverDiagnostics, SolverError
+from .errors import ProblemError, SolverDiagnostics, SolverError
 from .problem import Problem
 from .trajectory import SolverInfo, Trajectory
 
@@ -31,7 +31,7 @@ def internal_waypoints(problem: Problem, windings=None) -> np.ndarray:
     """Waypoints as the solver pins them. On SE(2) the heading is unwrapped so that each
     segment turns the short way, plus 2π·windings[i] on segment i."""
     W = problem.waypoints.copy()
-    if problem.space.name == "SE2":
+    if problem.space.unwrapped_heading:
         th = W[:, 2].copy()
         wnd = np.zeros(problem.num_segments) if windings is None else np.asarray(windings, float)
         for i in range(1, th.size):
@@ -444,9 +444,7 @@ def _initial_data_evaluated(problem: Problem, mesh: Mesh, W, log_segments, max_i
     ev = _evaluate(problem, mesh, X, V, A, True, True)
     if not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
         ev = None
-        free = Problem.__new__(Problem)
-        free.__dict__.update(problem.__dict__)
-        free.obstacles = ()
+        free = problem.without_obstacles()
         X, V, A, _ = gauss_newton(free, mesh, X, V, A, tol=1e-7, max_iter=max_iter, label="direct/free")
         if not _clear(problem, mesh, X, V, A):
             X, V, A = collision_free_guess(problem, mesh, X, V, A, sides=sides)
@@ -467,14 +465,11 @@ def _clear_grid(problem: Problem, mesh: Mesh, X, V, A, chart=None) -> bool:
 def _from_guess(problem: Problem, mesh: Mesh, guess, W):
     """Nodal data at the new knots from a user guess (a Trajectory)."""
     if not isinstance(guess, Trajectory):
-        from .errors import ProblemError
-
         raise ProblemError(f"guess: expected a planner Trajectory, got {type(guess).__name__}")
     if guess.space.name != problem.space.name or guess.space.dim != problem.space.dim:
-        from .errors import ProblemError
-
         raise ProblemError(f"guess: trajectory is on {guess.space.name}, problem on {problem.space.name}")
     x, v, a, _ = guess.state(np.clip(mesh.knots, guess.t0, guess.tf))
-    x[mesh.waypoint_knots] = W
+    # pinned waypoints, in the guess's homotopy class (on SE(2): its heading winding)
+    x[mesh.waypoint_knots] = problem.space.nearest_representative(W, x[mesh.waypoint_knots])
     v[0], v[-1] = problem.v0, problem.vT
     return x, v, a

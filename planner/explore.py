@@ -145,9 +145,7 @@ def _crossed_obstacles(problem: Problem, dt: float, cls: HomotopyClass) -> list[
     with their own solvers: the unicycle's initial guess has no side option)."""
     if not problem.obstacles or _own_solvers(problem):
         return []
-    free = Problem.__new__(Problem)
-    free.__dict__.update(problem.__dict__)
-    free.obstacles = ()
+    free = problem.without_obstacles()
     try:
         traj = solve_direct(free, dt=dt, tol=1e-6, max_iter=30, **{k: v for k, v in _solver_args(problem, cls).items() if k != "sides"})
     except SolverError:

@@ -289,6 +289,20 @@ class LieGroup:
         d = self.difference(x0, x1)
         return np.sqrt(np.maximum(self.metric.inner(d, d), 0.0))
 
+    #: True where points carry an unwrapped heading (SE(2)): points differing by 2π in it
+    #: are the same configuration
+    unwrapped_heading: bool = False
+
+    def nearest_representative(self, g: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """The representative of the configurations g nearest to ``reference`` (on SE(2) the
+        heading shifted by a multiple of 2π; elsewhere g itself)."""
+        return np.array(g, dtype=float)
+
+    def configuration_distance(self, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
+        """Distance between the configurations (not their representatives): on SE(2) the
+        heading difference is taken modulo 2π."""
+        return self.distance(x0, self.nearest_representative(x1, x0))
+
     # ---- obstacles' view of a point -------------------------------------------------------
     def position(self, g: np.ndarray) -> np.ndarray:
         """Position part p(x) [m], shape (..., position_dim)."""
@@ -520,6 +534,7 @@ class SE2(LieGroup):
     """
 
     name = "SE2"
+    unwrapped_heading = True
     closed_form_bracket = staticmethod(_bracket_se2)
     dim = 3
     point_shape = (3,)
@@ -588,6 +603,12 @@ class SE2(LieGroup):
 
     def position(self, g):
         return g[..., :2]
+
+    def nearest_representative(self, g, reference):
+        out = np.array(g, dtype=float)
+        ref = np.broadcast_to(reference, out.shape)
+        out[..., 2] += 2 * np.pi * np.round((ref[..., 2] - out[..., 2]) / (2 * np.pi))
+        return out
 
     def with_position(self, g, p):
         out = np.array(g, dtype=float)

@@ -112,14 +112,13 @@ def right_jacobian_apply(space: LieGroup, xi: np.ndarray, y: np.ndarray) -> np.n
     return t[..., 0]
 
 
-def right_jacobian_derivative_apply(
-    space: LieGroup, xi: np.ndarray, z: np.ndarray, y: np.ndarray
-) -> np.ndarray:
-    """DJ_r(ξ)[z] y = d/dε J_r(ξ + εz) y at ε = 0, batched.
+def _horner_with_derivative(space: LieGroup, xi: np.ndarray, z: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Horner's scheme for J_r(ξ) Y together with its derivative in the direction ξ → ξ + εz.
 
-    Differentiates Horner's scheme t_k = c_k y − ad_ξ t_{k+1} in the direction ad_z: the
-    pair evolves as [t; dt] ← [c_k y; 0] − [[ad_ξ, 0], [ad_z, ad_ξ]] [t; dt], one matrix
-    product per step on the stacked 2n-vector.
+    The pair (t, dt), t_k = c_k Y − ad_ξ t_{k+1}, evolves linearly:
+    [t; dt] ← [c_k Y; 0] − [[ad_ξ, 0], [ad_z, ad_ξ]] [t; dt], one matrix product per step
+    on the stacked 2n-vectors. Y: (..., n, k). Returns (J_r(ξ) Y, DJ_r(ξ)[z] Y[..., :1]),
+    the derivative only for the first column.
     """
     n = space.dim
     A = space.metric.ad_matrix(xi)
@@ -130,13 +129,21 @@ def right_jacobian_derivative_apply(
     big[..., :n, :n] = A
     big[..., n:, n:] = A
     big[..., n:, :n] = Bz
-    Y = np.zeros(A.shape[:-2] + (2 * n, 1))
-    Y[..., :n, 0] = np.broadcast_to(y, A.shape[:-1])
-    t = c[N] * Y
+    Ys = np.zeros(A.shape[:-2] + (2 * n, Y.shape[-1]))
+    Ys[..., :n, :] = Y
+    t = c[N] * Ys
     for k in range(N - 1, -1, -1):
         t = big @ t
-        np.subtract(c[k] * Y, t, out=t)
-    return t[..., n:, 0]
+        np.subtract(c[k] * Ys, t, out=t)
+    return t[..., :n, :], t[..., n:, :1]
+
+
+def right_jacobian_derivative_apply(
+    space: LieGroup, xi: np.ndarray, z: np.ndarray, y: np.ndarray
+) -> np.ndarray:
+    """DJ_r(ξ)[z] y = d/dε J_r(ξ + εz) y at ε = 0, batched."""
+    y = np.broadcast_to(y, np.broadcast_shapes(np.shape(xi), np.shape(y)))[..., None]
+    return _horner_with_derivative(space, xi, z, y)[1][..., 0]
 
 
 def right_jacobian_matrix(space: LieGroup, xi: np.ndarray) -> np.ndarray:
@@ -153,36 +160,22 @@ def right_jacobian_matrix(space: LieGroup, xi: np.ndarray) -> np.ndarray:
 
 def chart_velocity_acceleration(space: LieGroup, xi, dxi, ddxi):
     """Body velocity v = J_r(ξ)ξ' and its derivative v' = J_r(ξ)ξ'' + DJ_r(ξ)[ξ']ξ' in one
-    pass of Horner's scheme, batched.
-
-    The pair (t, dt) of Horner's scheme for J_r and its derivative in the direction ad_ξ'
-    evolves linearly, [t; dt] ← [c_k y; 0] − [[ad_ξ, 0], [ad_ξ', ad_ξ]] [t; dt], so each
-    step is one matrix product on the stacked 2n-vectors (columns ξ' and ξ'')."""
-    n = space.dim
+    pass of Horner's scheme (:func:`_horner_with_derivative` on the columns ξ', ξ''), batched."""
     xi, dxi, ddxi = np.broadcast_arrays(xi, dxi, ddxi)
     if xi.ndim > 2 and xi[..., 0].size > 8192:  # bounded temporaries: blocks along axis 0
         step = max(1, 8192 * xi.shape[0] // xi[..., 0].size)
         parts = [chart_velocity_acceleration(space, xi[i:i + step], dxi[i:i + step], ddxi[i:i + step])
                  for i in range(0, xi.shape[0], step)]
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
-    A = space.metric.ad_matrix(xi)
-    Bz = space.metric.ad_matrix(dxi)
-    N = _num_terms(A, space, xi)
-    c = _coeffs(N)
-    big = np.zeros(A.shape[:-2] + (2 * n, 2 * n))
-    big[..., :n, :n] = A
-    big[..., n:, n:] = A
-    big[..., n:, :n] = Bz
-    Y = np.zeros(A.shape[:-2] + (2 * n, 2))
-    Y[..., :n, 0] = dxi
-    Y[..., :n, 1] = ddxi
-    t = c[N] * Y
-    for k in range(N - 1, -1, -1):
-        t = big @ t
-        np.subtract(c[k] * Y, t, out=t)
-    v = t[..., :n, 0]
-    a = t[..., :n, 1] + t[..., n:, 0]
-    return v, a
+    J, dJ = _horner_with_derivative(space, xi, dxi, np.stack([dxi, ddxi], axis=-1))
+    return J[..., 0], J[..., 1] + dJ[..., 0]
+
+
+def right_jacobian_inverse(space: LieGroup, xi: np.ndarray) -> np.ndarray:
+    """J_r(ξ)⁻¹, shape (..., n, n): the group's closed form when it has one (SO(3), SE(3):
+    Pinocchio's Jlog3/Jlog6 formulas), else the inverse of the series matrix."""
+    jinv = space.closed_form_right_jacobian_inv
+    return np.linalg.inv(right_jacobian_matrix(space, xi)) if jinv is None else jinv(xi)
 
 
 def chart_end_data(
@@ -194,8 +187,7 @@ def chart_end_data(
 ):
     """Far-end chart data (ξ_h, ξ'(h), ξ''(h)) of intervals from x0 to (x1, v1, a1), batched."""
     xih = space.difference(x0, x1)
-    jinv = space.closed_form_right_jacobian_inv
-    Jinv = np.linalg.inv(right_jacobian_matrix(space, xih)) if jinv is None else jinv(xih)
+    Jinv = right_jacobian_inverse(space, xih)
     d1 = (Jinv @ v1[..., None])[..., 0]
     rhs = a1 - right_jacobian_derivative_apply(space, xih, d1, d1)
     s1 = (Jinv @ rhs[..., None])[..., 0]

@@ -102,6 +102,13 @@ class Problem:
         """N, the number of segments between waypoints."""
         return self.times.size - 1
 
+    def without_obstacles(self) -> "Problem":
+        """The same problem with no obstacles (already validated: no re-check)."""
+        free = Problem.__new__(Problem)
+        free.__dict__.update(self.__dict__)
+        free.obstacles = ()
+        return free
+
     def potential(self, g: np.ndarray) -> np.ndarray:
         """Σ_r V_r(x), batched."""
         total = np.zeros(np.shape(g)[: np.ndim(g) - len(self.space.point_shape)])

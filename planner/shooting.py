@@ -32,7 +32,7 @@ from .direct import internal_waypoints, solve_direct
 from .discretisation import Mesh, evaluate_curve
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .integrators import body_acceleration, flow
-from .interpolation import right_jacobian_matrix
+from .interpolation import right_jacobian_inverse
 from .problem import Problem
 from .trajectory import SolverInfo, Trajectory
 
@@ -105,11 +105,7 @@ def initial_states(problem: Problem, mesh: Mesh, guess: Trajectory):
 
 def _pinned_waypoints(problem: Problem, x_guess: np.ndarray) -> np.ndarray:
     """The waypoints as the shooting pins them (on SE(2): the guess's heading winding)."""
-    W = internal_waypoints(problem)
-    if problem.space.name == "SE2":
-        W = W.copy()
-        W[:, 2] = W[:, 2] + 2 * np.pi * np.round((x_guess[:, 2] - W[:, 2]) / (2 * np.pi))
-    return W
+    return problem.space.nearest_representative(internal_waypoints(problem), x_guess)
 
 
 class _Shooting:
@@ -176,7 +172,7 @@ class _Shooting:
         A = (Db[0] - Db[1]) / (2 * eps.T[:, :, None])  # (j, M, row)
         A = np.transpose(A, (1, 2, 0))  # (M, row, col)
         B = np.zeros((M, b, b))
-        B[:, :n, :n] = np.linalg.inv(right_jacobian_matrix(space, D[:, 0]))
+        B[:, :n, :n] = right_jacobian_inverse(space, D[:, 0])
         B[:, n:, n:] = np.eye(3 * n)
         N = (M + 1) * b
         data = np.concatenate([A.reshape(-1), B.reshape(-1)])

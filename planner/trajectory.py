@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import ProblemError
 from .discretisation import Mesh, evaluate_curve, fine_clearance
-from .interpolation import chart_curve, chart_end_data, curve_state, hermite_basis
+from .interpolation import chart_curve, curve_state, hermite_basis
 from .problem import Problem
 
 
@@ -33,6 +34,16 @@ class SolverInfo:
     notes: dict = field(default_factory=dict)
 
 
+def checked_times(t, t0: float, tf: float) -> np.ndarray:
+    """t as an array, or ProblemError if any time is NaN or outside [t0, tf] (a relative
+    1e-9 slack at the ends)."""
+    t = np.asarray(t, dtype=float)
+    tol = 1e-9 * max(1.0, abs(tf))
+    if np.any(~np.isfinite(t)) or np.any(t < t0 - tol) or np.any(t > tf + tol):
+        raise ProblemError(f"t: outside the trajectory's time range [{t0}, {tf}]: {t}")
+    return t
+
+
 class Trajectory:
     """A C² trajectory through nodal data (X, V, A) on a knot mesh.
 
@@ -45,23 +56,17 @@ class Trajectory:
     """
 
     def __init__(self, problem: Problem, mesh: Mesh, X, V, A, info: SolverInfo | None = None):
-        self.problem = problem
-        self.space = problem.space
-        self.mesh = mesh
-        self.X = np.asarray(X, dtype=float)
-        self.V = np.asarray(V, dtype=float)
-        self.A = np.asarray(A, dtype=float)
-        self.info = info or SolverInfo(method="given")
-        self._chart = chart_end_data(self.space, self.X[:-1], self.X[1:], self.V[1:], self.A[1:])
-        ev = evaluate_curve(problem, mesh, self.X, self.V, self.A)
-        self.cost = float(ev.cost)
-        self.cost_terms = {k: float(v) for k, v in ev.cost_terms.items()}
+        self._set(problem, mesh, X, V, A, info, evaluate_curve(problem, mesh, X, V, A))
 
     @classmethod
     def _from_evaluation(cls, problem: Problem, mesh: Mesh, X, V, A, info, ev) -> Trajectory:
         """The trajectory through (X, V, A) whose :func:`evaluate_curve` result ``ev`` the
         solver already has (same attributes as the constructor, without evaluating again)."""
         self = cls.__new__(cls)
+        self._set(problem, mesh, X, V, A, info, ev)
+        return self
+
+    def _set(self, problem, mesh, X, V, A, info, ev) -> None:
         self.problem = problem
         self.space = problem.space
         self.mesh = mesh
@@ -72,7 +77,6 @@ class Trajectory:
         self._chart = ev.chart
         self.cost = float(ev.cost)
         self.cost_terms = {k: float(v) for k, v in ev.cost_terms.items()}
-        return self
 
     # ---- evaluation ---------------------------------------------------------------------
     @property
@@ -89,13 +93,7 @@ class Trajectory:
         return float(self.mesh.knots[-1])
 
     def _check_t(self, t) -> np.ndarray:
-        t = np.asarray(t, dtype=float)
-        tol = 1e-9 * max(1.0, abs(self.tf))
-        if np.any(~np.isfinite(t)) or np.any(t < self.t0 - tol) or np.any(t > self.tf + tol):
-            from .errors import ProblemError
-
-            raise ProblemError(f"t: outside the trajectory's time range [{self.t0}, {self.tf}]: {t}")
-        return t
+        return checked_times(t, self.t0, self.tf)
 
     def state(self, t):
         """Internal arrays (x, v, v', D²x) at times t (any shape), batched."""
@@ -163,11 +161,10 @@ class Trajectory:
         return np.array([ob.clearance(self.space, x) for ob in self.problem.obstacles])
 
     def waypoint_errors(self) -> np.ndarray:
-        """Metric distance between x(T_i) and each waypoint."""
+        """Metric distance between x(T_i) and each waypoint (as configurations: on SE(2) the
+        heading modulo 2π)."""
         x = self.points(self.problem.times)
-        return self.space.distance(x, self.problem.waypoints) if self.space.name != "SE2" else (
-            _se2_wrapped_error(x, self.problem.waypoints)
-        )
+        return self.space.configuration_distance(x, self.problem.waypoints)
 
     def end_velocity_errors(self) -> tuple[float, float]:
         """|v(T_0) − v0| and |v(T_N) − vT| (Euclidean norm of body-velocity coordinates)."""
@@ -224,9 +221,3 @@ class Trajectory:
 
     def __repr__(self) -> str:
         return f"Trajectory({self.space!r}, {self.mesh.num_intervals} intervals, J={self.cost:.6g})"
-
-
-def _se2_wrapped_error(x: np.ndarray, w: np.ndarray) -> np.ndarray:
-    d = x - w
-    d[..., 2] = (d[..., 2] + np.pi) % (2 * np.pi) - np.pi
-    return np.linalg.norm(d, axis=-1)

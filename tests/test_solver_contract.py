@@ -42,3 +42,16 @@ def test_guess_inside_an_obstacle_is_repaired():
                         obstacles=[planner.Sphere([0, 0], 1.0, 0.5)])
     traj = planner.solve(p, dt=0.05, guess=straight)
     assert np.all(traj.clearance(32) > 0)
+
+
+def test_se2_guess_keeps_its_heading_winding():
+    """A guess that winds once more than the short way is solved in its own class: the
+    pinned waypoints take the guess's representative of each heading."""
+    space = planner.SE2(mass=1.0, inertia=2.0)
+    p = planner.Problem(space, [0, 1, 2], [[0, 0, 0], [1, 1, 3.0], [2, 0, 0.5]], [1, 0, 0], [1, 0, 0], sigma=0.2)
+    wound = planner.solve(p, dt=0.05, windings=[1, 0])
+    again = planner.solve(p, dt=0.05, guess=wound)
+    assert again.cost == pytest.approx(wound.cost, rel=1e-9)
+    assert again.points(1.0)[2] == pytest.approx(wound.points(1.0)[2], abs=1e-8)
+    assert abs(again.points(1.0)[2] - planner.solve(p, dt=0.05).points(1.0)[2]) == pytest.approx(2 * np.pi, abs=1e-6)
+    assert np.max(again.waypoint_errors()) < 1e-12

@@ -17,14 +17,14 @@ from planner.unicycle import (
     DirectUnicycleTrajectory,
     Unicycle,
     UnicycleDiscretisation,
-    _evaluate,
-    _planar_guess,
     body_residual,
     solve_unicycle_direct,
     unicycle_residual,
     unicycle_targets,
     world_residual,
 )
+from planner.unicycle.direct_dense import _evaluate
+from planner.unicycle.guess import _planar_guess
 from planner.unicycle.shooting import flow, rhs, solve_unicycle_shooting
 from planner.discretisation import Mesh
 
@@ -335,7 +335,9 @@ def test_other_inadmissible_inputs_and_solver_failures():
 
 # ---- the banded formulation ------------------------------------------------------------------
 def test_banded_derivatives_fd(small):
-    from planner.unicycle import BandedLayout, _banded_evaluate, _knot_guess
+    from planner.unicycle import BandedLayout
+    from planner.unicycle.banded import _banded_evaluate
+    from planner.unicycle.guess import _knot_guess
 
     pr = small[0]
     lay = BandedLayout(pr, Mesh.build(pr.times, 0.2))

@@ -21,10 +21,10 @@ holds identically in t on the returned curve (not only at knots or quadrature po
 the trajectory's derivatives are exact derivatives of one C² curve.
 """
 
-from .banded import BandedLayout, _banded_evaluate
+from .banded import BandedLayout
 from .direct import BandedUnicycleTrajectory, banded_kkt_step, banded_sqp, solve_unicycle_direct
-from .direct_dense import UnicycleDiscretisation, _evaluate, kkt_step, solve_unicycle_direct_dense, sqp
-from .guess import COARSE_DT, _knot_guess, _planar_guess, unicycle_targets
+from .direct_dense import UnicycleDiscretisation, kkt_step, solve_unicycle_direct_dense, sqp
+from .guess import COARSE_DT, unicycle_targets
 from .quadrature import GAUSS_NODES, GTAU, GW, integrated_basis, wrap
 from .residual import (
     body_potential_gradient,

@@ -186,7 +186,7 @@ def banded_sqp(lay: BandedLayout, z, tol=1e-9, max_iter=100, verbose=False, mu0=
 
 
 def solve_unicycle_direct(problem: Problem, dt: float = 0.01, tol: float = 1e-9, max_iter: int = 100,
-                          verbose: bool = False, guess=None, windings=None) -> "UnicycleTrajectory":
+                          verbose: bool = False, guess=None, windings=None) -> DirectUnicycleTrajectory:
     """The direct method for the unicycle, banded formulation (time linear in the knots).
 
     Unknowns per knot: the pose (x, y, θ) and the Hermite data (value, first and second

@@ -282,12 +282,10 @@ def sqp(disc: UnicycleDiscretisation, z, targets, tol=1e-9, max_iter=100, verbos
     it = 0
     converged = False
     newton_steps = 0
-    last_alpha = 0.0 if mu0 is None else 1.0
     for it in range(1, max_iter + 1):
         dg = np.sqrt(np.maximum(np.abs(ev.hess_diag), 1e-300))
         sc = 1.0 / dg
         Gs = ev.jac * sc[None, :]
-        rhs = np.concatenate([-sc * ev.grad, -ev.cons])
         # Newton step on the exact Lagrangian Hessian when it curves upwards along the
         # step (a cheap stand-in for positive definiteness on the null space); otherwise
         # the Gauss–Newton step
@@ -328,7 +326,6 @@ def sqp(disc: UnicycleDiscretisation, z, targets, tol=1e-9, max_iter=100, verbos
             break
         z = zt
         mu = mu_new
-        last_alpha = alpha
         step = float(np.max(np.abs(alpha * d) / (1 + np.abs(z[fr]))))
         ev = _evaluate(disc, z, targets, derivatives=True, mu=mu)
         history.append(ev.cost)
@@ -347,7 +344,7 @@ def sqp(disc: UnicycleDiscretisation, z, targets, tol=1e-9, max_iter=100, verbos
 
 
 def solve_unicycle_direct_dense(problem: Problem, dt: float = 0.02, tol: float = 1e-9, max_iter: int = 100,
-                                verbose: bool = False, guess=None) -> "UnicycleTrajectory":
+                                verbose: bool = False, guess=None) -> DirectUnicycleTrajectory:
     """The dense reference formulation of the direct method (velocities only; see the
     module docstring): the same discrete problem as :func:`solve_unicycle_direct`, whose
     cost per iteration grows like dt⁻³. Kept as a cross-check and for benchmarks.

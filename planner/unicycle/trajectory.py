@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ProblemError, SolverError
+from ..errors import SolverError
 from ..interpolation import hermite_basis
 from ..problem import Problem
+from ..trajectory import checked_times
 from .quadrature import GTAU, GW, _gauss_integration_matrix, integrated_basis, wrap
 from .residual import world_residual
 
@@ -67,11 +68,7 @@ class UnicycleTrajectory:
         return float(self.problem.times[-1])
 
     def _check_t(self, t) -> np.ndarray:
-        t = np.asarray(t, dtype=float)
-        tol = 1e-9 * max(1.0, abs(self.tf))
-        if np.any(~np.isfinite(t)) or np.any(t < self.t0 - tol) or np.any(t > self.tf + tol):
-            raise ProblemError(f"t: outside the trajectory's time range [{self.t0}, {self.tf}]: {t}")
-        return np.clip(t, self.t0, self.tf)
+        return np.clip(checked_times(t, self.t0, self.tf), self.t0, self.tf)
 
     def _vel(self, s):
         u, r = s["u"], s["r"]
@@ -225,7 +222,6 @@ class DirectUnicycleTrajectory(UnicycleTrajectory):
         needs only second derivatives), with c_i the |S(v)|²-weighted least-squares fit of
         the pointwise estimate ⟨E, S⟩/⟨S, S⟩ from the normal components."""
         mesh = self.mesh
-        M = mesh.num_intervals
         tq = mesh.knots[:-1, None] + mesh.h[:, None] * GTAU[None, :]
         wq = mesh.h[:, None] * GW[None, :]
         Ey, ES, SS = self._lateral(tq)

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.viz.scene import Scene, _rot_y_to, _translation, hector_urdf_path
+from planner.viz.scene import Scene, _translation, hector_urdf_path
 
 OBSTACLE_COLOR = 0xCC3333
 BODY_COLOR = 0x3366CC
