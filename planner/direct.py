@@ -15,8 +15,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy.linalg import cho_solve_banded, cholesky_banded
+from scipy.linalg.lapack import dpbtrf, dpbtrs
 
+from . import compiled, kernels
 from .discretisation import Mesh, _evaluate, _hessian, evaluate_curve, fine_clearance
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .problem import Problem
@@ -95,55 +96,44 @@ class _Layout:
         M = mesh.num_intervals
         self.b = b = 3 * n
         self.M = M
-        self.N = N = (M + 1) * b
-        self.bw = bw = 2 * b
+        self.N = (M + 1) * b
+        self.bw = 2 * b
         free = np.ones((M + 1, 3, n), dtype=bool)
         free[mesh.waypoint_knots, 0, :] = False
         free[0, 1, :] = False
         free[-1, 1, :] = False
         self.free = free.reshape(-1)
-        pad = np.concatenate([self.free, np.zeros(bw, dtype=bool)])
-        shifted = np.lib.stride_tricks.sliding_window_view(pad, N)[:bw]  # shifted[d, j] = free[j + d]
-        self.keep = (self.free[None, :] & shifted).astype(float)
 
 
 def _assemble_gradient(ev, layout: _Layout):
     """Global gradient (zero on pinned unknowns)."""
-    b, M = layout.b, layout.M
-    loc = ev.gradient.reshape(M, 2 * b)
-    g = np.zeros((M + 1, b))
-    g[:M] += loc[:, :b]
-    g[1:] += loc[:, b:]
-    g = g.reshape(-1)
-    g[~layout.free] = 0.0
+    g = np.empty(layout.N)
+    kernels.assemble_gradient(ev.gradient, layout.free, g)
     return g
 
 
 def _assemble(ev, layout: _Layout, n: int, damping: float):
-    """Global gradient and Jacobi-scaled banded (lower) Gauss–Newton matrix."""
-    N, bw, b, M = layout.N, layout.bw, layout.b, layout.M
+    """Global gradient and Jacobi-scaled banded (lower) Gauss–Newton matrix: LAPACK's
+    lower band storage ab[r − c, c] = H[r, c], pinned rows and columns replaced by the
+    identity, the diagonal times (1 + damping), then ab ← S ab S with S = diag(H)^{-1/2}
+    (the unknowns η, η', η'' have very different magnitudes)."""
     g = _assemble_gradient(ev, layout)
-    H = ev.hessian
-    ab = np.zeros((bw, M + 1, b))  # ab[d, k, c] = banded entry (d, k·b + c)
-    for d in range(bw):
-        # local entries (c + d, c): columns c < b belong to knot k, c ≥ b to knot k + 1
-        diag = np.diagonal(H, offset=-d, axis1=1, axis2=2)  # (M, 2b − d): [k, c] = H[k, c + d, c]
-        ab[d, :M, : min(b, bw - d)] += diag[:, :b]
-        if d < b:
-            ab[d, 1:, : b - d] += diag[:, b:]
-    ab = ab.reshape(bw, N)
-    free = layout.free
-    ab *= layout.keep  # zero rows/cols of pinned unknowns ...
-    ab[0] = np.where(free, ab[0] * (1 + damping), 1.0)  # ... with a unit diagonal
-    # symmetric Jacobi scaling: the unknowns η, η', η'' have very different magnitudes
-    s = 1.0 / np.sqrt(np.maximum(ab[0], 1e-300))
-    spad = np.concatenate([s, np.zeros(bw)])
-    ab *= s[None, :] * np.lib.stride_tricks.sliding_window_view(spad, N)[:bw]
+    ab = np.empty((layout.bw, layout.N))
+    s = np.empty(layout.N)
+    kernels.assemble_banded(np.ascontiguousarray(ev.hessian), layout.free, float(damping), ab, s)
     return g, ab, s
 
 
 def _retract(space, X, V, A, c: np.ndarray, alpha: float):
-    """x ← x·Exp(αη), v ← v + α(η' + [v, η]), v' ← v' + α(η'' + [v', η] + [v, η'])."""
+    """x ← x·Exp(αη), v ← v + α(η' + [v, η]), v' ← v' + α(η'' + [v', η] + [v, η'])
+    (compiled where :mod:`planner.kernels` has the group, else the numpy reference)."""
+    if compiled.supports_space(space):
+        return compiled.retract(space, X, V, A, c, alpha)
+    return _retract_reference(space, X, V, A, c, alpha)
+
+
+def _retract_reference(space, X, V, A, c: np.ndarray, alpha: float):
+    """The numpy reference of :func:`_retract`."""
     n = space.dim
     c = alpha * c.reshape(X.shape[0], 3, n)
     eta, deta, ddeta = c[:, 0], c[:, 1], c[:, 2]
@@ -181,7 +171,9 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     full steps contract well (a chord iteration: same fixed point, each iteration then
     costs one gradient evaluation and one banded back-substitution); it is rebuilt at the
     current point when a step is shortened by the line search or the contraction slows.
-    Convergence: a full step below ``tol`` × (1 + max |v|).
+    Convergence: a full step below ``tol`` × (1 + max |v|), or the remaining distance
+    θ/(1 − θ)·|step| predicted from the contraction rate θ of the last two steps below a
+    tenth of that.
     """
     space = problem.space
     n = space.dim
@@ -198,6 +190,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     gnorm = np.inf
     step_norm = np.inf
     prev_step = np.inf
+    met = False  # the convergence test was met
     factor = None  # (Cholesky factor of the scaled banded matrix, scaling)
     # rounding level of the summed energy (grows like √(number of quadrature points))
     slack = max(1e-14, 20 * np.finfo(float).eps * np.sqrt(mesh.num_intervals * 5.0))
@@ -207,18 +200,18 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             if ev.hessian is None:
                 ev.hessian = _hessian(problem, mesh, ev)
             g, ab, sc = _assemble(ev, fixed, n, damping)
-            try:
-                factor = (cholesky_banded(ab, lower=True, check_finite=False), sc)
-            except np.linalg.LinAlgError:
+            cb, info_ = dpbtrf(ab, lower=1, overwrite_ab=1)
+            if info_ != 0:  # not positive definite at this damping
                 damping = max(damping * 100, 1e-8)
                 continue
+            factor = (cb, sc)
             fresh = True
         else:
             g = _assemble_gradient(ev, fixed)
             fresh = False
         gnorm = float(np.max(np.abs(g)))
         cb, sc = factor
-        c = sc * cho_solve_banded((cb, True), -sc * g, check_finite=False)
+        c = sc * dpbtrs(cb, -sc * g, lower=1)[0]
         slope = float(g @ c)
         if slope >= 0 and not fresh:  # the old matrix gives no descent: rebuild it
             factor = None
@@ -253,13 +246,18 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         first = not np.isfinite(prev_step)
         rate = 1.0 if first else step_norm / prev_step
         prev_step = step_norm
-        if step_norm < tol * (1 + float(np.max(np.abs(V)))) and alpha == 1.0:
+        stop = tol * (1 + float(np.max(np.abs(V))))
+        if alpha == 1.0 and (step_norm < stop or (rate < 0.5 and rate / (1 - rate) * step_norm < 0.1 * stop)):
+            # converged: this step is below the tolerance, or the distance to the fixed point
+            # that the observed contraction rate θ predicts, θ/(1 − θ)·|step| (Hairer &
+            # Wanner's criterion for simplified Newton iterations), is below a tenth of it
+            met = True
             break
         if alpha < 1.0 or (not first and rate > 0.3):
             factor = None
     g = _assemble_gradient(ev, fixed)
     gnorm = float(np.max(np.abs(g)))
-    converged = step_norm < 1e-6 * (1 + float(np.max(np.abs(V)))) or gnorm < 1e-8 * (1 + ev.cost)
+    converged = met or step_norm < 1e-6 * (1 + float(np.max(np.abs(V)))) or gnorm < 1e-8 * (1 + ev.cost)
     info = SolverInfo(method=label, iterations=it, residual=gnorm, cost_history=history, converged=converged)
     return X, V, A, info, ev
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import compiled
 from .errors import ProblemError
 from .interpolation import chart_end_data, chart_velocity_acceleration, hermite_basis
 from .problem import Problem
@@ -249,7 +250,16 @@ def _sphere_terms(space, x, spheres, om, want):
 
 def _evaluate(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU, weights=GAUSS_WEIGHTS):
     """:func:`evaluate_curve` with the gradient and the Gauss–Newton matrix optional
-    separately (the solver reuses a matrix across iterations)."""
+    separately (the solver reuses a matrix across iterations): the compiled kernels of
+    :mod:`planner.kernels` where they apply, else :func:`_evaluate_reference`."""
+    if compiled.supports(problem):
+        return compiled.evaluate(problem, mesh, X, V, A, gradient, hessian, tau, weights)
+    return _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau, weights)
+
+
+def _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU, weights=GAUSS_WEIGHTS):
+    """The numpy reference of :func:`_evaluate` (batched over all quadrature points; any
+    group, any obstacle type)."""
     from .obstacles import Sphere
 
     space = problem.space
@@ -343,6 +353,8 @@ _CHUNK = 32  # intervals per block of the Gauss–Newton matrix (bounded tempora
 def _hessian(problem, mesh, ev):
     """Gauss–Newton matrix per interval from the linearisation kept by :func:`_evaluate`,
     built in blocks of intervals so that the temporaries stay small (cache-sized)."""
+    if isinstance(ev._lin[0], str):  # made by planner.compiled
+        return compiled.hessian(problem, mesh, ev)
     A0, Gv, HV, om, tau, weights = ev._lin
     n = problem.space.dim
     M_ = om.shape[0]
@@ -402,6 +414,8 @@ def fine_clearance(
     space = problem.space
     if chart is None:
         chart = chart_end_data(space, X[:-1], X[1:], V[1:], A[1:])
+    if compiled.supports(problem):
+        return compiled.clearance(problem, mesh, X, V, A, samples_per_interval, chart)
     xih, d1, s1 = chart
     B0 = mesh.basis(tau, order=0)[0]  # (M, Q, 6), cached
     zero = np.zeros_like(xih)

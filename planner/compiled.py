@@ -1,0 +1,165 @@
+"""Dispatch of the direct method's hot paths to the compiled kernels of
+:mod:`planner.kernels`.
+
+The compiled path covers the four built-in groups (Rⁿ, SO(3), SE(2), SE(3)) with any
+inertia and Sphere obstacles; problems with other obstacle types use the numpy reference
+of :mod:`planner.discretisation` (the tests run both and compare). Setting the
+environment variable ``PLANNER_KERNELS=numpy`` forces the reference everywhere.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from . import kernels
+from .interpolation import hermite_basis
+
+_GROUP_IDS = {"Euclidean": kernels.EUCLIDEAN, "SO3": kernels.SO3, "SE2": kernels.SE2, "SE3": kernels.SE3}
+
+
+def enabled() -> bool:
+    """False when ``PLANNER_KERNELS=numpy`` is set."""
+    return os.environ.get("PLANNER_KERNELS", "").lower() != "numpy"
+
+
+def supports_space(space) -> bool:
+    """True if the space's group operations have compiled kernels."""
+    return enabled() and type(space).__name__ in _GROUP_IDS
+
+
+def supports(problem) -> bool:
+    """True if the problem's space and obstacles have compiled kernels."""
+    from .obstacles import Sphere
+
+    return supports_space(problem.space) and all(type(ob) is Sphere for ob in problem.obstacles)
+
+
+def _coo(T: np.ndarray, tol: float = 0.0):
+    """Coordinate list (indices, values) of the nonzero entries of a tensor."""
+    idx = np.argwhere(np.abs(T) > tol)
+    return np.ascontiguousarray(idx.astype(np.int64)), np.ascontiguousarray(T[tuple(idx.T)])
+
+
+class SpaceConstants:
+    """Per-space arrays the kernels read (built once and cached on the space)."""
+
+    def __init__(self, space):
+        m = space.metric
+        self.gid = _GROUP_IDS[type(space).__name__]
+        self.ci, self.cv = _coo(m.structure)
+        self.gi, self.gv = _coo(m.gamma)
+        self.ri, self.rv = _coo(m.curvature_tensor)
+        self.inertia = np.ascontiguousarray(m.inertia)
+        self.cholT = np.ascontiguousarray(m.chol.T)
+
+
+def space_constants(space) -> SpaceConstants:
+    c = space.__dict__.get("_kernel_constants")
+    if c is None:
+        c = space._kernel_constants = SpaceConstants(space)
+    return c
+
+
+def _sphere_arrays(problem):
+    obs = problem.obstacles
+    cache = problem.__dict__.get("_kernel_spheres")
+    if cache is None or cache[0] is not obs:  # (a copied problem may carry another's cache)
+        pd = problem.space.position_dim if obs else 1
+        centers = np.array([ob.center for ob in obs], dtype=float).reshape(len(obs), pd)
+        r2 = np.array([ob.radius**2 for ob in obs], dtype=float)
+        radii = np.array([ob.radius for ob in obs], dtype=float)
+        taus = np.array([ob.tau for ob in obs], dtype=float)
+        cache = problem._kernel_spheres = (obs, centers, r2, radii, taus)
+    return cache[1:]
+
+
+_BASIS_CACHE: dict = {}
+
+
+def _unit_basis(tau: np.ndarray, order: int) -> np.ndarray:
+    """Hermite basis at h = 1 (see :func:`planner.interpolation.hermite_basis`), cached."""
+    key = (tau.tobytes(), order)
+    B = _BASIS_CACHE.get(key)
+    if B is None:
+        if len(_BASIS_CACHE) > 64:
+            _BASIS_CACHE.clear()
+        B = _BASIS_CACHE[key] = np.ascontiguousarray(hermite_basis(tau, 1.0, order=order))
+    return B
+
+
+def flat_points(X: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(X.reshape(X.shape[0], -1), dtype=float)
+
+
+def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights):
+    """The compiled :func:`planner.discretisation._evaluate` (same CurveEvaluation)."""
+    from .discretisation import CurveEvaluation
+
+    space = problem.space
+    k = space_constants(space)
+    n = space.dim
+    M = mesh.num_intervals
+    Q = tau.size
+    centers, r2, _, taus = _sphere_arrays(problem)
+    Xf = flat_points(X)
+    V = np.ascontiguousarray(V, dtype=float)
+    A = np.ascontiguousarray(A, dtype=float)
+    chart = np.empty((M, 3, n))
+    want = gradient or hessian
+    grad = np.empty((M, 6 * n)) if want else np.empty((0, 0))
+    hess = np.empty((M, 6 * n, 6 * n)) if hessian else np.empty((0, 0, 0))
+    vq = np.empty((M, Q, n))
+    w2q = np.empty((M, Q, n))
+    pots = np.empty(len(problem.obstacles))
+    acc, vel, feasible = kernels.evaluate(
+        k.gid, Xf, V, A, mesh.h, _unit_basis(tau, 2), weights, k.gi, k.gv, k.ri, k.rv,
+        k.inertia, k.cholT, float(problem.sigma), centers, r2, taus, want, hessian,
+        chart, grad, hess, vq, w2q, pots,
+    )
+    terms = {"acceleration": acc, "velocity": vel}
+    pot_total = 0.0
+    for j in range(len(problem.obstacles)):
+        terms[f"obstacle {j}"] = float(pots[j])
+        if np.isfinite(pots[j]):
+            pot_total += float(pots[j])
+    cost = acc + vel + pot_total if feasible else np.inf
+    chart_t = (chart[:, 0], chart[:, 1], chart[:, 2])
+    ev = CurveEvaluation(cost, terms, bool(feasible), None, vq, w2q, chart=chart_t)
+    if want and feasible:
+        ev.gradient = grad
+        ev._lin = ("compiled", X, V, A, tau, weights)
+        if hessian:
+            ev.hessian = hess
+    return ev
+
+
+def hessian(problem, mesh, ev):
+    """The Gauss–Newton matrices of an evaluation made by :func:`evaluate`."""
+    _, X, V, A, tau, weights = ev._lin
+    return evaluate(problem, mesh, X, V, A, True, True, tau, weights).hessian
+
+
+def clearance(problem, mesh, X, V, A, samples_per_interval: int, chart) -> np.ndarray:
+    """Compiled :func:`planner.discretisation.fine_clearance` (Sphere obstacles)."""
+    space = problem.space
+    k = space_constants(space)
+    centers, _, radii, _ = _sphere_arrays(problem)
+    tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
+    B0 = _unit_basis(tau, 0)[0]
+    ch = np.ascontiguousarray(np.stack(chart, axis=1))
+    return kernels.clearance_grid(k.gid, flat_points(X), np.ascontiguousarray(V, float),
+                                  np.ascontiguousarray(A, float), mesh.h, ch, B0, centers, radii)
+
+
+def retract(space, X, V, A, c, alpha: float):
+    """Compiled :func:`planner.direct._retract`."""
+    k = space_constants(space)
+    Xf = flat_points(X)
+    Xn = np.empty_like(Xf)
+    Vn = np.empty_like(V)
+    An = np.empty_like(A)
+    kernels.retract(k.gid, Xf, np.ascontiguousarray(V, float), np.ascontiguousarray(A, float),
+                    np.ascontiguousarray(c, float), float(alpha), Xn, Vn, An)
+    return Xn.reshape(X.shape), Vn, An

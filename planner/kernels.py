@@ -1,0 +1,754 @@
+"""Compiled (numba) kernels of the direct method: the discrete energy of the Hermite curve
+with its Galerkin gradient and Gauss–Newton matrix, the update on the group, the banded
+system's assembly, and the fine clearance grid.
+
+They compute exactly what the numpy reference in :mod:`planner.discretisation` computes
+(the tests compare the two to rounding), interval by interval in one pass instead of as
+batched array operations: at the sizes of a planning problem (a few hundred knots, 6×6
+matrices) numpy's per-call overhead dominated, not arithmetic.
+
+Points are passed flattened, one row per knot: SE(3) the 4×4 matrix row-major (16),
+SO(3) the 3×3 matrix (9), SE(2) (x, y, θ) with θ unwrapped, Rⁿ the vector. The group's
+formulas are the closed forms of :mod:`planner.groups` (same Taylor thresholds); the
+Lie-algebra operations use the metric's structure-constant tensors, stored sparse
+(coordinate lists), so one code serves every group and inertia.
+
+Mathematics (per interval [t_k, t_k + h], quadrature point τ_q, see
+:mod:`planner.interpolation` and :mod:`planner.discretisation`):
+
+    ξ_h = Log(x_k⁻¹ x_{k+1}),  ξ'(h) = J_r(ξ_h)⁻¹ v_{k+1},
+    ξ''(h) = J_r(ξ_h)⁻¹ (a_{k+1} − DJ_r(ξ_h)[ξ'(h)] ξ'(h)),
+    v = J_r(ξ) ξ',  v' = J_r(ξ) ξ'' + DJ_r(ξ)[ξ'] ξ'  (Horner's scheme for the series),
+    w₂ = v' + ∇_v v,  J_h = Σ ω ½(⟨w₂, w₂⟩ + σ⟨v, v⟩ + Σ_s τ_s / (|p − c_s|² − ρ_s²)).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+EUCLIDEAN, SO3, SE2, SE3 = 0, 1, 2, 3
+_SERIES_TOL = 1e-17
+_SERIES_MAX = 60
+_EPS_TAYLOR = 1e-4
+
+
+# ---------------------------------------------------------------------------------------
+# group operations on flat points
+# ---------------------------------------------------------------------------------------
+@njit(cache=True)
+def _so3_abc(th2):
+    """a = sinθ/θ, b = (1 − cosθ)/θ², c = (θ − sinθ)/θ³ (Taylor below 1e-4)."""
+    th = math.sqrt(th2)
+    if th < _EPS_TAYLOR:
+        return (1 - th2 / 6 + th2 * th2 / 120, 0.5 - th2 / 24 + th2 * th2 / 720,
+                1 / 6 - th2 / 120 + th2 * th2 / 5040)
+    s = math.sin(th)
+    return s / th, (1 - math.cos(th)) / th2, (th - s) / (th2 * th)
+
+
+@njit(cache=True)
+def _rodrigues(w, a, b, R, r0):
+    """R[r0 + 3i + j] (row stride given by the caller's layout) = I + a ŵ + b ŵ²."""
+    x, y, z = w[0], w[1], w[2]
+    # ŵ² = w wᵀ − |w|² I
+    n2 = x * x + y * y + z * z
+    R[0] = 1 + b * (x * x - n2)
+    R[1] = -a * z + b * x * y
+    R[2] = a * y + b * x * z
+    R[3] = a * z + b * x * y
+    R[4] = 1 + b * (y * y - n2)
+    R[5] = -a * x + b * y * z
+    R[6] = -a * y + b * x * z
+    R[7] = a * x + b * y * z
+    R[8] = 1 + b * (z * z - n2)
+
+
+@njit(cache=True)
+def _exp(gid, xi, out):
+    """out = Exp(ξ) as a flat point."""
+    if gid == SE3:
+        w = xi[3:6]
+        th2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+        a, b, c = _so3_abc(th2)
+        R = np.empty(9)
+        _rodrigues(w, a, b, R, 0)
+        rx, ry, rz = xi[0], xi[1], xi[2]
+        # t = ρ + b w×ρ + c w×(w×ρ)
+        cx = w[1] * rz - w[2] * ry
+        cy = w[2] * rx - w[0] * rz
+        cz = w[0] * ry - w[1] * rx
+        ccx = w[1] * cz - w[2] * cy
+        ccy = w[2] * cx - w[0] * cz
+        ccz = w[0] * cy - w[1] * cx
+        out[0], out[1], out[2], out[3] = R[0], R[1], R[2], rx + b * cx + c * ccx
+        out[4], out[5], out[6], out[7] = R[3], R[4], R[5], ry + b * cy + c * ccy
+        out[8], out[9], out[10], out[11] = R[6], R[7], R[8], rz + b * cz + c * ccz
+        out[12], out[13], out[14], out[15] = 0.0, 0.0, 0.0, 1.0
+    elif gid == SO3:
+        th2 = xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2]
+        a, b, c = _so3_abc(th2)
+        _rodrigues(xi, a, b, out, 0)
+    elif gid == SE2:
+        w = xi[2]
+        if abs(w) < _EPS_TAYLOR:
+            a = 1 - w * w / 6
+            b = w / 2 - w * w * w / 24
+        else:
+            a = math.sin(w) / w
+            b = (1 - math.cos(w)) / w
+        out[0] = a * xi[0] - b * xi[1]
+        out[1] = b * xi[0] + a * xi[1]
+        out[2] = w
+    else:
+        for i in range(xi.shape[0]):
+            out[i] = xi[i]
+
+
+@njit(cache=True)
+def _compose(gid, a, b, out):
+    """out = a·b (flat points; out may not alias a or b)."""
+    if gid == SE3:
+        for i in range(3):
+            for j in range(4):
+                s = 0.0
+                for k in range(3):
+                    s += a[4 * i + k] * b[4 * k + j]
+                if j == 3:
+                    s += a[4 * i + 3]
+                out[4 * i + j] = s
+        out[12], out[13], out[14], out[15] = 0.0, 0.0, 0.0, 1.0
+    elif gid == SO3:
+        for i in range(3):
+            for j in range(3):
+                out[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j]
+    elif gid == SE2:
+        c, s = math.cos(a[2]), math.sin(a[2])
+        out[0] = a[0] + c * b[0] - s * b[1]
+        out[1] = a[1] + s * b[0] + c * b[1]
+        out[2] = a[2] + b[2]
+    else:
+        for i in range(a.shape[0]):
+            out[i] = a[i] + b[i]
+
+
+@njit(cache=True)
+def _so3_log_rel(R, out, o0):
+    """out[o0:o0+3] = Log(R) for a flat 3×3 R (|φ| ≤ π; the near-π branch of
+    :func:`planner.groups.so3_log`)."""
+    tr = R[0] + R[4] + R[8]
+    cs = min(1.0, max(-1.0, (tr - 1) / 2))
+    sx = 0.5 * (R[7] - R[5])
+    sy = 0.5 * (R[2] - R[6])
+    sz = 0.5 * (R[3] - R[1])
+    sn = math.sqrt(sx * sx + sy * sy + sz * sz)
+    th = math.atan2(sn, cs)
+    if th > math.pi - 1e-3:
+        # axis from the largest diagonal entry of (R + Rᵀ)/2 − cosθ I
+        best, col = -1e300, 0
+        for i in range(3):
+            d = R[4 * i] - math.cos(th)
+            if d > best:
+                best, col = d, i
+        ax = np.empty(3)
+        for j in range(3):
+            ax[j] = 0.5 * (R[3 * col + j] + R[3 * j + col])
+        ax[col] -= math.cos(th)
+        nrm = math.sqrt(ax[0] * ax[0] + ax[1] * ax[1] + ax[2] * ax[2])
+        sg = ax[0] * sx + ax[1] * sy + ax[2] * sz
+        sgn = 1.0 if sg >= 0 else -1.0
+        for j in range(3):
+            out[o0 + j] = sgn * th * ax[j] / nrm
+        return
+    if th < _EPS_TAYLOR:
+        f = 1 + th * th / 6
+    else:
+        f = th / math.sin(th)
+    out[o0] = f * sx
+    out[o0 + 1] = f * sy
+    out[o0 + 2] = f * sz
+
+
+@njit(cache=True)
+def _log_rel(gid, a, b, out, work):
+    """out = Log(a⁻¹ b) (the group's ``difference``); work: scratch of ≥ 12 floats."""
+    if gid == SE3:
+        # R = R_aᵀ R_b, p = R_aᵀ (p_b − p_a)
+        for i in range(3):
+            for j in range(3):
+                work[3 * i + j] = a[i] * b[j] + a[4 + i] * b[4 + j] + a[8 + i] * b[8 + j]
+        dx, dy, dz = b[3] - a[3], b[7] - a[7], b[11] - a[11]
+        px = a[0] * dx + a[4] * dy + a[8] * dz
+        py = a[1] * dx + a[5] * dy + a[9] * dz
+        pz = a[2] * dx + a[6] * dy + a[10] * dz
+        _so3_log_rel(work, out, 3)
+        wx, wy, wz = out[3], out[4], out[5]
+        th2 = wx * wx + wy * wy + wz * wz
+        th = math.sqrt(th2)
+        if th < 1e-3:
+            d = 1 / 12 + th2 / 720 + th2 * th2 / 30240
+        else:
+            d = (1 - th * math.sin(th) / (2 * (1 - math.cos(th)))) / th2
+        # V⁻¹ p = p − ½ w×p + d w×(w×p)
+        cx = wy * pz - wz * py
+        cy = wz * px - wx * pz
+        cz = wx * py - wy * px
+        ccx = wy * cz - wz * cy
+        ccy = wz * cx - wx * cz
+        ccz = wx * cy - wy * cx
+        out[0] = px - 0.5 * cx + d * ccx
+        out[1] = py - 0.5 * cy + d * ccy
+        out[2] = pz - 0.5 * cz + d * ccz
+    elif gid == SO3:
+        for i in range(3):
+            for j in range(3):
+                work[3 * i + j] = a[i] * b[j] + a[3 + i] * b[3 + j] + a[6 + i] * b[6 + j]
+        _so3_log_rel(work, out, 0)
+    elif gid == SE2:
+        c, s = math.cos(a[2]), math.sin(a[2])
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        x = c * dx + s * dy
+        y = -s * dx + c * dy
+        w = b[2] - a[2]
+        if abs(w) < _EPS_TAYLOR:
+            aa = 1 - w * w / 6
+            bb = w / 2 - w * w * w / 24
+        else:
+            aa = math.sin(w) / w
+            bb = (1 - math.cos(w)) / w
+        det = aa * aa + bb * bb
+        out[0] = (aa * x + bb * y) / det
+        out[1] = (-bb * x + aa * y) / det
+        out[2] = w
+    else:
+        for i in range(a.shape[0]):
+            out[i] = b[i] - a[i]
+
+
+@njit(cache=True)
+def _position(gid, g, p, P):
+    """Position p(g) and its Jacobian P (dp = P η for g → g·Exp(η))."""
+    if gid == SE3:
+        for i in range(3):
+            p[i] = g[4 * i + 3]
+            for j in range(6):
+                P[i, j] = g[4 * i + j] if j < 3 else 0.0
+    elif gid == SE2:
+        c, s = math.cos(g[2]), math.sin(g[2])
+        p[0], p[1] = g[0], g[1]
+        P[0, 0], P[0, 1], P[0, 2] = c, -s, 0.0
+        P[1, 0], P[1, 1], P[1, 2] = s, c, 0.0
+    else:
+        for i in range(p.shape[0]):
+            p[i] = g[i]
+            for j in range(p.shape[0]):
+                P[i, j] = 1.0 if i == j else 0.0
+
+
+# ---------------------------------------------------------------------------------------
+# Lie-algebra operations from sparse tensors
+# ---------------------------------------------------------------------------------------
+@njit(cache=True)
+def _matrix3(u, ti, tv, M):
+    """M[k, j] = Σ_i u_i T[i, j, k] from the coordinate list (ti[:, 0..2], tv)."""
+    M[:, :] = 0.0
+    for e in range(tv.shape[0]):
+        M[ti[e, 2], ti[e, 1]] += u[ti[e, 0]] * tv[e]
+
+
+@njit(cache=True)
+def _lie_bracket(gid, u, w, out):
+    """[u, w] in the group's closed form (SE(3): Pinocchio's Motion.cross in (linear,
+    angular) order; SO(3): u × w; SE(2); Rⁿ: 0)."""
+    if gid == SE3:
+        out[0] = u[4] * w[2] - u[5] * w[1] + u[1] * w[5] - u[2] * w[4]
+        out[1] = u[5] * w[0] - u[3] * w[2] + u[2] * w[3] - u[0] * w[5]
+        out[2] = u[3] * w[1] - u[4] * w[0] + u[0] * w[4] - u[1] * w[3]
+        out[3] = u[4] * w[5] - u[5] * w[4]
+        out[4] = u[5] * w[3] - u[3] * w[5]
+        out[5] = u[3] * w[4] - u[4] * w[3]
+    elif gid == SO3:
+        out[0] = u[1] * w[2] - u[2] * w[1]
+        out[1] = u[2] * w[0] - u[0] * w[2]
+        out[2] = u[0] * w[1] - u[1] * w[0]
+    elif gid == SE2:
+        out[0] = -u[2] * w[1] + w[2] * u[1]
+        out[1] = u[2] * w[0] - w[2] * u[0]
+        out[2] = 0.0
+    else:
+        for i in range(out.shape[0]):
+            out[i] = 0.0
+
+
+@njit(cache=True)
+def _ad_bound(gid, xi):
+    """An upper bound of ‖ad_ξ‖₂ (SE(3): |w| + |ρ|, SO(3): |w|, SE(2): |ω| + |v|, Rⁿ: 0)."""
+    if gid == SE3:
+        return (math.sqrt(xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2])
+                + math.sqrt(xi[3] * xi[3] + xi[4] * xi[4] + xi[5] * xi[5]))
+    if gid == SO3:
+        return math.sqrt(xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2])
+    if gid == SE2:
+        return abs(xi[2]) + math.sqrt(xi[0] * xi[0] + xi[1] * xi[1])
+    return 0.0
+
+
+@njit(cache=True)
+def _series_terms(rho):
+    """Series length for Σ (−ad_ξ)ⁿ/(n+1)! with ‖ad_ξ‖ ≤ ρ: ρ^{N+1}/(N+2)! < 1e-17."""
+    term, n = 1.0, 0
+    while n < _SERIES_MAX:
+        term *= rho / (n + 2)
+        if term < _SERIES_TOL:
+            break
+        n += 1
+    return max(n, 1)
+
+
+@njit(cache=True)
+def _horner_pair(gid, xi, z, y1, y2, coef, N, t1, t2, dt, tmp1, tmp2, tmp3):
+    """t1 = J_r(ξ) y1, t2 = J_r(ξ) y2 and dt = DJ_r(ξ)[z] y1 by Horner's scheme
+    t ← c_k y − [ξ, t], dt ← −([z, t] + [ξ, dt]) (c_k = 1/(k+1)!)."""
+    n = y1.shape[0]
+    for i in range(n):
+        t1[i] = coef[N] * y1[i]
+        t2[i] = coef[N] * y2[i]
+        dt[i] = 0.0
+    for k in range(N - 1, -1, -1):
+        ck = coef[k]
+        _lie_bracket(gid, z, t1, tmp3)
+        _lie_bracket(gid, xi, dt, tmp1)
+        for i in range(n):
+            dt[i] = -tmp3[i] - tmp1[i]
+        _lie_bracket(gid, xi, t1, tmp1)
+        _lie_bracket(gid, xi, t2, tmp2)
+        for i in range(n):
+            t1[i] = ck * y1[i] - tmp1[i]
+            t2[i] = ck * y2[i] - tmp2[i]
+
+
+@njit(cache=True)
+def _coeffs():
+    c = np.empty(_SERIES_MAX + 2)
+    f = 1.0
+    for k in range(_SERIES_MAX + 2):
+        f *= k + 1
+        c[k] = 1.0 / f
+    return c
+
+
+@njit(cache=True)
+def _chart_interval(gid, x0, x1, v1, a1, coef, xih, d1, s1, work, J, T, piv, vecs):
+    """Far-end chart data (ξ_h, ξ'(h), ξ''(h)) of one interval: J_r(ξ_h) by Horner's
+    scheme on its columns, LU-factorised to apply J_r(ξ_h)⁻¹."""
+    n = v1.shape[0]
+    _log_rel(gid, x0, x1, xih, work)
+    N = _series_terms(_ad_bound(gid, xih))
+    col = vecs[3]
+    br = vecs[4]
+    for j in range(n):
+        for i in range(n):
+            col[i] = 0.0
+        col[j] = coef[N]
+        for k in range(N - 1, -1, -1):
+            _lie_bracket(gid, xih, col, br)
+            for i in range(n):
+                col[i] = -br[i]
+            col[j] += coef[k]
+        for i in range(n):
+            J[i, j] = col[i]
+    _lu_factor(J, piv)
+    for i in range(n):
+        d1[i] = v1[i]
+    _lu_solve(J, piv, d1)
+    t1, t2, dt = vecs[0], vecs[1], vecs[2]
+    _horner_pair(gid, xih, d1, d1, d1, coef, N, t1, t2, dt, vecs[3], vecs[4], vecs[5])
+    for i in range(n):
+        s1[i] = a1[i] - dt[i]
+    _lu_solve(J, piv, s1)
+
+
+@njit(cache=True)
+def _psd_cholesky(H):
+    """In place, lower: H = L Lᵀ for a small positive semi-definite H; a pivot below
+    1e-13 of the largest diagonal entry gives a zero column (rank-deficient H)."""
+    n = H.shape[0]
+    big = 0.0
+    for i in range(n):
+        big = max(big, H[i, i])
+    for k in range(n):
+        d = H[k, k]
+        for l in range(k):
+            d -= H[k, l] * H[k, l]
+        if d <= 1e-13 * big:
+            for i in range(k, n):
+                H[i, k] = 0.0
+            continue
+        d = math.sqrt(d)
+        H[k, k] = d
+        for i in range(k + 1, n):
+            s = H[i, k]
+            for l in range(k):
+                s -= H[i, l] * H[k, l]
+            H[i, k] = s / d
+    for i in range(n):
+        for j in range(i + 1, n):
+            H[i, j] = 0.0
+
+
+@njit(cache=True)
+def _lu_factor(M, piv):
+    """In-place LU factorisation with partial pivoting of a small matrix."""
+    n = M.shape[0]
+    for k in range(n):
+        p = k
+        big = abs(M[k, k])
+        for i in range(k + 1, n):
+            if abs(M[i, k]) > big:
+                big, p = abs(M[i, k]), i
+        piv[k] = p
+        if p != k:
+            for j in range(n):
+                M[k, j], M[p, j] = M[p, j], M[k, j]
+        for i in range(k + 1, n):
+            M[i, k] /= M[k, k]
+            f = M[i, k]
+            for j in range(k + 1, n):
+                M[i, j] -= f * M[k, j]
+
+
+@njit(cache=True)
+def _lu_solve(LU, piv, b):
+    """Solve with the factors of :func:`_lu_factor`, in place."""
+    n = LU.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    for i in range(n):
+        s = b[i]
+        for j in range(i):
+            s -= LU[i, j] * b[j]
+        b[i] = s
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, n):
+            s -= LU[i, j] * b[j]
+        b[i] = s / LU[i, i]
+
+
+# ---------------------------------------------------------------------------------------
+# the energy, gradient and Gauss–Newton matrix
+# ---------------------------------------------------------------------------------------
+@njit(cache=True)
+def evaluate(gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
+             centers, r2, taus, want_grad, want_hess, chart, grad, hess, vq, w2q, pots):
+    """Energy terms of the Hermite curve with nodal data (X, V, A) and optionally its
+    per-interval gradient (M, 6n) and Gauss–Newton matrix (M, 6n, 6n), written into the
+    output arrays. Returns (acceleration term, velocity term, feasible).
+
+    Bhat (3, Q, 6): the Hermite basis at h = 1 (B = Bhat · (1, h, h², 1, h, h²) / h^d);
+    (gi, gv): the connection Γ[i, j, :] = ∇_{e_i} e_j as a coordinate list; (ri, rv): R(e_i, e_j) e_l as a list (i, j, l, k, value)."""
+    M = h.shape[0]
+    n = V.shape[1]
+    Q = weights.shape[0]
+    S = centers.shape[0]
+    pd = centers.shape[1]
+    coef = _coeffs()
+    work = np.empty(16)
+    Tm = np.empty((n, n))
+    J = np.empty((n, n))
+    piv = np.empty(n, dtype=np.int64)
+    vecs = np.empty((6, n))
+    Gv = np.empty((n, n))
+    Ga = np.empty((n, n))
+    A0 = np.empty((n, n))
+    B = np.empty((3, 6))
+    xi = np.empty(n)
+    dxi = np.empty(n)
+    ddxi = np.empty(n)
+    v = np.empty(n)
+    a = np.empty(n)
+    w2 = np.empty(n)
+    ew = np.empty(n)
+    evv = np.empty(n)
+    gu = np.empty((3, n))
+    xe = np.empty(X.shape[1])
+    xq = np.empty(X.shape[1])
+    p = np.empty(pd)
+    P = np.empty((pd, n))
+    gsum = np.empty(pd)
+    hsum = np.empty((pd, pd))
+    dV = np.empty(n)
+    LP = np.empty((pd, n))
+    rows = 2 * n if sigma > 0 else n
+    rows_all = rows + (pd if S > 0 else 0)
+    Wm = np.empty((Q * rows_all, 6 * n))
+    Sd = np.empty((rows, n, 3))
+    ss = math.sqrt(sigma) if sigma > 0 else 0.0
+    acc = 0.0
+    vel = 0.0
+    feasible = True
+    for s in range(S):
+        pots[s] = 0.0
+    for m in range(M):
+        hm = h[m]
+        xih = chart[m, 0]
+        d1 = chart[m, 1]
+        s1 = chart[m, 2]
+        _chart_interval(gid, X[m], X[m + 1], V[m + 1], A[m + 1], coef, xih, d1, s1,
+                        work, J, Tm, piv, vecs)
+        if want_grad:
+            for r in range(6 * n):
+                grad[m, r] = 0.0
+        if want_hess:
+            hess[m, :, :] = 0.0
+        for q in range(Q):
+            om = hm * weights[q]
+            for j in range(6):
+                sj = 1.0 if j % 3 == 0 else (hm if j % 3 == 1 else hm * hm)
+                B[0, j] = Bhat[0, q, j] * sj
+                B[1, j] = Bhat[1, q, j] * sj / hm
+                B[2, j] = Bhat[2, q, j] * sj / (hm * hm)
+            for i in range(n):
+                xi[i] = B[0, 3] * xih[i] + B[0, 4] * d1[i] + B[0, 5] * s1[i] + B[0, 1] * V[m, i] + B[0, 2] * A[m, i]
+                dxi[i] = B[1, 3] * xih[i] + B[1, 4] * d1[i] + B[1, 5] * s1[i] + B[1, 1] * V[m, i] + B[1, 2] * A[m, i]
+                ddxi[i] = B[2, 3] * xih[i] + B[2, 4] * d1[i] + B[2, 5] * s1[i] + B[2, 1] * V[m, i] + B[2, 2] * A[m, i]
+            N = _series_terms(_ad_bound(gid, xi))
+            _horner_pair(gid, xi, dxi, dxi, ddxi, coef, N, v, a, vecs[0], vecs[3], vecs[4], vecs[5])
+            for i in range(n):
+                a[i] += vecs[0, i]
+            _matrix3(v, gi, gv, Gv)
+            for i in range(n):
+                s_ = 0.0
+                for j in range(n):
+                    s_ += Gv[i, j] * v[j]
+                w2[i] = a[i] + s_
+            for i in range(n):
+                vq[m, q, i] = v[i]
+                w2q[m, q, i] = w2[i]
+            ea = 0.0
+            evl = 0.0
+            for i in range(n):
+                si = 0.0
+                sv = 0.0
+                for j in range(n):
+                    si += inertia[i, j] * w2[j]
+                    sv += inertia[i, j] * v[j]
+                ew[i] = om * si
+                evv[i] = sigma * om * sv
+                ea += w2[i] * si
+                evl += v[i] * sv
+            acc += 0.5 * om * ea
+            vel += 0.5 * sigma * om * evl
+            # sphere potentials at x = x_k·Exp(ξ)
+            have_dv = False
+            if S > 0:
+                _exp(gid, xi, xe)
+                _compose(gid, X[m], xe, xq)
+                _position(gid, xq, p, P)
+                gsum[:] = 0.0
+                hsum[:, :] = 0.0
+                for s in range(S):
+                    f = -r2[s]
+                    for i in range(pd):
+                        di = p[i] - centers[s, i]
+                        f += di * di
+                    if f <= 0:
+                        feasible = False
+                        pots[s] = np.inf
+                        continue
+                    pots[s] += 0.5 * om * taus[s] / f
+                    wt = taus[s] / (f * f)
+                    for i in range(pd):
+                        di = p[i] - centers[s, i]
+                        gsum[i] += wt * di
+                        for j in range(pd):
+                            hsum[i, j] += wt / f * di * (p[j] - centers[s, j])
+                if want_grad and feasible:
+                    have_dv = True
+                    for j in range(n):
+                        s_ = 0.0
+                        for i in range(pd):
+                            s_ += gsum[i] * P[i, j]
+                        dV[j] = -2.0 * s_
+                    if want_hess:
+                        # 8 Pᵀ hsum P = LPᵀ LP with LP = √8 Lᵀ P, hsum = L Lᵀ (PSD:
+                        # Cholesky with zero columns for vanishing pivots)
+                        _psd_cholesky(hsum)
+                        for i in range(pd):
+                            for j in range(n):
+                                s_ = 0.0
+                                for l in range(i, pd):
+                                    s_ += hsum[l, i] * P[l, j]
+                                LP[i, j] = math.sqrt(8.0) * s_
+            if not (want_grad and feasible):
+                continue
+            # δw₂ = A0 u0 + 2Γ_v u1 + u2,  A0 = Γ_{v'} + Γ_v Γ_v + R(·, v)v
+            _matrix3(a, gi, gv, Ga)
+            for i in range(n):
+                for j in range(n):
+                    s_ = Ga[i, j]
+                    for l in range(n):
+                        s_ += Gv[i, l] * Gv[l, j]
+                    A0[i, j] = s_
+            for e in range(rv.shape[0]):
+                A0[ri[e, 3], ri[e, 0]] += v[ri[e, 1]] * v[ri[e, 2]] * rv[e]
+            for j in range(n):
+                g0 = 0.0
+                g1 = 0.0
+                g0v = 0.0
+                for i in range(n):
+                    g0 += A0[i, j] * ew[i]
+                    g1 += Gv[i, j] * ew[i]
+                    g0v += Gv[i, j] * evv[i]
+                gu[0, j] = g0 + g0v
+                gu[1, j] = 2.0 * g1 + evv[j]
+                gu[2, j] = ew[j]
+                if have_dv:
+                    gu[0, j] += 0.5 * om * dV[j]
+            for j in range(6):
+                for b in range(n):
+                    grad[m, j * n + b] += B[0, j] * gu[0, b] + B[1, j] * gu[1, b] + B[2, j] * gu[2, b]
+            if want_hess:
+                sq = math.sqrt(om)
+                # S[r, b, d]: weighted residual Jacobian in u_d
+                for r in range(n):
+                    for b in range(n):
+                        s0 = 0.0
+                        s1_ = 0.0
+                        for l in range(n):
+                            s0 += cholT[r, l] * A0[l, b]
+                            s1_ += cholT[r, l] * Gv[l, b]
+                        Sd[r, b, 0] = sq * s0
+                        Sd[r, b, 1] = sq * 2.0 * s1_
+                        Sd[r, b, 2] = sq * cholT[r, b]
+                        if sigma > 0:
+                            Sd[n + r, b, 0] = sq * ss * s1_
+                            Sd[n + r, b, 1] = sq * ss * cholT[r, b]
+                            Sd[n + r, b, 2] = 0.0
+                r0 = q * rows_all
+                for r in range(rows):
+                    for j in range(6):
+                        b0, b1, b2 = B[0, j], B[1, j], B[2, j]
+                        for b in range(n):
+                            Wm[r0 + r, j * n + b] = Sd[r, b, 0] * b0 + Sd[r, b, 1] * b1 + Sd[r, b, 2] * b2
+                if S > 0:
+                    # the potentials' PSD Hessian ½ω B0_j B0_k HV as pd more rows
+                    sh = math.sqrt(0.5 * om)
+                    for i in range(pd):
+                        for j in range(6):
+                            f_ = sh * B[0, j]
+                            for b in range(n):
+                                Wm[r0 + rows + i, j * n + b] = f_ * LP[i, b]
+        if want_hess and feasible:
+            hess[m] += Wm.T @ Wm
+    return acc, vel, feasible
+
+
+@njit(cache=True)
+def clearance_grid(gid, X, V, A, h, chart, Bhat0, centers, radii):
+    """Minimum of |p − c_s| − ρ_s over the points x_k·Exp(ξ(τ)) of a τ grid (Bhat0
+    (T, 6): basis values at h = 1) on every interval, per sphere."""
+    M = h.shape[0]
+    n = V.shape[1]
+    S = centers.shape[0]
+    pd = centers.shape[1]
+    out = np.full(S, np.inf)
+    xi = np.empty(n)
+    xe = np.empty(X.shape[1])
+    xq = np.empty(X.shape[1])
+    p = np.empty(pd)
+    P = np.empty((pd, n))
+    for m in range(M):
+        hm = h[m]
+        for t in range(Bhat0.shape[0]):
+            for i in range(n):
+                xi[i] = (Bhat0[t, 1] * hm * V[m, i] + Bhat0[t, 2] * hm * hm * A[m, i]
+                         + Bhat0[t, 3] * chart[m, 0, i] + Bhat0[t, 4] * hm * chart[m, 1, i]
+                         + Bhat0[t, 5] * hm * hm * chart[m, 2, i])
+            _exp(gid, xi, xe)
+            _compose(gid, X[m], xe, xq)
+            _position(gid, xq, p, P)
+            for s in range(S):
+                d2 = 0.0
+                for i in range(pd):
+                    di = p[i] - centers[s, i]
+                    d2 += di * di
+                c = math.sqrt(d2) - radii[s]
+                if c < out[s]:
+                    out[s] = c
+    return out
+
+
+@njit(cache=True)
+def retract(gid, X, V, A, c, alpha, Xn, Vn, An):
+    """x ← x·Exp(αη), v ← v + α(η' + [v, η]), v' ← v' + α(η'' + [v', η] + [v, η'])."""
+    K = X.shape[0]
+    n = V.shape[1]
+    eta = np.empty(n)
+    deta = np.empty(n)
+    br = np.empty(n)
+    xe = np.empty(X.shape[1])
+    for k in range(K):
+        for i in range(n):
+            eta[i] = alpha * c[k * 3 * n + i]
+            deta[i] = alpha * c[k * 3 * n + n + i]
+        _exp(gid, eta, xe)
+        _compose(gid, X[k], xe, Xn[k])
+        _lie_bracket(gid, V[k], eta, br)
+        for i in range(n):
+            Vn[k, i] = V[k, i] + deta[i] + br[i]
+        _lie_bracket(gid, A[k], eta, br)
+        for i in range(n):
+            An[k, i] = A[k, i] + alpha * c[k * 3 * n + 2 * n + i] + br[i]
+        _lie_bracket(gid, V[k], deta, br)
+        for i in range(n):
+            An[k, i] += br[i]
+
+
+@njit(cache=True)
+def assemble_gradient(grad, free, out):
+    """Global gradient from per-interval (M, 2b) gradients, zero on pinned unknowns."""
+    M = grad.shape[0]
+    b = grad.shape[1] // 2
+    out[:] = 0.0
+    for m in range(M):
+        for r in range(2 * b):
+            out[m * b + r] += grad[m, r]
+    for i in range(out.shape[0]):
+        if not free[i]:
+            out[i] = 0.0
+
+
+@njit(cache=True)
+def assemble_banded(hess, free, damping, ab, s):
+    """Lower banded storage ab[r − c, c] of the global Gauss–Newton matrix from the
+    per-interval blocks (interval m couples unknowns m·b … m·b + 2b − 1), pinned rows and
+    columns replaced by the identity, the diagonal times (1 + damping), then the
+    symmetric Jacobi scaling ab ← S ab S with s = diag^{-1/2} (returned in ``s``)."""
+    M = hess.shape[0]
+    b2 = hess.shape[1]
+    b = b2 // 2
+    bw = ab.shape[0]
+    N = ab.shape[1]
+    ab[:, :] = 0.0
+    for m in range(M):
+        o = m * b
+        for c in range(b2):
+            if not free[o + c]:
+                continue
+            for r in range(c, b2):
+                if free[o + r]:
+                    ab[r - c, o + c] += hess[m, r, c]
+    for i in range(N):
+        if free[i]:
+            ab[0, i] *= 1 + damping
+        else:
+            ab[0, i] = 1.0
+        s[i] = 1.0 / math.sqrt(max(ab[0, i], 1e-300))
+    for d in range(bw):
+        for c in range(N - d):
+            ab[d, c] *= s[c] * s[c + d]

@@ -1,0 +1,191 @@
+"""The compiled kernels (planner/kernels.py) against the numpy reference implementation:
+group operations, the discrete energy with its gradient and Gauss–Newton matrix, the
+update on the group, the clearance grid and the banded assembly."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import planner
+from planner import compiled, kernels
+from planner.direct import _Layout, _retract_reference, geodesic_guess, internal_waypoints
+from planner.discretisation import GAUSS_TAU, GAUSS_WEIGHTS, Mesh, _evaluate_reference, fine_clearance
+from planner.examples import hector_inertia
+
+
+def _spaces():
+    rng = np.random.default_rng(3)
+    L = rng.normal(size=(3, 3))
+    return {
+        "rn": planner.Euclidean(3),
+        "so3": planner.SO3(L @ L.T + 2 * np.eye(3)),
+        "se2": planner.SE2(2.0, 0.7),
+        "se3": planner.SE3(hector_inertia()),
+    }
+
+
+SPACES = _spaces()
+
+
+def _problem(name, obstacles=True):
+    space = SPACES[name]
+    rng = np.random.default_rng(7)
+    W = space.random(rng, (3,), scale=0.8)
+    obs = []
+    if obstacles and name != "so3":
+        pd = space.position_dim
+        p = space.position(W)
+        obs = [planner.Sphere(0.5 * (p[0] + p[1]) + 0.3 * np.ones(pd), 0.05, 0.02),
+               planner.Sphere(p[2] + 0.4 * np.ones(pd), 0.1, 0.03)]
+    return planner.Problem(space, [0.0, 0.7, 1.5], W, 0.3 * rng.normal(size=space.dim),
+                           0.2 * rng.normal(size=space.dim), sigma=0.3, obstacles=obs)
+
+
+def _nodal(problem, mesh, seed=0):
+    rng = np.random.default_rng(seed)
+    X, V, A = geodesic_guess(problem, mesh, internal_waypoints(problem))
+    n = problem.space.dim
+    X = problem.space.compose(X, problem.space.exp(0.02 * rng.normal(size=(X.shape[0], n))))
+    return X, V + 0.3 * rng.normal(size=V.shape), A + rng.normal(size=A.shape)
+
+
+def _rel(a, b):
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
+
+
+@pytest.mark.parametrize("name", sorted(SPACES))
+def test_group_kernels_match_numpy(name):
+    space = SPACES[name]
+    gid = compiled.space_constants(space).gid
+    rng = np.random.default_rng(1)
+    xis = list(rng.normal(size=(20, space.dim)))
+    xis += [1e-6 * rng.normal(size=space.dim), np.zeros(space.dim)]
+    if name in ("so3", "se3"):  # rotation angles near π (the log's special branch)
+        for ang in (np.pi - 1e-4, np.pi - 1e-9):
+            xi = rng.normal(size=space.dim)
+            w = slice(0, 3) if name == "so3" else slice(3, 6)
+            xi[w] *= ang / np.linalg.norm(xi[w])
+            xis.append(xi)
+    P = int(np.prod(space.point_shape))
+    work = np.empty(16)
+    for xi in xis:
+        g = np.empty(P)
+        kernels._exp(gid, xi, g)
+        ref = space.exp(xi)
+        np.testing.assert_allclose(g.reshape(space.point_shape), ref, atol=1e-13)
+        a = space.exp(rng.normal(size=space.dim)).reshape(-1).copy()
+        ab = np.empty(P)
+        kernels._compose(gid, a, g, ab)
+        np.testing.assert_allclose(ab, space.compose(a.reshape(space.point_shape), ref).reshape(-1), atol=1e-13)
+        d = np.empty(space.dim)
+        kernels._log_rel(gid, a, ab, d, work)
+        np.testing.assert_allclose(d, space.difference(a.reshape(space.point_shape), ab.reshape(space.point_shape)),
+                                   atol=1e-9 if name in ("so3", "se3") else 1e-12)
+        u, w, br = rng.normal(size=space.dim), rng.normal(size=space.dim), np.empty(space.dim)
+        kernels._lie_bracket(gid, u, w, br)
+        np.testing.assert_allclose(br, space.metric.bracket(u, w), atol=1e-14)
+        # the SE(3) bracket is Pinocchio's Motion.cross
+        if name == "se3":
+            np.testing.assert_allclose(br, pin.Motion(u).cross(pin.Motion(w)).vector, atol=1e-14)
+
+
+@pytest.mark.parametrize("name", sorted(SPACES))
+@pytest.mark.parametrize("dt", [0.1, 0.02])
+def test_energy_gradient_and_matrix_match_reference(name, dt):
+    problem = _problem(name)
+    mesh = Mesh.build(problem.times, dt)
+    X, V, A = _nodal(problem, mesh)
+    ref = _evaluate_reference(problem, mesh, X, V, A, True, True)
+    got = compiled.evaluate(problem, mesh, X, V, A, True, True, GAUSS_TAU, GAUSS_WEIGHTS)
+    assert ref.feasible and got.feasible
+    assert abs(got.cost - ref.cost) < 1e-12 * ref.cost
+    for key, val in ref.cost_terms.items():
+        assert abs(got.cost_terms[key] - val) <= 1e-11 * abs(val) + 1e-300, key
+    for a, b in zip(got.chart, ref.chart):
+        assert _rel(a, b) < 1e-11
+    assert _rel(got.v, ref.v) < 1e-11 and _rel(got.w2, ref.w2) < 1e-11
+    assert _rel(got.gradient, ref.gradient) < 1e-11
+    assert _rel(got.hessian, ref.hessian) < 1e-11
+    # the lazily built matrix (chord iterations) is the same
+    lazy = compiled.evaluate(problem, mesh, X, V, A, True, False, GAUSS_TAU, GAUSS_WEIGHTS)
+    assert lazy.hessian is None and _rel(compiled.hessian(problem, mesh, lazy), ref.hessian) < 1e-11
+
+
+def test_infeasible_point_is_reported_like_the_reference():
+    problem = _problem("se3")
+    mesh = Mesh.build(problem.times, 0.05)
+    X, V, A = _nodal(problem, mesh)
+    ob = problem.obstacles[0]
+    # a small sphere on knot 3 contains the quadrature points next to it
+    bad = planner.Problem(problem.space, problem.times, problem.waypoints, problem.v0, problem.vT,
+                          sigma=problem.sigma, obstacles=[planner.Sphere(problem.space.position(X[3]) + 1e-3, 0.01, 0.1), ob])
+    ref = _evaluate_reference(bad, mesh, X, V, A, True, False)
+    got = compiled.evaluate(bad, mesh, X, V, A, True, False, GAUSS_TAU, GAUSS_WEIGHTS)
+    assert not ref.feasible and not got.feasible
+    assert got.cost == np.inf and got.cost_terms["obstacle 0"] == np.inf
+    assert got.gradient is None
+    assert abs(got.cost_terms["obstacle 1"] - ref.cost_terms["obstacle 1"]) < 1e-12
+
+
+@pytest.mark.parametrize("name", sorted(SPACES))
+def test_retract_and_clearance_match_reference(name):
+    problem = _problem(name)
+    mesh = Mesh.build(problem.times, 0.05)
+    X, V, A = _nodal(problem, mesh)
+    c = np.random.default_rng(5).normal(size=X.shape[0] * 3 * problem.space.dim)
+    got = compiled.retract(problem.space, X, V, A, c, 0.3)
+    ref = _retract_reference(problem.space, X, V, A, c, 0.3)
+    for a, b in zip(got, ref):
+        np.testing.assert_allclose(a, b, atol=1e-13)
+    if problem.obstacles:
+        chart = _evaluate_reference(problem, mesh, X, V, A, False, False).chart
+        got = compiled.clearance(problem, mesh, X, V, A, 8, chart)
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv("PLANNER_KERNELS", "numpy")
+            ref = fine_clearance(problem, mesh, X, V, A, 8, chart)
+        np.testing.assert_allclose(got, ref, atol=1e-12)
+
+
+def test_banded_assembly_matches_dense_matrix():
+    """The banded storage holds the dense sum of the interval blocks (pinned unknowns
+    replaced by the identity), damped and Jacobi-scaled."""
+    problem = _problem("se2")
+    mesh = Mesh.build(problem.times, 0.25)
+    X, V, A = _nodal(problem, mesh)
+    ev = compiled.evaluate(problem, mesh, X, V, A, True, True, GAUSS_TAU, GAUSS_WEIGHTS)
+    lay = _Layout(problem, mesh)
+    b, M, N = lay.b, lay.M, lay.N
+    H = np.zeros((N, N))
+    for m in range(M):
+        H[m * b:m * b + 2 * b, m * b:m * b + 2 * b] += ev.hessian[m]
+    g = np.zeros(N)
+    for m in range(M):
+        g[m * b:m * b + 2 * b] += ev.gradient[m]
+    free = lay.free
+    H[~free, :] = 0.0
+    H[:, ~free] = 0.0
+    d = np.where(free, np.diag(H) * (1 + 1e-3), 1.0)
+    H[np.diag_indices(N)] = d
+    s = 1 / np.sqrt(d)
+    Hs = s[:, None] * H * s[None, :]
+    ab = np.empty((lay.bw, N))
+    sc = np.empty(N)
+    kernels.assemble_banded(ev.hessian, free, 1e-3, ab, sc)
+    np.testing.assert_allclose(sc, s, rtol=1e-14)
+    for k in range(lay.bw):
+        np.testing.assert_allclose(ab[k, :N - k], np.diagonal(Hs, -k), atol=1e-12 * np.max(np.abs(Hs)))
+    gg = np.empty(N)
+    kernels.assemble_gradient(ev.gradient, free, gg)
+    np.testing.assert_allclose(gg, np.where(free, g, 0.0), atol=1e-12 * np.max(np.abs(g)))
+
+
+@pytest.mark.parametrize("name", ["se3", "se2", "rn"])
+def test_solve_matches_the_reference_path(name, monkeypatch):
+    """The whole direct solve with the kernels and with PLANNER_KERNELS=numpy agree."""
+    problem = _problem(name, obstacles=False)
+    a = planner.solve(problem, dt=0.05)
+    monkeypatch.setenv("PLANNER_KERNELS", "numpy")
+    b = planner.solve(problem, dt=0.05)
+    assert abs(a.cost - b.cost) < 1e-9 * b.cost
+    t = np.linspace(0, 1.5, 101)
+    assert np.max(np.abs(problem.space.difference(a.points(t), b.points(t)))) < 1e-8
