@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 
+import numba
 import numpy as np
 
 from . import kernels
@@ -116,7 +117,7 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     acc, vel, feasible = kernels.evaluate(
         k.gid, Xf, V, A, mesh.h, _unit_basis(tau, 2), weights, k.gi, k.gv, k.ri, k.rv,
         k.inertia, k.cholT, float(problem.sigma), centers, r2, taus, want, hessian,
-        chart, grad, hess, vq, w2q, pots,
+        chart, grad, hess, vq, w2q, pots, numba.get_num_threads(),
     )
     terms = {"acceleration": acc, "velocity": vel}
     pot_total = 0.0
@@ -150,7 +151,8 @@ def clearance(problem, mesh, X, V, A, samples_per_interval: int, chart) -> np.nd
     B0 = _unit_basis(tau, 0)[0]
     ch = np.ascontiguousarray(np.stack(chart, axis=1))
     return kernels.clearance_grid(k.gid, flat_points(X), np.ascontiguousarray(V, float),
-                                  np.ascontiguousarray(A, float), mesh.h, ch, B0, centers, radii)
+                                  np.ascontiguousarray(A, float), mesh.h, ch, B0, centers, radii,
+                                  numba.get_num_threads())
 
 
 def retract(space, X, V, A, c, alpha: float):
@@ -163,3 +165,22 @@ def retract(space, X, V, A, c, alpha: float):
     kernels.retract(k.gid, Xf, np.ascontiguousarray(V, float), np.ascontiguousarray(A, float),
                     np.ascontiguousarray(c, float), float(alpha), Xn, Vn, An)
     return Xn.reshape(X.shape), Vn, An
+
+
+def curve_states(space, mesh, X, V, A, chart, t: np.ndarray):
+    """Compiled ``Trajectory.state``: (x, v, v', D²x) at the times t (any shape)."""
+    k_const = space_constants(space)
+    shape = t.shape
+    k, tau = mesh.locate(t.reshape(-1))
+    Bt = np.ascontiguousarray(hermite_basis(tau, 1.0, order=2))
+    T = k.size
+    n = space.dim
+    xo = np.empty((T, int(np.prod(space.point_shape))))
+    vo = np.empty((T, n))
+    ao = np.empty((T, n))
+    w2o = np.empty((T, n))
+    ch = np.ascontiguousarray(np.stack(chart, axis=1))
+    kernels.curve_states(k_const.gid, flat_points(X), np.ascontiguousarray(V, float), np.ascontiguousarray(A, float),
+                         mesh.h, ch, k.astype(np.int64), Bt, k_const.gi, k_const.gv, xo, vo, ao, w2o)
+    return (xo.reshape(shape + space.point_shape), vo.reshape(shape + (n,)), ao.reshape(shape + (n,)),
+            w2o.reshape(shape + (n,)))

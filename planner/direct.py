@@ -416,7 +416,7 @@ def solve_direct(
     return traj
 
 
-def _coarse_mesh(problem: Problem, dt: float, coarse_dt: float = 0.05, min_steps: int = 4):
+def _coarse_mesh(problem: Problem, dt: float, coarse_dt: float = 0.1, min_steps: int = 4):
     """A mesh with about ``coarse_dt`` spacing (≥ min_steps per segment), or None when it
     would not be much coarser than the requested one."""
     steps = np.maximum(np.round(np.diff(problem.times) / coarse_dt), min_steps)

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 EUCLIDEAN, SO3, SE2, SE3 = 0, 1, 2, 3
 _SERIES_TOL = 1e-17
@@ -442,16 +442,51 @@ def _lu_solve(LU, piv, b):
 # ---------------------------------------------------------------------------------------
 # the energy, gradient and Gauss–Newton matrix
 # ---------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def evaluate(gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
-             centers, r2, taus, want_grad, want_hess, chart, grad, hess, vq, w2q, pots):
+             centers, r2, taus, want_grad, want_hess, chart, grad, hess, vq, w2q, pots, nthreads):
     """Energy terms of the Hermite curve with nodal data (X, V, A) and optionally its
     per-interval gradient (M, 6n) and Gauss–Newton matrix (M, 6n, 6n), written into the
     output arrays. Returns (acceleration term, velocity term, feasible).
 
     Bhat (3, Q, 6): the Hermite basis at h = 1 (B = Bhat · (1, h, h², 1, h, h²) / h^d);
-    (gi, gv): the connection Γ[i, j, :] = ∇_{e_i} e_j as a coordinate list; (ri, rv): R(e_i, e_j) e_l as a list (i, j, l, k, value)."""
+    (gi, gv): the connection Γ[i, j, :] = ∇_{e_i} e_j as a coordinate list; (ri, rv):
+    R(e_i, e_j) e_l as a list (i, j, l, k, value).
+
+    The intervals are independent: they are split into chunks (4 per thread of
+    ``nthreads``) evaluated in parallel by numba's threads (``NUMBA_NUM_THREADS`` or
+    :func:`numba.set_num_threads` sets how many), each chunk's sums reduced in a fixed
+    order."""
     M = h.shape[0]
+    nchunk = max(1, min(M // 8, 4 * nthreads))
+    acc_c = np.zeros(nchunk)
+    vel_c = np.zeros(nchunk)
+    feas_c = np.ones(nchunk, dtype=np.bool_)
+    pots_c = np.zeros((nchunk, centers.shape[0]))
+    for c in prange(nchunk):
+        m0 = c * M // nchunk
+        m1 = (c + 1) * M // nchunk
+        acc_c[c], vel_c[c], feas_c[c] = _evaluate_range(
+            m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
+            centers, r2, taus, want_grad, want_hess, chart, grad, hess, vq, w2q, pots_c[c])
+    acc = 0.0
+    vel = 0.0
+    feasible = True
+    for s in range(centers.shape[0]):
+        pots[s] = 0.0
+    for c in range(nchunk):
+        acc += acc_c[c]
+        vel += vel_c[c]
+        feasible = feasible and feas_c[c]
+        for s in range(centers.shape[0]):
+            pots[s] += pots_c[c, s]
+    return acc, vel, feasible
+
+
+@njit(cache=True)
+def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
+                    centers, r2, taus, want_grad, want_hess, chart, grad, hess, vq, w2q, pots):
+    """:func:`evaluate` on the intervals m0 … m1 − 1 (serial); pots: this range's sums."""
     n = V.shape[1]
     Q = weights.shape[0]
     S = centers.shape[0]
@@ -493,7 +528,7 @@ def evaluate(gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sig
     feasible = True
     for s in range(S):
         pots[s] = 0.0
-    for m in range(M):
+    for m in range(m0, m1):
         hm = h[m]
         xih = chart[m, 0]
         d1 = chart[m, 1]
@@ -648,21 +683,36 @@ def evaluate(gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sig
     return acc, vel, feasible
 
 
-@njit(cache=True)
-def clearance_grid(gid, X, V, A, h, chart, Bhat0, centers, radii):
+@njit(cache=True, parallel=True)
+def clearance_grid(gid, X, V, A, h, chart, Bhat0, centers, radii, nthreads):
     """Minimum of |p − c_s| − ρ_s over the points x_k·Exp(ξ(τ)) of a τ grid (Bhat0
     (T, 6): basis values at h = 1) on every interval, per sphere."""
     M = h.shape[0]
+    S = centers.shape[0]
+    nchunk = max(1, min(M // 8, 4 * nthreads))
+    mins = np.full((nchunk, S), np.inf)
+    for c in prange(nchunk):
+        _clearance_range(c * M // nchunk, (c + 1) * M // nchunk, gid, X, V, A, h, chart, Bhat0,
+                         centers, radii, mins[c])
+    out = np.full(S, np.inf)
+    for c in range(nchunk):
+        for s in range(S):
+            out[s] = min(out[s], mins[c, s])
+    return out
+
+
+@njit(cache=True)
+def _clearance_range(m0, m1, gid, X, V, A, h, chart, Bhat0, centers, radii, out):
+    """:func:`clearance_grid` on intervals m0 … m1 − 1 (minima into ``out``)."""
     n = V.shape[1]
     S = centers.shape[0]
     pd = centers.shape[1]
-    out = np.full(S, np.inf)
     xi = np.empty(n)
     xe = np.empty(X.shape[1])
     xq = np.empty(X.shape[1])
     p = np.empty(pd)
     P = np.empty((pd, n))
-    for m in range(M):
+    for m in range(m0, m1):
         hm = h[m]
         for t in range(Bhat0.shape[0]):
             for i in range(n):
@@ -680,7 +730,6 @@ def clearance_grid(gid, X, V, A, h, chart, Bhat0, centers, radii):
                 c = math.sqrt(d2) - radii[s]
                 if c < out[s]:
                     out[s] = c
-    return out
 
 
 @njit(cache=True)
@@ -752,3 +801,44 @@ def assemble_banded(hess, free, damping, ab, s):
     for d in range(bw):
         for c in range(N - d):
             ab[d, c] *= s[c] * s[c + d]
+
+
+@njit(cache=True, parallel=True)
+def curve_states(gid, X, V, A, h, chart, k, Bt, gi, gv, xo, vo, ao, w2o):
+    """Point, body velocity v, v' and covariant acceleration v' + ∇_v v of the Hermite
+    curve at sample i in interval k[i] (Bt (3, T, 6): basis at h = 1 at each sample's τ)."""
+    T = k.shape[0]
+    n = V.shape[1]
+    coef = _coeffs()
+    for i in prange(T):
+        m = k[i]
+        hm = h[m]
+        xi = np.empty(n)
+        dxi = np.empty(n)
+        ddxi = np.empty(n)
+        vecs = np.empty((4, n))
+        Gv = np.empty((n, n))
+        xe = np.empty(X.shape[1])
+        for j in range(n):
+            for d in range(3):
+                hd = 1.0 if d == 0 else (hm if d == 1 else hm * hm)
+                val = (Bt[d, i, 1] * hm * V[m, j] + Bt[d, i, 2] * hm * hm * A[m, j] + Bt[d, i, 3] * chart[m, 0, j]
+                       + Bt[d, i, 4] * hm * chart[m, 1, j] + Bt[d, i, 5] * hm * hm * chart[m, 2, j]) / hd
+                if d == 0:
+                    xi[j] = val
+                elif d == 1:
+                    dxi[j] = val
+                else:
+                    ddxi[j] = val
+        _exp(gid, xi, xe)
+        _compose(gid, X[m], xe, xo[i])
+        N = _series_terms(_ad_bound(gid, xi))
+        _horner_pair(gid, xi, dxi, dxi, ddxi, coef, N, vo[i], ao[i], vecs[0], vecs[1], vecs[2], vecs[3])
+        for j in range(n):
+            ao[i, j] += vecs[0, j]
+        _matrix3(vo[i], gi, gv, Gv)
+        for r in range(n):
+            s_ = 0.0
+            for j in range(n):
+                s_ += Gv[r, j] * vo[i, j]
+            w2o[i, r] = ao[i, r] + s_

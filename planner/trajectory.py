@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import compiled
 from .errors import ProblemError
 from .discretisation import Mesh, evaluate_curve, fine_clearance
 from .interpolation import chart_curve, curve_state, hermite_basis
@@ -98,6 +99,8 @@ class Trajectory:
     def state(self, t):
         """Internal arrays (x, v, v', D²x) at times t (any shape), batched."""
         t = self._check_t(t)
+        if compiled.supports_space(self.space):
+            return compiled.curve_states(self.space, self.mesh, self.X, self.V, self.A, self._chart, t)
         k, tau = self.mesh.locate(t)
         h = self.mesh.h[k]
         B = hermite_basis(tau, h)
