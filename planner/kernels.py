@@ -29,6 +29,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .groups import _BDOT_TAYLOR, _BETA_TAYLOR, _C_TAYLOR, _TAYLOR_JINV
+
 EUCLIDEAN, SO3, SE2, SE3 = 0, 1, 2, 3
 _SERIES_TOL = 1e-17
 _SERIES_MAX = 60
@@ -340,34 +342,150 @@ def _coeffs():
 
 
 @njit(cache=True)
-def _chart_interval(gid, x0, x1, v1, a1, coef, xih, d1, s1, work, J, T, piv, vecs):
-    """Far-end chart data (ξ_h, ξ'(h), ξ''(h)) of one interval: J_r(ξ_h) by Horner's
-    scheme on its columns, LU-factorised to apply J_r(ξ_h)⁻¹."""
-    n = v1.shape[0]
-    _log_rel(gid, x0, x1, xih, work)
-    N = _series_terms(_ad_bound(gid, xih))
-    col = vecs[3]
-    br = vecs[4]
+def _poly(c, x):
+    r = c[c.shape[0] - 1]
+    for k in range(c.shape[0] - 2, -1, -1):
+        r = r * x + c[k]
+    return r
+
+
+@njit(cache=True)
+def _jinv_coeffs(t2):
+    """β(θ), β'(θ)/θ, b = (1 − cos θ)/θ², c = (θ − sin θ)/θ³ (:func:`planner.groups._jinv_coeffs`)."""
+    t = math.sqrt(t2)
+    if t < _TAYLOR_JINV:
+        beta = _poly(_BETA_TAYLOR, t2)
+        bdot = _poly(_BDOT_TAYLOR, t2)
+        c = _poly(_C_TAYLOR, t2)
+    else:
+        st = math.sin(t)
+        sh = math.sin(0.5 * t)
+        inv = 0.25 / (sh * sh)
+        beta = 1 / t2 - st / t * inv
+        bdot = -2 / (t2 * t2) + (1 + st / t) * inv / t2
+        c = (t - st) / (t2 * t)
+    half = math.sin(0.5 * t) / (0.5 * t) if t > 0 else 1.0
+    return beta, bdot, 0.5 * half * half, c
+
+
+@njit(cache=True)
+def _so3_jinv(w, beta, M, o):
+    """M[o:o+3, o:o+3] = I + ½ŵ + β ŵ² (J_r(w)⁻¹, Pinocchio's Jlog3)."""
+    x, y, z = w[0], w[1], w[2]
+    n2 = x * x + y * y + z * z
+    M[o, o] = 1 + beta * (x * x - n2)
+    M[o, o + 1] = -0.5 * z + beta * x * y
+    M[o, o + 2] = 0.5 * y + beta * x * z
+    M[o + 1, o] = 0.5 * z + beta * x * y
+    M[o + 1, o + 1] = 1 + beta * (y * y - n2)
+    M[o + 1, o + 2] = -0.5 * x + beta * y * z
+    M[o + 2, o] = -0.5 * y + beta * x * z
+    M[o + 2, o + 1] = 0.5 * x + beta * y * z
+    M[o + 2, o + 2] = 1 + beta * (z * z - n2)
+
+
+@njit(cache=True)
+def _right_jacobian_inv(gid, xi, coef, N, J, piv, col, br):
+    """J_r(ξ)⁻¹ into J (True), or the LU factors of J_r(ξ) (False): the closed forms of
+    :func:`planner.groups.so3_right_jacobian_inv` / ``se3_right_jacobian_inv`` on SO(3)
+    and SE(3), else the series matrix by Horner's scheme on its columns."""
+    n = xi.shape[0]
+    if gid == SO3:
+        beta = _jinv_coeffs(xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2])[0]
+        _so3_jinv(xi, beta, J, 0)
+        return True
+    if gid == SE3:
+        r = xi[0:3]
+        w = xi[3:6]
+        t2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+        beta, bdot, b, c = _jinv_coeffs(t2)
+        # p = V(w) ρ
+        cx = w[1] * r[2] - w[2] * r[1]
+        cy = w[2] * r[0] - w[0] * r[2]
+        cz = w[0] * r[1] - w[1] * r[0]
+        p0 = r[0] + b * cx + c * (w[1] * cz - w[2] * cy)
+        p1 = r[1] + b * cy + c * (w[2] * cx - w[0] * cz)
+        p2 = r[2] + b * cz + c * (w[0] * cy - w[1] * cx)
+        wTp = w[0] * p0 + w[1] * p1 + w[2] * p2
+        f1 = bdot * wTp
+        f2 = t2 * bdot + 2 * beta
+        v30 = f1 * w[0] - f2 * p0
+        v31 = f1 * w[1] - f2 * p1
+        v32 = f1 * w[2] - f2 * p2
+        for i in range(6):
+            for j in range(6):
+                J[i, j] = 0.0
+        _so3_jinv(w, beta, J, 0)
+        _so3_jinv(w, beta, J, 3)
+        # C = v3 wᵀ + β w pᵀ + β wᵀp I + ½ p̂ ; upper-right block C·A
+        C = np.empty((3, 3))
+        pv = (p0, p1, p2)
+        v3 = (v30, v31, v32)
+        for i in range(3):
+            for j in range(3):
+                C[i, j] = v3[i] * w[j] + beta * w[i] * pv[j]
+            C[i, i] += beta * wTp
+        C[0, 1] -= 0.5 * p2
+        C[0, 2] += 0.5 * p1
+        C[1, 0] += 0.5 * p2
+        C[1, 2] -= 0.5 * p0
+        C[2, 0] -= 0.5 * p1
+        C[2, 1] += 0.5 * p0
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += C[i, k] * J[k, j]
+                J[i, 3 + j] = s
+        return True
     for j in range(n):
         for i in range(n):
             col[i] = 0.0
         col[j] = coef[N]
         for k in range(N - 1, -1, -1):
-            _lie_bracket(gid, xih, col, br)
+            _lie_bracket(gid, xi, col, br)
             for i in range(n):
                 col[i] = -br[i]
             col[j] += coef[k]
         for i in range(n):
             J[i, j] = col[i]
     _lu_factor(J, piv)
-    for i in range(n):
-        d1[i] = v1[i]
-    _lu_solve(J, piv, d1)
+    return False
+
+
+@njit(cache=True)
+def _apply_jinv(J, piv, is_inverse, y, out):
+    """out = J_r⁻¹ y from :func:`_right_jacobian_inv`'s result (out may be y)."""
+    n = y.shape[0]
+    if is_inverse:
+        tmp = np.empty(n)
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += J[i, j] * y[j]
+            tmp[i] = s
+        for i in range(n):
+            out[i] = tmp[i]
+    else:
+        for i in range(n):
+            out[i] = y[i]
+        _lu_solve(J, piv, out)
+
+
+@njit(cache=True)
+def _chart_interval(gid, x0, x1, v1, a1, coef, xih, d1, s1, work, J, T, piv, vecs):
+    """Far-end chart data (ξ_h, ξ'(h), ξ''(h)) of one interval:
+    ξ_h = Log(x0⁻¹x1), ξ'(h) = J_r(ξ_h)⁻¹ v1, ξ''(h) = J_r(ξ_h)⁻¹ (a1 − DJ_r(ξ_h)[ξ'(h)] ξ'(h))."""
+    n = v1.shape[0]
+    _log_rel(gid, x0, x1, xih, work)
+    N = _series_terms(_ad_bound(gid, xih))
+    inv = _right_jacobian_inv(gid, xih, coef, N, J, piv, vecs[3], vecs[4])
+    _apply_jinv(J, piv, inv, v1, d1)
     t1, t2, dt = vecs[0], vecs[1], vecs[2]
     _horner_pair(gid, xih, d1, d1, d1, coef, N, t1, t2, dt, vecs[3], vecs[4], vecs[5])
     for i in range(n):
-        s1[i] = a1[i] - dt[i]
-    _lu_solve(J, piv, s1)
+        t2[i] = a1[i] - dt[i]
+    _apply_jinv(J, piv, inv, t2, s1)
 
 
 @njit(cache=True)
