@@ -2,7 +2,7 @@
 :mod:`planner.kernels`.
 
 The compiled path covers the four built-in groups (Rⁿ, SO(3), SE(2), SE(3)) with any
-inertia and Sphere obstacles; problems with other obstacle types use the numpy reference
+inertia, Sphere and ForbiddenOrientation obstacles; other obstacle types use the numpy reference
 of :mod:`planner.discretisation` (the tests run both and compare). Setting the
 environment variable ``PLANNER_KERNELS=numpy`` forces the reference everywhere.
 """
@@ -31,10 +31,14 @@ def supports_space(space) -> bool:
 
 
 def supports(problem) -> bool:
-    """True if the problem's space and obstacles have compiled kernels."""
-    from .obstacles import Sphere
+    """True if the problem's space and obstacles have compiled kernels (Sphere, and
+    ForbiddenOrientation on SO(3)/SE(3))."""
+    from .obstacles import ForbiddenOrientation, Sphere
 
-    return supports_space(problem.space) and all(type(ob) is Sphere for ob in problem.obstacles)
+    if not supports_space(problem.space):
+        return False
+    rot = type(problem.space).__name__ in ("SO3", "SE3")
+    return all(type(ob) is Sphere or (rot and type(ob) is ForbiddenOrientation) for ob in problem.obstacles)
 
 
 def _coo(T: np.ndarray, tol: float = 0.0):
@@ -63,17 +67,39 @@ def space_constants(space) -> SpaceConstants:
     return c
 
 
-def _sphere_arrays(problem):
+class ObstacleArrays:
+    """The problem's obstacles as the kernels read them: spheres (centers, ρ², ρ, τ and
+    their index in ``problem.obstacles``) and forbidden orientations (Q flat, ρ², ρ, τ,
+    index)."""
+
+    def __init__(self, problem):
+        from .obstacles import Sphere
+
+        obs = problem.obstacles
+        sph = [(j, ob) for j, ob in enumerate(obs) if type(ob) is Sphere]
+        ori = [(j, ob) for j, ob in enumerate(obs) if type(ob) is not Sphere]
+        pd = problem.space.position_dim if sph else 0
+        self.count = len(obs)
+        self.centers = np.array([ob.center for _, ob in sph], dtype=float).reshape(len(sph), pd)
+        self.r2 = np.array([ob.radius**2 for _, ob in sph], dtype=float)
+        self.radii = np.array([ob.radius for _, ob in sph], dtype=float)
+        self.taus = np.array([ob.tau for _, ob in sph], dtype=float)
+        self.sidx = np.array([j for j, _ in sph], dtype=np.int64)
+        self.Qs = np.array([ob.Q.reshape(-1) for _, ob in ori], dtype=float).reshape(len(ori), 9)
+        self.rho2 = np.array([ob.radius**2 for _, ob in ori], dtype=float)
+        self.rhos = np.array([ob.radius for _, ob in ori], dtype=float)
+        self.otaus = np.array([ob.tau for _, ob in ori], dtype=float)
+        self.oidx = np.array([j for j, _ in ori], dtype=np.int64)
+
+
+def obstacle_arrays(problem) -> ObstacleArrays:
+    """Cached :class:`ObstacleArrays` of a problem (rebuilt if its obstacles changed: a
+    copied problem may carry another's cache)."""
     obs = problem.obstacles
-    cache = problem.__dict__.get("_kernel_spheres")
-    if cache is None or cache[0] is not obs:  # (a copied problem may carry another's cache)
-        pd = problem.space.position_dim if obs else 1
-        centers = np.array([ob.center for ob in obs], dtype=float).reshape(len(obs), pd)
-        r2 = np.array([ob.radius**2 for ob in obs], dtype=float)
-        radii = np.array([ob.radius for ob in obs], dtype=float)
-        taus = np.array([ob.tau for ob in obs], dtype=float)
-        cache = problem._kernel_spheres = (obs, centers, r2, radii, taus)
-    return cache[1:]
+    cache = problem.__dict__.get("_kernel_obstacles")
+    if cache is None or cache[0] is not obs:
+        cache = problem._kernel_obstacles = (obs, ObstacleArrays(problem))
+    return cache[1]
 
 
 _BASIS_CACHE: dict = {}
@@ -103,7 +129,7 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     n = space.dim
     M = mesh.num_intervals
     Q = tau.size
-    centers, r2, _, taus = _sphere_arrays(problem)
+    ob = obstacle_arrays(problem)
     Xf = flat_points(X)
     V = np.ascontiguousarray(V, dtype=float)
     A = np.ascontiguousarray(A, dtype=float)
@@ -116,7 +142,8 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     pots = np.empty(len(problem.obstacles))
     acc, vel, feasible = kernels.evaluate(
         k.gid, Xf, V, A, mesh.h, _unit_basis(tau, 2), weights, k.gi, k.gv, k.ri, k.rv,
-        k.inertia, k.cholT, float(problem.sigma), centers, r2, taus, want, hessian,
+        k.inertia, k.cholT, float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx,
+        ob.Qs, ob.rho2, ob.otaus, ob.oidx, want, hessian,
         chart, grad, hess, vq, w2q, pots, numba.get_num_threads(),
     )
     terms = {"acceleration": acc, "velocity": vel}
@@ -146,13 +173,13 @@ def clearance(problem, mesh, X, V, A, samples_per_interval: int, chart) -> np.nd
     """Compiled :func:`planner.discretisation.fine_clearance` (Sphere obstacles)."""
     space = problem.space
     k = space_constants(space)
-    centers, _, radii, _ = _sphere_arrays(problem)
+    ob = obstacle_arrays(problem)
     tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
     B0 = _unit_basis(tau, 0)[0]
     ch = np.ascontiguousarray(np.stack(chart, axis=1))
     return kernels.clearance_grid(k.gid, flat_points(X), np.ascontiguousarray(V, float),
-                                  np.ascontiguousarray(A, float), mesh.h, ch, B0, centers, radii,
-                                  numba.get_num_threads())
+                                  np.ascontiguousarray(A, float), mesh.h, ch, B0, ob.centers, ob.radii,
+                                  ob.sidx, ob.Qs, ob.rhos, ob.oidx, ob.count, numba.get_num_threads())
 
 
 def retract(space, X, V, A, c, alpha: float):

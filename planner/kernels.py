@@ -562,14 +562,18 @@ def _lu_solve(LU, piv, b):
 # ---------------------------------------------------------------------------------------
 @njit(cache=True, parallel=True)
 def evaluate(gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
-             centers, r2, taus, want_grad, want_hess, chart, grad, hess, vq, w2q, pots, nthreads):
+             centers, r2, taus, sidx, Qs, rho2, otaus, oidx,
+             want_grad, want_hess, chart, grad, hess, vq, w2q, pots, nthreads):
     """Energy terms of the Hermite curve with nodal data (X, V, A) and optionally its
     per-interval gradient (M, 6n) and Gauss–Newton matrix (M, 6n, 6n), written into the
     output arrays. Returns (acceleration term, velocity term, feasible).
 
     Bhat (3, Q, 6): the Hermite basis at h = 1 (B = Bhat · (1, h, h², 1, h, h²) / h^d);
     (gi, gv): the connection Γ[i, j, :] = ∇_{e_i} e_j as a coordinate list; (ri, rv):
-    R(e_i, e_j) e_l as a list (i, j, l, k, value).
+    R(e_i, e_j) e_l as a list (i, j, l, k, value). Obstacles: spheres (centers, r2 = ρ²,
+    taus, sidx = their index in the problem's list) with V = τ/(|p − c|² − ρ²), and
+    forbidden orientations (Qs flat 3×3, rho2, otaus, oidx) with V = τ/(|Log(QᵀR)|² − ρ²);
+    ``pots`` receives each obstacle's ½Σω V.
 
     The intervals are independent: they are split into chunks (4 per thread of
     ``nthreads``) evaluated in parallel by numba's threads (``NUMBA_NUM_THREADS`` or
@@ -580,35 +584,42 @@ def evaluate(gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sig
     acc_c = np.zeros(nchunk)
     vel_c = np.zeros(nchunk)
     feas_c = np.ones(nchunk, dtype=np.bool_)
-    pots_c = np.zeros((nchunk, centers.shape[0]))
+    O = pots.shape[0]
+    pots_c = np.zeros((nchunk, O))
     for c in prange(nchunk):
         m0 = c * M // nchunk
         m1 = (c + 1) * M // nchunk
         acc_c[c], vel_c[c], feas_c[c] = _evaluate_range(
             m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
-            centers, r2, taus, want_grad, want_hess, chart, grad, hess, vq, w2q, pots_c[c])
+            centers, r2, taus, sidx, Qs, rho2, otaus, oidx, want_grad, want_hess, chart, grad,
+            hess, vq, w2q, pots_c[c])
     acc = 0.0
     vel = 0.0
     feasible = True
-    for s in range(centers.shape[0]):
+    for s in range(O):
         pots[s] = 0.0
     for c in range(nchunk):
         acc += acc_c[c]
         vel += vel_c[c]
         feasible = feasible and feas_c[c]
-        for s in range(centers.shape[0]):
+        for s in range(O):
             pots[s] += pots_c[c, s]
     return acc, vel, feasible
 
 
 @njit(cache=True)
 def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
-                    centers, r2, taus, want_grad, want_hess, chart, grad, hess, vq, w2q, pots):
+                    centers, r2, taus, sidx, Qs, rho2, otaus, oidx, want_grad, want_hess, chart,
+                    grad, hess, vq, w2q, pots):
     """:func:`evaluate` on the intervals m0 … m1 − 1 (serial); pots: this range's sums."""
     n = V.shape[1]
     Q = weights.shape[0]
     S = centers.shape[0]
     pd = centers.shape[1]
+    K = Qs.shape[0]
+    r_rot = 3 if gid == SE3 else 0  # rotation coordinates r_rot … r_rot + 2
+    phi = np.empty(3)
+    LO = np.zeros((K, n))
     coef = _coeffs()
     work = np.empty(16)
     Tm = np.empty((n, n))
@@ -637,14 +648,14 @@ def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, iner
     dV = np.empty(n)
     LP = np.empty((pd, n))
     rows = 2 * n if sigma > 0 else n
-    rows_all = rows + (pd if S > 0 else 0)
+    rows_all = rows + (pd if S > 0 else 0) + K
     Wm = np.empty((Q * rows_all, 6 * n))
     Sd = np.empty((rows, n, 3))
     ss = math.sqrt(sigma) if sigma > 0 else 0.0
     acc = 0.0
     vel = 0.0
     feasible = True
-    for s in range(S):
+    for s in range(pots.shape[0]):
         pots[s] = 0.0
     for m in range(m0, m1):
         hm = h[m]
@@ -696,11 +707,14 @@ def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, iner
                 evl += v[i] * sv
             acc += 0.5 * om * ea
             vel += 0.5 * sigma * om * evl
-            # sphere potentials at x = x_k·Exp(ξ)
+            # obstacle potentials at x = x_k·Exp(ξ)
             have_dv = False
-            if S > 0:
+            if S > 0 or K > 0:
                 _exp(gid, xi, xe)
                 _compose(gid, X[m], xe, xq)
+                for j in range(n):
+                    dV[j] = 0.0
+            if S > 0:
                 _position(gid, xq, p, P)
                 gsum[:] = 0.0
                 hsum[:, :] = 0.0
@@ -711,9 +725,9 @@ def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, iner
                         f += di * di
                     if f <= 0:
                         feasible = False
-                        pots[s] = np.inf
+                        pots[sidx[s]] = np.inf
                         continue
-                    pots[s] += 0.5 * om * taus[s] / f
+                    pots[sidx[s]] += 0.5 * om * taus[s] / f
                     wt = taus[s] / (f * f)
                     for i in range(pd):
                         di = p[i] - centers[s, i]
@@ -726,7 +740,7 @@ def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, iner
                         s_ = 0.0
                         for i in range(pd):
                             s_ += gsum[i] * P[i, j]
-                        dV[j] = -2.0 * s_
+                        dV[j] += -2.0 * s_
                     if want_hess:
                         # 8 Pᵀ hsum P = LPᵀ LP with LP = √8 Lᵀ P, hsum = L Lᵀ (PSD:
                         # Cholesky with zero columns for vanishing pivots)
@@ -737,6 +751,29 @@ def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, iner
                                 for l in range(i, pd):
                                     s_ += hsum[l, i] * P[l, j]
                                 LP[i, j] = math.sqrt(8.0) * s_
+            for k in range(K):
+                # φ = Log(Qᵀ R), f = |φ|² − ρ², df = 2φ on the rotation coordinates
+                for i in range(3):
+                    for j in range(3):
+                        s_ = 0.0
+                        for l in range(3):
+                            rv_ = xq[3 * l + j] if gid == SO3 else xq[4 * l + j]
+                            s_ += Qs[k, 3 * l + i] * rv_
+                        work[3 * i + j] = s_
+                _so3_log_rel(work, phi, 0)
+                f = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] - rho2[k]
+                if f <= 0:
+                    feasible = False
+                    pots[oidx[k]] = np.inf
+                    continue
+                pots[oidx[k]] += 0.5 * om * otaus[k] / f
+                if want_grad:
+                    have_dv = True
+                    wt = otaus[k] / (f * f)
+                    sr = math.sqrt(2.0 * otaus[k] / (f * f * f))
+                    for i in range(3):
+                        dV[r_rot + i] -= wt * 2.0 * phi[i]
+                        LO[k, r_rot + i] = sr * 2.0 * phi[i]
             if not (want_grad and feasible):
                 continue
             # δw₂ = A0 u0 + 2Γ_v u1 + u2,  A0 = Γ_{v'} + Γ_v Γ_v + R(·, v)v
@@ -788,48 +825,57 @@ def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, iner
                         b0, b1, b2 = B[0, j], B[1, j], B[2, j]
                         for b in range(n):
                             Wm[r0 + r, j * n + b] = Sd[r, b, 0] * b0 + Sd[r, b, 1] * b1 + Sd[r, b, 2] * b2
+                sh = math.sqrt(0.5 * om)
                 if S > 0:
                     # the potentials' PSD Hessian ½ω B0_j B0_k HV as pd more rows
-                    sh = math.sqrt(0.5 * om)
                     for i in range(pd):
                         for j in range(6):
                             f_ = sh * B[0, j]
                             for b in range(n):
                                 Wm[r0 + rows + i, j * n + b] = f_ * LP[i, b]
+                r1 = r0 + rows + (pd if S > 0 else 0)
+                for k in range(K):  # 2τ df dfᵀ / f³ of each forbidden orientation: one row
+                    for j in range(6):
+                        f_ = sh * B[0, j]
+                        for b in range(n):
+                            Wm[r1 + k, j * n + b] = f_ * LO[k, b]
         if want_hess and feasible:
             hess[m] += Wm.T @ Wm
     return acc, vel, feasible
 
 
 @njit(cache=True, parallel=True)
-def clearance_grid(gid, X, V, A, h, chart, Bhat0, centers, radii, nthreads):
-    """Minimum of |p − c_s| − ρ_s over the points x_k·Exp(ξ(τ)) of a τ grid (Bhat0
-    (T, 6): basis values at h = 1) on every interval, per sphere."""
+def clearance_grid(gid, X, V, A, h, chart, Bhat0, centers, radii, sidx, Qs, rhos, oidx, nobs, nthreads):
+    """Minimum signed clearance per obstacle over the points x_k·Exp(ξ(τ)) of a τ grid
+    (Bhat0 (T, 6): basis values at h = 1) on every interval: |p − c| − ρ for spheres,
+    |Log(QᵀR)| − ρ for forbidden orientations (indexed by sidx / oidx)."""
     M = h.shape[0]
-    S = centers.shape[0]
     nchunk = max(1, min(M // 8, 4 * nthreads))
-    mins = np.full((nchunk, S), np.inf)
+    mins = np.full((nchunk, nobs), np.inf)
     for c in prange(nchunk):
         _clearance_range(c * M // nchunk, (c + 1) * M // nchunk, gid, X, V, A, h, chart, Bhat0,
-                         centers, radii, mins[c])
-    out = np.full(S, np.inf)
+                         centers, radii, sidx, Qs, rhos, oidx, mins[c])
+    out = np.full(nobs, np.inf)
     for c in range(nchunk):
-        for s in range(S):
+        for s in range(nobs):
             out[s] = min(out[s], mins[c, s])
     return out
 
 
 @njit(cache=True)
-def _clearance_range(m0, m1, gid, X, V, A, h, chart, Bhat0, centers, radii, out):
+def _clearance_range(m0, m1, gid, X, V, A, h, chart, Bhat0, centers, radii, sidx, Qs, rhos, oidx, out):
     """:func:`clearance_grid` on intervals m0 … m1 − 1 (minima into ``out``)."""
     n = V.shape[1]
     S = centers.shape[0]
     pd = centers.shape[1]
+    K = Qs.shape[0]
     xi = np.empty(n)
     xe = np.empty(X.shape[1])
     xq = np.empty(X.shape[1])
     p = np.empty(pd)
     P = np.empty((pd, n))
+    work = np.empty(9)
+    phi = np.empty(3)
     for m in range(m0, m1):
         hm = h[m]
         for t in range(Bhat0.shape[0]):
@@ -839,15 +885,28 @@ def _clearance_range(m0, m1, gid, X, V, A, h, chart, Bhat0, centers, radii, out)
                          + Bhat0[t, 5] * hm * hm * chart[m, 2, i])
             _exp(gid, xi, xe)
             _compose(gid, X[m], xe, xq)
-            _position(gid, xq, p, P)
+            if S > 0:
+                _position(gid, xq, p, P)
             for s in range(S):
                 d2 = 0.0
                 for i in range(pd):
                     di = p[i] - centers[s, i]
                     d2 += di * di
                 c = math.sqrt(d2) - radii[s]
-                if c < out[s]:
-                    out[s] = c
+                if c < out[sidx[s]]:
+                    out[sidx[s]] = c
+            for k in range(K):
+                for i in range(3):
+                    for j in range(3):
+                        s_ = 0.0
+                        for l in range(3):
+                            rv_ = xq[3 * l + j] if gid == SO3 else xq[4 * l + j]
+                            s_ += Qs[k, 3 * l + i] * rv_
+                        work[3 * i + j] = s_
+                _so3_log_rel(work, phi, 0)
+                c = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]) - rhos[k]
+                if c < out[oidx[k]]:
+                    out[oidx[k]] = c
 
 
 @njit(cache=True)

@@ -37,6 +37,10 @@ def _problem(name, obstacles=True):
         p = space.position(W)
         obs = [planner.Sphere(0.5 * (p[0] + p[1]) + 0.3 * np.ones(pd), 0.05, 0.02),
                planner.Sphere(p[2] + 0.4 * np.ones(pd), 0.1, 0.03)]
+    if obstacles and name in ("so3", "se3"):  # forbidden orientations (one with a radius)
+        R = space.rotation(W)
+        obs.insert(1, planner.ForbiddenOrientation(R[1] @ pin.exp3(np.array([0.5, -0.3, 0.2])), 0.05))
+        obs.append(planner.ForbiddenOrientation(R[0] @ pin.exp3(np.array([-0.2, 0.6, 0.4])), 0.02, radius=0.1))
     return planner.Problem(space, [0.0, 0.7, 1.5], W, 0.3 * rng.normal(size=space.dim),
                            0.2 * rng.normal(size=space.dim), sigma=0.3, obstacles=obs)
 
@@ -111,6 +115,11 @@ def test_energy_gradient_and_matrix_match_reference(name, dt):
     assert lazy.hessian is None and _rel(compiled.hessian(problem, mesh, lazy), ref.hessian) < 1e-11
 
 
+def test_the_kernels_cover_the_obstacle_types():
+    assert all(compiled.supports(_problem(name)) for name in SPACES)
+    assert any(type(ob).__name__ == "ForbiddenOrientation" for ob in _problem("se3").obstacles)
+
+
 def test_infeasible_point_is_reported_like_the_reference():
     problem = _problem("se3")
     mesh = Mesh.build(problem.times, 0.05)
@@ -137,6 +146,7 @@ def test_retract_and_clearance_match_reference(name):
     ref = _retract_reference(problem.space, X, V, A, c, 0.3)
     for a, b in zip(got, ref):
         np.testing.assert_allclose(a, b, atol=1e-13)
+    assert problem.obstacles
     if problem.obstacles:
         chart = _evaluate_reference(problem, mesh, X, V, A, False, False).chart
         got = compiled.clearance(problem, mesh, X, V, A, 8, chart)
