@@ -93,14 +93,24 @@ def points_curve(problem, mesh, X, V, A):
 
 
 def run_planner(problem, method, dt, repeat):
+    """Median wall time of planner.solve; ``direct-1t``: the direct method with the
+    compiled kernels on one thread (numba.set_num_threads(1)), for a single-core figure."""
+    import numba
+
+    threads = numba.get_num_threads()
+    if method == "direct-1t":
+        numba.set_num_threads(1)
     times, traj = [], None
-    for _ in range(repeat):
-        if sum(times) > 10.0:  # slow methods: fewer repeats
-            break
-        gc.collect()
-        t0 = time.perf_counter()
-        traj = planner.solve(problem, method=method, dt=dt)
-        times.append(time.perf_counter() - t0)
+    try:
+        for _ in range(repeat):
+            if sum(times) > 10.0:  # slow methods: fewer repeats
+                break
+            gc.collect()
+            t0 = time.perf_counter()
+            traj = planner.solve(problem, method="direct" if method == "direct-1t" else method, dt=dt)
+            times.append(time.perf_counter() - t0)
+    finally:
+        numba.set_num_threads(threads)
     out = {"build_s": 0.0, "solve_s": _median(times), "iterations": int(traj.info.iterations)}
     if method == "paper":
         out["own_cost"] = float(traj.cost)
@@ -198,7 +208,7 @@ def table(args, methods, peers):
         print(f"[{name}] reference: {ref_kind} ({ref_t:.1f} s, J = {ref.cost:.9g})", flush=True)
         for m in methods:
             try:
-                if m in ("direct", "shooting", "paper"):
+                if m in ("direct", "direct-1t", "shooting", "paper"):
                     r, traj = run_planner(problem, m, args.dt, args.repeat)
                 else:
                     if peers.get(m):
@@ -227,7 +237,7 @@ def ratios(rows):
     out = []
     by = {(r["scenario"], r["method"]): r for r in rows}
     for (scn, m), r in by.items():
-        if m not in ("direct", "shooting"):
+        if m not in ("direct", "direct-1t", "shooting"):
             continue
         for peer in ("paper", "crocoddyl", "ipopt"):
             p = by.get((scn, peer))
@@ -375,6 +385,15 @@ def versions():
     import pinocchio
 
     v["pin"] = pinocchio.__version__
+    import numba
+
+    v["numba"] = f"{numba.__version__} ({numba.get_num_threads()} threads)"
+    try:
+        import crocoddyl
+
+        v["crocoddyl threads"] = crocoddyl.ShootingProblem(np.zeros(2), [crocoddyl.ActionModelLQR(2, 2)], crocoddyl.ActionModelLQR(2, 2)).nthreads
+    except Exception:
+        pass
     for mod in ("crocoddyl", "casadi"):
         try:
             v[mod] = __import__(mod).__version__
@@ -388,7 +407,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dt", type=float, default=0.01)
     ap.add_argument("--ref-dt", type=float, default=0.0025)
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--methods", nargs="+", default=["direct", "shooting", "paper", "crocoddyl", "ipopt"])
+    ap.add_argument("--methods", nargs="+", default=["direct", "direct-1t", "shooting", "paper", "crocoddyl", "ipopt"])
     ap.add_argument("--scenarios", nargs="*", default=None)
     ap.add_argument("--race-dts", type=float, nargs="+", default=[0.01, 0.005, 0.0025])
     ap.add_argument("--scaling-dts", type=float, nargs="+", default=[0.01, 0.001, 0.0001])
@@ -401,7 +420,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.smoke:
         args.dt, args.ref_dt, args.repeat = 0.05, 0.025, 1
-        args.methods = [m for m in args.methods if m in ("direct", "shooting", "paper")]
+        args.methods = [m for m in args.methods if m in ("direct", "direct-1t", "shooting", "paper")]
         args.scenarios = args.scenarios or ["paper_se3"]
         args.skip_race = True
         args.scaling_dts, args.scaling_waypoints, args.scaling_obstacles = [0.05, 0.025], [3], [2]

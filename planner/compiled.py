@@ -211,3 +211,11 @@ def curve_states(space, mesh, X, V, A, chart, t: np.ndarray):
                          mesh.h, ch, k.astype(np.int64), Bt, k_const.gi, k_const.gv, xo, vo, ao, w2o)
     return (xo.reshape(shape + space.point_shape), vo.reshape(shape + (n,)), ao.reshape(shape + (n,)),
             w2o.reshape(shape + (n,)))
+
+
+def integrate(space, X: np.ndarray, xis: np.ndarray) -> np.ndarray:
+    """Compiled ``space.compose(X, space.exp(xis))`` for stacks of points (K, …)."""
+    Xf = flat_points(X)
+    out = np.empty_like(Xf)
+    kernels.integrate(space_constants(space).gid, Xf, np.ascontiguousarray(xis, dtype=float), out)
+    return out.reshape(X.shape)

@@ -50,19 +50,20 @@ def geodesic_guess(problem: Problem, mesh: Mesh, waypoints: np.ndarray, log_segm
     """
     space = problem.space
     M = mesh.num_intervals
-    X = np.empty((M + 1,) + space.point_shape)
     V = np.zeros((M + 1, space.dim))
     A = np.zeros((M + 1, space.dim))
     wk = mesh.waypoint_knots
-    seg_vel = []
-    for i in range(problem.num_segments):
-        xi = space.difference(waypoints[i], waypoints[i + 1]) if log_segments is None else log_segments[i]
-        T = problem.times[i + 1] - problem.times[i]
-        ks = np.arange(wk[i], wk[i + 1] + 1)
-        s = (mesh.knots[ks] - problem.times[i]) / T
-        X[ks] = space.compose(waypoints[i], space.exp(s[:, None] * xi))
-        V[ks] = xi / T
-        seg_vel.append(xi / T)
+    logs = space.difference(waypoints[:-1], waypoints[1:]) if log_segments is None else np.asarray(log_segments, float)
+    seg = np.append(mesh.segment_of_interval, problem.num_segments - 1)  # segment of each knot
+    T = np.diff(problem.times)
+    s = (mesh.knots - problem.times[seg]) / T[seg]
+    seg_vel = logs / T[:, None]
+    V[:] = seg_vel[seg]
+    xis = s[:, None] * logs[seg]
+    if compiled.supports_space(space):
+        X = compiled.integrate(space, waypoints[seg], xis)
+    else:
+        X = space.compose(waypoints[seg], space.exp(xis))
     X[wk] = waypoints
     for i in range(1, problem.num_segments):
         V[wk[i]] = 0.5 * (seg_vel[i - 1] + seg_vel[i])
@@ -191,6 +192,8 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     step_norm = np.inf
     prev_step = np.inf
     met = False  # the convergence test was met
+    gnorms = []
+    notes = {}
     factor = None  # (Cholesky factor of the scaled banded matrix, scaling)
     # rounding level of the summed energy (grows like √(number of quadrature points))
     slack = max(1e-14, 20 * np.finfo(float).eps * np.sqrt(mesh.num_intervals * 5.0))
@@ -253,12 +256,21 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             # Wanner's criterion for simplified Newton iterations), is below a tenth of it
             met = True
             break
+        gnorms.append(gnorm)
+        if (len(gnorms) > 3 and gnorms[-1] > 0.9 * gnorms[-4]
+                and max(abs(c - history[-1]) for c in history[-4:]) <= slack * abs(history[-1])):
+            # rounding floor: over three iterations neither |g| fell by 10 % nor J moved
+            # beyond its rounding level (fine meshes: the chart data's differences of
+            # nearby points carry the points' rounding, amplified by 1/h² in ξ'')
+            met = True
+            notes["stopped"] = "rounding floor of the gradient"
+            break
         if alpha < 1.0 or (not first and rate > 0.3):
             factor = None
     g = _assemble_gradient(ev, fixed)
     gnorm = float(np.max(np.abs(g)))
     converged = met or step_norm < 1e-6 * (1 + float(np.max(np.abs(V)))) or gnorm < 1e-8 * (1 + ev.cost)
-    info = SolverInfo(method=label, iterations=it, residual=gnorm, cost_history=history, converged=converged)
+    info = SolverInfo(method=label, iterations=it, residual=gnorm, cost_history=history, converged=converged, notes=notes)
     return X, V, A, info, ev
 
 
@@ -388,17 +400,18 @@ def solve_direct(
         if problem.obstacles and not _clear(problem, mesh, X, V, A):
             X, V, A = collision_free_guess(problem, mesh, X, V, A)
     else:
-        coarse = _coarse_mesh(problem, dt)
-        if coarse is not None:
+        levels = _coarse_meshes(problem, dt)
+        if levels:
             # coarse-to-fine: the Hermite curve is accurate to high order, so a solve on a
-            # coarse mesh resampled at the fine knots leaves little for the fine solve
-            Xc, Vc, Ac, evc = _initial_data_evaluated(problem, coarse, W, log_segments, max_iter, sides)
-            Xc, Vc, Ac, _, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=1e-7, max_iter=max_iter, label="direct/coarse", ev=evc)
-            X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, Xc, Vc, Ac, None, evc), W)
-            # the fine solve starts from this evaluation (with its gradient and matrix) if clear
-            ev0 = _evaluate(problem, mesh, X, V, A, True, True)
-            if problem.obstacles and not (ev0.feasible and _clear_grid(problem, mesh, X, V, A, ev0.chart)):
-                X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, sides)
+            # coarse mesh resampled at the next level's knots leaves little for that level
+            # (levels about 10x apart, the first at ~0.1 s)
+            Xc, Vc, Ac, evc = _initial_data_evaluated(problem, levels[0], W, log_segments, max_iter, sides)
+            for lv, coarse in enumerate(levels):
+                if lv > 0:
+                    Xc, Vc, Ac, evc = _transfer(problem, levels[lv - 1], coarse, Xc, Vc, Ac, evc, W, log_segments, max_iter, sides)
+                Xc, Vc, Ac, _, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=1e-7, max_iter=max_iter,
+                                                   label="direct/coarse", ev=evc)
+            X, V, A, ev0 = _transfer(problem, levels[-1], mesh, Xc, Vc, Ac, evc, W, log_segments, max_iter, sides)
         else:
             X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, sides)
     X, V, A, info, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose, ev=ev0)
@@ -416,14 +429,32 @@ def solve_direct(
     return traj
 
 
-def _coarse_mesh(problem: Problem, dt: float, coarse_dt: float = 0.1, min_steps: int = 4):
-    """A mesh with about ``coarse_dt`` spacing (≥ min_steps per segment), or None when it
-    would not be much coarser than the requested one."""
-    steps = np.maximum(np.round(np.diff(problem.times) / coarse_dt), min_steps)
-    fine = np.round(np.diff(problem.times) / dt)
-    if np.sum(fine) < 2 * np.sum(steps):
-        return None
-    return Mesh.from_steps(problem.times, steps.astype(int))
+def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, max_iter, sides):
+    """Nodal data on ``mesh`` resampled from the solution on ``coarse``, with its
+    evaluation (gradient and matrix: the next solve starts from it); the geodesic /
+    repaired data instead if the resampled curve is not clear of the obstacles."""
+    X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev), W)
+    ev = _evaluate(problem, mesh, X, V, A, True, True)
+    if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
+        X, V, A, ev = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, sides)
+    return X, V, A, ev
+
+
+def _coarse_meshes(problem: Problem, dt: float, coarse_dt: float = 0.1, min_steps: int = 4, ratio: float = 12.0):
+    """Meshes of the coarse-to-fine ladder below the requested step, coarsest first: about
+    ``coarse_dt`` spacing (≥ min_steps per segment), then 10× finer while that stays more
+    than ``ratio``× coarser than dt (e.g. dt = 0.01: [0.1]; 0.001: [0.1, 0.01];
+    0.0001: [0.1, 0.01, 0.001]). Empty when dt is not much finer than coarse_dt."""
+    durations = np.diff(problem.times)
+    fine = np.round(durations / dt)
+    out = []
+    steps = np.maximum(np.round(durations / coarse_dt), min_steps)
+    while np.sum(fine) >= 2 * np.sum(steps):
+        out.append(Mesh.from_steps(problem.times, steps.astype(int)))
+        if np.sum(fine) < ratio * np.sum(steps):
+            break
+        steps = steps * 10
+    return out
 
 
 def _initial_data(problem: Problem, mesh: Mesh, W, log_segments, max_iter: int, sides=None):

@@ -1019,3 +1019,12 @@ def curve_states(gid, X, V, A, h, chart, k, Bt, gi, gv, xo, vo, ao, w2o):
             for j in range(n):
                 s_ += Gv[r, j] * vo[i, j]
             w2o[i, r] = ao[i, r] + s_
+
+
+@njit(cache=True)
+def integrate(gid, X, xis, out):
+    """out[k] = X[k]·Exp(ξ_k) (flat points)."""
+    xe = np.empty(X.shape[1])
+    for k in range(X.shape[0]):
+        _exp(gid, xis[k], xe)
+        _compose(gid, X[k], xe, out[k])
