@@ -29,6 +29,7 @@ def measure(dt: float, repeat: int) -> dict:
         t0 = time.perf_counter()
         traj = planner.solve(problem, method="direct", dt=dt)
         times.append(time.perf_counter() - t0)
+    planner.compiled._SCRATCH.clear()  # count the reused work arrays too
     tracemalloc.start()
     planner.solve(problem, method="direct", dt=dt)
     _, peak = tracemalloc.get_traced_memory()

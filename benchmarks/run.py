@@ -276,6 +276,7 @@ def accuracy_race(args, peers, target=1e-6):
 def measure_scaling(problem, dt, repeat, method="direct"):
     r, traj = run_planner(problem, method, dt, repeat)
     gc.collect()
+    planner.compiled._SCRATCH.clear()  # count the reused work arrays too
     tracemalloc.start()
     planner.solve(problem, method=method, dt=dt)
     _, peak = tracemalloc.get_traced_memory()

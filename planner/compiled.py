@@ -102,6 +102,28 @@ def obstacle_arrays(problem) -> ObstacleArrays:
     return cache[1]
 
 
+_SCRATCH: dict = {}
+_SCRATCH_MAX_BYTES = 64 * 2**20
+
+
+def scratch(name: str, shape: tuple, order: str = "C") -> np.ndarray:
+    """A reused work array (uninitialised) for ``name`` and ``shape``, kept between calls
+    up to 64 MiB each. The direct method's Gauss–Newton blocks and banded matrix are
+    rebuilt every few iterations; allocating them afresh costs a page fault per 4 KiB
+    (the allocator returns such blocks to the system), which on a virtual machine took
+    about a third of a 0.01 s-step solve. Contents are valid until the next call with
+    the same name."""
+    key = (name, shape, order)
+    a = _SCRATCH.get(key)
+    if a is None:
+        a = np.empty(shape, order=order)
+        if a.nbytes <= _SCRATCH_MAX_BYTES:
+            for k in [k for k in _SCRATCH if k[0] == name]:  # one size per name
+                del _SCRATCH[k]
+            _SCRATCH[key] = a
+    return a
+
+
 _BASIS_CACHE: dict = {}
 
 
@@ -136,7 +158,7 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     chart = np.empty((M, 3, n))
     want = gradient or hessian
     grad = np.empty((M, 6 * n)) if want else np.empty((0, 0))
-    hess = np.empty((M, 6 * n, 6 * n)) if hessian else np.empty((0, 0, 0))
+    hess = scratch("hessian", (M, 6 * n, 6 * n)) if hessian else np.empty((0, 0, 0))
     vq = np.empty((M, Q, n))
     w2q = np.empty((M, Q, n))
     pots = np.empty(len(problem.obstacles))

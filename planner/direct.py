@@ -119,9 +119,11 @@ def _assemble(ev, layout: _Layout, n: int, damping: float):
     identity, the diagonal times (1 + damping), then ab ← S ab S with S = diag(H)^{-1/2}
     (the unknowns η, η', η'' have very different magnitudes)."""
     g = _assemble_gradient(ev, layout)
-    ab = np.empty((layout.bw, layout.N))
+    # Fortran order: LAPACK factorises it in place (a reused buffer, see compiled.scratch)
+    ab = compiled.scratch("banded", (layout.bw, layout.N), order="F")
     s = np.empty(layout.N)
     kernels.assemble_banded(np.ascontiguousarray(ev.hessian), layout.free, float(damping), ab, s)
+    ev.hessian = None  # consumed (its buffer is reused by the next matrix)
     return g, ab, s
 
 

@@ -201,7 +201,10 @@ def evaluate_curve(
     """Energy of the Hermite curve with nodal data (X, V, A), optionally with the
     per-interval Galerkin gradient and Gauss–Newton matrix.
     """
-    return _evaluate(problem, mesh, X, V, A, derivatives, derivatives, tau, weights)
+    ev = _evaluate(problem, mesh, X, V, A, derivatives, derivatives, tau, weights)
+    if ev.hessian is not None:
+        ev.hessian = ev.hessian.copy()  # the solver's is a reused buffer
+    return ev
 
 
 def _sphere_terms(space, x, spheres, om, want):
