@@ -106,21 +106,27 @@ _SCRATCH: dict = {}
 _SCRATCH_MAX_BYTES = 64 * 2**20
 
 
+def trim_scratch(max_bytes: int = _SCRATCH_MAX_BYTES) -> None:
+    """Drop the reused work arrays larger than ``max_bytes`` (the direct solver calls this
+    when it returns: arrays for meshes of up to ~6,000 intervals stay for the next solve,
+    larger ones are released)."""
+    for key in [k for k, a in _SCRATCH.items() if a.nbytes > max_bytes]:
+        del _SCRATCH[key]
+
+
 def scratch(name: str, shape: tuple, order: str = "C") -> np.ndarray:
     """A reused work array (uninitialised) for ``name`` and ``shape``, kept between calls
     up to 64 MiB each. The direct method's Gauss–Newton blocks and banded matrix are
     rebuilt every few iterations; allocating them afresh costs a page fault per 4 KiB
     (the allocator returns such blocks to the system), which on a virtual machine took
     about a third of a 0.01 s-step solve. Contents are valid until the next call with
-    the same name."""
+    the same name; :func:`trim_scratch` releases the large ones."""
     key = (name, shape, order)
     a = _SCRATCH.get(key)
     if a is None:
-        a = np.empty(shape, order=order)
-        if a.nbytes <= _SCRATCH_MAX_BYTES:
-            for k in [k for k in _SCRATCH if k[0] == name]:  # one size per name
-                del _SCRATCH[k]
-            _SCRATCH[key] = a
+        for k in [k for k in _SCRATCH if k[0] == name]:  # one size per name
+            del _SCRATCH[k]
+        a = _SCRATCH[key] = np.empty(shape, order=order)
     return a
 
 
@@ -142,9 +148,32 @@ def flat_points(X: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(X.reshape(X.shape[0], -1), dtype=float)
 
 
+_ANNOUNCED = False
+
+
+def _announce_compilation() -> None:
+    """Say so on stderr, once per process, when the kernels are not in numba's disk cache
+    yet (first use after installing or upgrading: compiling takes about 30 s)."""
+    global _ANNOUNCED
+    if _ANNOUNCED:
+        return
+    _ANNOUNCED = True
+    try:  # numba's cache index (private API: only used for this message)
+        cached = bool(kernels.evaluate._cache._cache_file._load_index())
+    except Exception:
+        return
+    if not cached:
+        import sys
+
+        print("planner: compiling the direct method's kernels (first use only, about 30 s; "
+              "cached afterwards)", file=sys.stderr, flush=True)
+
+
 def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights):
     """The compiled :func:`planner.discretisation._evaluate` (same CurveEvaluation)."""
     from .discretisation import CurveEvaluation
+
+    _announce_compilation()
 
     space = problem.space
     k = space_constants(space)
@@ -162,12 +191,10 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     vq = np.empty((M, Q, n))
     w2q = np.empty((M, Q, n))
     pots = np.empty(len(problem.obstacles))
-    acc, vel, feasible = kernels.evaluate(
-        k.gid, Xf, V, A, mesh.h, _unit_basis(tau, 2), weights, k.gi, k.gv, k.ri, k.rv,
-        k.inertia, k.cholT, float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx,
-        ob.Qs, ob.rho2, ob.otaus, ob.oidx, want, hessian,
-        chart, grad, hess, vq, w2q, pots, numba.get_num_threads(),
-    )
+    args = (k.gid, Xf, V, A, mesh.h, _unit_basis(tau, 2), weights, k.gi, k.gv, k.ri, k.rv,
+            k.inertia, k.cholT, float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx,
+            ob.Qs, ob.rho2, ob.otaus, ob.oidx, want, hessian, chart, grad, hess, vq, w2q, pots)
+    acc, vel, feasible = kernels.evaluate(*args, numba.get_num_threads())
     terms = {"acceleration": acc, "velocity": vel}
     pot_total = 0.0
     for j in range(len(problem.obstacles)):

@@ -393,6 +393,13 @@ def solve_direct(
     Raises:
         SolverError: no convergence, or no collision-free trajectory.
     """
+    try:
+        return _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides)
+    finally:
+        compiled.trim_scratch()
+
+
+def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides):
     t_start = time.perf_counter()
     mesh = Mesh.build(problem.times, dt)
     ev0 = None
