@@ -949,35 +949,53 @@ def assemble_gradient(grad, free, out):
             out[i] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def assemble_banded(hess, free, damping, ab, s):
-    """Lower banded storage ab[r − c, c] of the global Gauss–Newton matrix from the
-    per-interval blocks (interval m couples unknowns m·b … m·b + 2b − 1), pinned rows and
-    columns replaced by the identity, the diagonal times (1 + damping), then the
-    symmetric Jacobi scaling ab ← S ab S with s = diag^{-1/2} (returned in ``s``)."""
+    """Lower banded storage ab[d, c] = H[c + d, c] (d < bandwidth) of the global
+    Gauss–Newton matrix from the per-interval blocks (interval m couples the unknowns
+    m·b … m·b + 2b − 1, b = 3n), pinned rows and columns replaced by the identity, the
+    diagonal times (1 + damping), then the symmetric Jacobi scaling ab ← S ab S with
+    s = diag^{-1/2} (returned in ``s``). Column by column (contiguous for a
+    Fortran-ordered ab, as LAPACK factorises it in place), columns in parallel."""
     M = hess.shape[0]
     b2 = hess.shape[1]
     b = b2 // 2
     bw = ab.shape[0]
     N = ab.shape[1]
-    ab[:, :] = 0.0
-    for m in range(M):
-        o = m * b
-        for c in range(b2):
-            if not free[o + c]:
+    for col in prange(N):
+        k = col // b
+        cc = col - k * b
+        d0 = hess[k, cc, cc] if k < M else 0.0
+        if k >= 1:
+            d0 += hess[k - 1, b + cc, b + cc]
+        s[col] = 1.0 / math.sqrt(max(d0 * (1 + damping), 1e-300)) if free[col] else 1.0
+    for col in prange(N):
+        k = col // b
+        cc = col - k * b
+        fc = free[col]
+        for d in range(bw):
+            r = col + d
+            if r >= N:
+                ab[d, col] = 0.0
                 continue
-            for r in range(c, b2):
-                if free[o + r]:
-                    ab[r - c, o + c] += hess[m, r, c]
-    for i in range(N):
-        if free[i]:
-            ab[0, i] *= 1 + damping
-        else:
-            ab[0, i] = 1.0
-        s[i] = 1.0 / math.sqrt(max(ab[0, i], 1e-300))
-    for d in range(bw):
-        for c in range(N - d):
-            ab[d, c] *= s[c] * s[c + d]
+            if d == 0:
+                if fc:
+                    v = hess[k, cc, cc] if k < M else 0.0
+                    if k >= 1:
+                        v += hess[k - 1, b + cc, b + cc]
+                    ab[0, col] = v * (1 + damping) * s[col] * s[col]
+                else:
+                    ab[0, col] = 1.0
+                continue
+            if not (fc and free[r]):
+                ab[d, col] = 0.0
+                continue
+            v = 0.0
+            if k < M and cc + d < b2:
+                v += hess[k, cc + d, cc]
+            if k >= 1 and b + cc + d < b2:
+                v += hess[k - 1, b + cc + d, b + cc]
+            ab[d, col] = v * s[col] * s[r]
 
 
 @njit(cache=True, parallel=True)
