@@ -48,6 +48,9 @@ from planner.discretisation import Mesh
 from . import scenarios as sc
 
 RESULTS = Path(__file__).resolve().parent / "results"
+# runs faster than FAST_S seconds are repeated at least FAST_REPEAT times (the median of
+# 5 runs of a 10 ms solve moves by ±15 % on a shared 2-core machine)
+FAST_S, FAST_REPEAT = 0.2, 15
 IDENTITY_SE3 = ("paper_se3", "se3_blocked")
 
 
@@ -102,8 +105,10 @@ def run_planner(problem, method, dt, repeat):
         numba.set_num_threads(1)
     times, traj = [], None
     try:
-        for _ in range(repeat):
+        for i in range(max(repeat, FAST_REPEAT)):
             if sum(times) > 10.0:  # slow methods: fewer repeats
+                break
+            if i >= repeat and _median(times) > FAST_S:  # fast methods: at least FAST_REPEAT
                 break
             gc.collect()
             t0 = time.perf_counter()
@@ -133,7 +138,9 @@ def run_crocoddyl(problem, dt, repeat):
     X, V, A = geodesic_guess(problem, mesh, internal_waypoints(problem))
     init = "rollout" if _clear(problem, mesh, X, V, A) else "guess"
     tb, ts = [], []
-    for _ in range(repeat):
+    for i in range(max(repeat, FAST_REPEAT)):
+        if i >= repeat and _median(ts) > FAST_S:
+            break
         t0 = time.perf_counter()
         shooting, xs, us, model = pc.build(problem, mesh, guess, init=init)
         tb.append(time.perf_counter() - t0)
@@ -141,7 +148,7 @@ def run_crocoddyl(problem, dt, repeat):
         ts.append(t)
     traj = points_curve(problem, mesh, *pc.nodal_data(problem, mesh, solver, model))
     return {"build_s": _median(tb), "solve_s": _median(ts), "iterations": int(solver.iter),
-            "own_cost": float(solver.cost), "init": init}, traj
+            "own_cost": float(solver.cost), "init": init, "threads": int(shooting.nthreads)}, traj
 
 
 def run_ipopt(problem, dt, repeat):
@@ -341,7 +348,8 @@ def fmt(x, f="{:.3g}"):
 
 def markdown(res) -> str:
     L = [f"# planner benchmark ({res['when']})", "", f"machine: {res['machine']}; versions: {res['versions']}", "",
-         f"dt = {res['args']['dt']}, median of {res['args']['repeat']} runs (IPOPT: of {max(1, res['args']['repeat'] // 2)}). "
+         f"dt = {res['args']['dt']}, median of {res['args']['repeat']} runs, of {FAST_REPEAT} for runs under {FAST_S} s "
+         f"(IPOPT: of {max(1, res['args']['repeat'] // 2)}). "
          "J: common evaluator (see benchmarks/run.py); path error vs the reference at 1 kHz.", "",
          "| scenario | method | build [s] | solve [s] | its | J | max waypoint err | end-vel err | min clearance | path err |",
          "|---|---|---|---|---|---|---|---|---|---|"]
@@ -389,12 +397,6 @@ def versions():
     import numba
 
     v["numba"] = f"{numba.__version__} ({numba.get_num_threads()} threads)"
-    try:
-        import crocoddyl
-
-        v["crocoddyl threads"] = crocoddyl.ShootingProblem(np.zeros(2), [crocoddyl.ActionModelLQR(2, 2)], crocoddyl.ActionModelLQR(2, 2)).nthreads
-    except Exception:
-        pass
     for mod in ("crocoddyl", "casadi"):
         try:
             v[mod] = __import__(mod).__version__

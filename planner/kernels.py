@@ -75,8 +75,8 @@ def _exp(gid, xi, out):
         w = xi[3:6]
         th2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
         a, b, c = _so3_abc(th2)
-        R = np.empty(9)
-        _rodrigues(w, a, b, R, 0)
+        _rodrigues(w, a, b, out, 0)  # rows in out[0:9], moved to the 4x4 layout below
+        R0, R1, R2, R3, R4, R5, R6, R7, R8 = out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7], out[8]
         rx, ry, rz = xi[0], xi[1], xi[2]
         # t = ρ + b w×ρ + c w×(w×ρ)
         cx = w[1] * rz - w[2] * ry
@@ -85,9 +85,9 @@ def _exp(gid, xi, out):
         ccx = w[1] * cz - w[2] * cy
         ccy = w[2] * cx - w[0] * cz
         ccz = w[0] * cy - w[1] * cx
-        out[0], out[1], out[2], out[3] = R[0], R[1], R[2], rx + b * cx + c * ccx
-        out[4], out[5], out[6], out[7] = R[3], R[4], R[5], ry + b * cy + c * ccy
-        out[8], out[9], out[10], out[11] = R[6], R[7], R[8], rz + b * cz + c * ccz
+        out[0], out[1], out[2], out[3] = R0, R1, R2, rx + b * cx + c * ccx
+        out[4], out[5], out[6], out[7] = R3, R4, R5, ry + b * cy + c * ccy
+        out[8], out[9], out[10], out[11] = R6, R7, R8, rz + b * cz + c * ccz
         out[12], out[13], out[14], out[15] = 0.0, 0.0, 0.0, 1.0
     elif gid == SO3:
         th2 = xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2]
@@ -309,10 +309,49 @@ def _series_terms(rho):
     return max(n, 1)
 
 
+@njit(cache=True, inline="always")
+def _br6(u0, u1, u2, u3, u4, u5, w0, w1, w2, w3, w4, w5):
+    """The SE(3) bracket (u_v, u_w), (w_v, w_w) ↦ (u_w × w_v + u_v × w_w, u_w × w_w) on scalars."""
+    return (u4 * w2 - u5 * w1 + u1 * w5 - u2 * w4,
+            u5 * w0 - u3 * w2 + u2 * w3 - u0 * w5,
+            u3 * w1 - u4 * w0 + u0 * w4 - u1 * w3,
+            u4 * w5 - u5 * w4,
+            u5 * w3 - u3 * w5,
+            u3 * w4 - u4 * w3)
+
+
+@njit(cache=True)
+def _horner_pair_se3(xi, z, y1, y2, coef, N, t1, t2, dt):
+    """:func:`_horner_pair` on SE(3) with the iterates in scalars (registers)."""
+    x0, x1, x2, x3, x4, x5 = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
+    z0, z1, z2, z3, z4, z5 = z[0], z[1], z[2], z[3], z[4], z[5]
+    c = coef[N]
+    a0, a1, a2, a3, a4, a5 = c * y1[0], c * y1[1], c * y1[2], c * y1[3], c * y1[4], c * y1[5]
+    b0, b1, b2, b3, b4, b5 = c * y2[0], c * y2[1], c * y2[2], c * y2[3], c * y2[4], c * y2[5]
+    d0 = d1 = d2 = d3 = d4 = d5 = 0.0
+    for k in range(N - 1, -1, -1):
+        c = coef[k]
+        p0, p1, p2, p3, p4, p5 = _br6(z0, z1, z2, z3, z4, z5, a0, a1, a2, a3, a4, a5)
+        q0, q1, q2, q3, q4, q5 = _br6(x0, x1, x2, x3, x4, x5, d0, d1, d2, d3, d4, d5)
+        d0, d1, d2, d3, d4, d5 = -p0 - q0, -p1 - q1, -p2 - q2, -p3 - q3, -p4 - q4, -p5 - q5
+        p0, p1, p2, p3, p4, p5 = _br6(x0, x1, x2, x3, x4, x5, a0, a1, a2, a3, a4, a5)
+        a0, a1, a2 = c * y1[0] - p0, c * y1[1] - p1, c * y1[2] - p2
+        a3, a4, a5 = c * y1[3] - p3, c * y1[4] - p4, c * y1[5] - p5
+        q0, q1, q2, q3, q4, q5 = _br6(x0, x1, x2, x3, x4, x5, b0, b1, b2, b3, b4, b5)
+        b0, b1, b2 = c * y2[0] - q0, c * y2[1] - q1, c * y2[2] - q2
+        b3, b4, b5 = c * y2[3] - q3, c * y2[4] - q4, c * y2[5] - q5
+    t1[0], t1[1], t1[2], t1[3], t1[4], t1[5] = a0, a1, a2, a3, a4, a5
+    t2[0], t2[1], t2[2], t2[3], t2[4], t2[5] = b0, b1, b2, b3, b4, b5
+    dt[0], dt[1], dt[2], dt[3], dt[4], dt[5] = d0, d1, d2, d3, d4, d5
+
+
 @njit(cache=True)
 def _horner_pair(gid, xi, z, y1, y2, coef, N, t1, t2, dt, tmp1, tmp2, tmp3):
     """t1 = J_r(ξ) y1, t2 = J_r(ξ) y2 and dt = DJ_r(ξ)[z] y1 by Horner's scheme
     t ← c_k y − [ξ, t], dt ← −([z, t] + [ξ, dt]) (c_k = 1/(k+1)!)."""
+    if gid == SE3:
+        _horner_pair_se3(xi, z, y1, y2, coef, N, t1, t2, dt)
+        return
     n = y1.shape[0]
     for i in range(n):
         t1[i] = coef[N] * y1[i]
@@ -417,26 +456,27 @@ def _right_jacobian_inv(gid, xi, coef, N, J, piv, col, br):
                 J[i, j] = 0.0
         _so3_jinv(w, beta, J, 0)
         _so3_jinv(w, beta, J, 3)
-        # C = v3 wᵀ + β w pᵀ + β wᵀp I + ½ p̂ ; upper-right block C·A
-        C = np.empty((3, 3))
-        pv = (p0, p1, p2)
-        v3 = (v30, v31, v32)
-        for i in range(3):
-            for j in range(3):
-                C[i, j] = v3[i] * w[j] + beta * w[i] * pv[j]
-            C[i, i] += beta * wTp
-        C[0, 1] -= 0.5 * p2
-        C[0, 2] += 0.5 * p1
-        C[1, 0] += 0.5 * p2
-        C[1, 2] -= 0.5 * p0
-        C[2, 0] -= 0.5 * p1
-        C[2, 1] += 0.5 * p0
+        # C = v3 wᵀ + β w pᵀ + β wᵀp I + ½ p̂ (in J's lower-left block, which is zero in
+        # the result, as scratch); upper-right block C·A
+        w0, w1, w2 = w[0], w[1], w[2]
+        J[3, 0] = v30 * w0 + beta * w0 * p0 + beta * wTp
+        J[3, 1] = v30 * w1 + beta * w0 * p1 - 0.5 * p2
+        J[3, 2] = v30 * w2 + beta * w0 * p2 + 0.5 * p1
+        J[4, 0] = v31 * w0 + beta * w1 * p0 + 0.5 * p2
+        J[4, 1] = v31 * w1 + beta * w1 * p1 + beta * wTp
+        J[4, 2] = v31 * w2 + beta * w1 * p2 - 0.5 * p0
+        J[5, 0] = v32 * w0 + beta * w2 * p0 - 0.5 * p1
+        J[5, 1] = v32 * w1 + beta * w2 * p1 + 0.5 * p0
+        J[5, 2] = v32 * w2 + beta * w2 * p2 + beta * wTp
         for i in range(3):
             for j in range(3):
                 s = 0.0
                 for k in range(3):
-                    s += C[i, k] * J[k, j]
+                    s += J[3 + i, k] * J[k, j]
                 J[i, 3 + j] = s
+        for i in range(3):
+            for j in range(3):
+                J[3 + i, j] = 0.0
         return True
     for j in range(n):
         for i in range(n):
@@ -455,17 +495,14 @@ def _right_jacobian_inv(gid, xi, coef, N, J, piv, col, br):
 
 @njit(cache=True)
 def _apply_jinv(J, piv, is_inverse, y, out):
-    """out = J_r⁻¹ y from :func:`_right_jacobian_inv`'s result (out may be y)."""
+    """out = J_r⁻¹ y from :func:`_right_jacobian_inv`'s result (out and y distinct)."""
     n = y.shape[0]
-    if is_inverse:
-        tmp = np.empty(n)
+    if is_inverse:  # out is never y here (callers pass distinct arrays)
         for i in range(n):
             s = 0.0
             for j in range(n):
                 s += J[i, j] * y[j]
-            tmp[i] = s
-        for i in range(n):
-            out[i] = tmp[i]
+            out[i] = s
     else:
         for i in range(n):
             out[i] = y[i]
