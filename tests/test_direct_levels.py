@@ -1,0 +1,76 @@
+"""The direct method's coarse-to-fine ladder, its stopping rules and its work arrays."""
+
+import numpy as np
+
+import planner
+from planner import compiled
+from planner.direct import _coarse_meshes, solve_direct
+from planner.examples import paper_se3_problem
+
+
+def test_ladder_levels_are_ten_times_apart_down_to_the_requested_step():
+    p = paper_se3_problem()
+    steps = lambda dt: [m.num_intervals for m in _coarse_meshes(p, dt)]  # noqa: E731
+    assert steps(0.1) == []  # not much finer than the coarse level: solved directly
+    assert steps(0.05) == [18]
+    assert steps(0.01) == [18]
+    assert steps(0.001) == [18, 180]
+    assert steps(0.0001) == [18, 180, 1800]
+    for dt in (0.01, 0.001):
+        for m in _coarse_meshes(p, dt):  # every level keeps the waypoint times as knots
+            np.testing.assert_array_equal(m.knots[m.waypoint_knots], p.times)
+
+
+def test_fine_level_converges_in_few_iterations_and_matches_a_direct_fine_solve():
+    """Starting the fine level from the coarse solution changes where the iteration starts,
+    not where it ends: the same J and path as a fine solve from the geodesic guess."""
+    p = paper_se3_problem()
+    a = planner.solve(p, dt=0.01)
+    assert a.info.converged and a.info.iterations <= 3
+    ref = solve_direct(p, dt=0.01, guess=planner.solve(p, dt=0.05), tol=1e-11)
+    assert abs(a.cost - ref.cost) < 1e-10 * ref.cost
+    t = np.linspace(p.times[0], p.times[-1], 500)
+    assert np.max(np.linalg.norm(a.positions(t) - ref.positions(t), axis=-1)) < 1e-9
+
+
+def test_rounding_floor_stops_a_stagnating_iteration():
+    """A step tolerance below what rounding allows (here 1e-18; at dt = 1e-4 from a 0.1 s
+    start the gradient's floor was ~3e-2): once neither |g| nor J move for three
+    iterations the solver stops, says so in its notes, and returns the converged
+    trajectory instead of running to max_iter."""
+    p = paper_se3_problem()
+    traj = solve_direct(p, dt=0.05, tol=1e-18)
+    assert traj.info.converged and traj.info.iterations < 30
+    assert traj.info.notes["stopped"] == "rounding floor of the gradient"
+    assert abs(traj.cost - planner.solve(p, dt=0.05).cost) < 1e-12 * traj.cost
+
+
+def test_very_fine_step_converges_in_two_fine_iterations():
+    traj = planner.solve(paper_se3_problem(), dt=0.0002)  # 9,350 intervals, 4 levels
+    assert traj.info.converged and traj.info.iterations <= 3
+    assert abs(traj.cost - 682.3218241) < 1e-6
+
+
+def test_work_arrays_are_reused_and_large_ones_released():
+    p = paper_se3_problem()
+    planner.solve(p, dt=0.01)
+    kept = {k: id(a) for k, a in compiled._SCRATCH.items()}
+    assert {k[0] for k in kept} >= {"hessian", "banded"}
+    planner.solve(p, dt=0.01)
+    assert {k: id(a) for k, a in compiled._SCRATCH.items()} == kept  # same buffers
+    n = compiled._SCRATCH_MAX_BYTES // 8 + 1
+    compiled._SCRATCH[("huge", (n,), "C")] = np.empty(n)
+    planner.solve(p, dt=0.05)
+    assert not any(k[0] == "huge" for k in compiled._SCRATCH)
+
+
+def test_public_evaluation_owns_its_matrix():
+    """evaluate_curve's Gauss–Newton matrix is a copy: later solves do not change it."""
+    from planner.discretisation import evaluate_curve
+
+    p = paper_se3_problem()
+    traj = planner.solve(p, dt=0.05)
+    ev = evaluate_curve(p, traj.mesh, traj.X, traj.V, traj.A, derivatives=True)
+    H = ev.hessian.copy()
+    planner.solve(p, dt=0.05)
+    np.testing.assert_array_equal(ev.hessian, H)
