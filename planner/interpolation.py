@@ -23,9 +23,8 @@ from functools import lru_cache
 import numpy as np
 
 from .groups import LieGroup
+from .kernels import _series_terms
 
-_SERIES_TOL = 1e-17
-_SERIES_MAX = 60
 
 
 @lru_cache(maxsize=None)
@@ -77,7 +76,7 @@ def _hermite_derivative_coeffs(d: int) -> np.ndarray:
 
 
 def _num_terms(A: np.ndarray, space: LieGroup | None = None, xi: np.ndarray | None = None) -> int:
-    """Terms N of Σ_{n≤N} (−A)ⁿ/(n+1)! for a truncation error below _SERIES_TOL (a bound
+    """Terms N of Σ_{n≤N} (−A)ⁿ/(n+1)! for a truncation error below kernels._SERIES_TOL (a bound
     from the largest operator norm ρ of A = ad_ξ in the batch: ρ^{N+1}/(N+2)! < tol).
 
     ρ is the group's closed-form bound on ‖ad_ξ‖₂ if it has one (``space.ad_norm_bound``
@@ -87,13 +86,7 @@ def _num_terms(A: np.ndarray, space: LieGroup | None = None, xi: np.ndarray | No
         rho = float(np.max(bound(xi), initial=0.0))
     else:
         rho = float(np.sqrt(np.max(np.sum(A * A, axis=(-2, -1)), initial=0.0)))
-    term, n = 1.0, 0
-    while n < _SERIES_MAX:
-        term *= rho / (n + 2)
-        if term < _SERIES_TOL:
-            break
-        n += 1
-    return max(n, 1)
+    return _series_terms(rho)
 
 
 def _coeffs(N: int) -> np.ndarray:

@@ -69,6 +69,14 @@ def _rodrigues(w, a, b, R, r0):
 
 
 @njit(cache=True)
+def _se2_ab(w):
+    """a = sin ω/ω, b = (1 − cos ω)/ω (SE(2)'s V(ω) = [[a, −b], [b, a]]; Taylor below 1e-4)."""
+    if abs(w) < _EPS_TAYLOR:
+        return 1 - w * w / 6, w / 2 - w * w * w / 24
+    return math.sin(w) / w, (1 - math.cos(w)) / w
+
+
+@njit(cache=True)
 def _exp(gid, xi, out):
     """out = Exp(ξ) as a flat point."""
     if gid == SE3:
@@ -95,12 +103,7 @@ def _exp(gid, xi, out):
         _rodrigues(xi, a, b, out, 0)
     elif gid == SE2:
         w = xi[2]
-        if abs(w) < _EPS_TAYLOR:
-            a = 1 - w * w / 6
-            b = w / 2 - w * w * w / 24
-        else:
-            a = math.sin(w) / w
-            b = (1 - math.cos(w)) / w
+        a, b = _se2_ab(w)
         out[0] = a * xi[0] - b * xi[1]
         out[1] = b * xi[0] + a * xi[1]
         out[2] = w
@@ -174,6 +177,19 @@ def _so3_log_rel(R, out, o0):
 
 
 @njit(cache=True)
+def _orientation_log(gid, g, Q, work, phi):
+    """phi = Log(Qᵀ R(g)) for the rotation R of a flat SO(3) / SE(3) point and a flat
+    3×3 Q; work: scratch of ≥ 9 floats."""
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for l in range(3):
+                s += Q[3 * l + i] * (g[3 * l + j] if gid == SO3 else g[4 * l + j])
+            work[3 * i + j] = s
+    _so3_log_rel(work, phi, 0)
+
+
+@njit(cache=True)
 def _log_rel(gid, a, b, out, work):
     """out = Log(a⁻¹ b) (the group's ``difference``); work: scratch of ≥ 12 floats."""
     if gid == SE3:
@@ -214,12 +230,7 @@ def _log_rel(gid, a, b, out, work):
         x = c * dx + s * dy
         y = -s * dx + c * dy
         w = b[2] - a[2]
-        if abs(w) < _EPS_TAYLOR:
-            aa = 1 - w * w / 6
-            bb = w / 2 - w * w * w / 24
-        else:
-            aa = math.sin(w) / w
-            bb = (1 - math.cos(w)) / w
+        aa, bb = _se2_ab(w)
         det = aa * aa + bb * bb
         out[0] = (aa * x + bb * y) / det
         out[1] = (-bb * x + aa * y) / det
@@ -790,14 +801,7 @@ def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, iner
                                 LP[i, j] = math.sqrt(8.0) * s_
             for k in range(K):
                 # φ = Log(Qᵀ R), f = |φ|² − ρ², df = 2φ on the rotation coordinates
-                for i in range(3):
-                    for j in range(3):
-                        s_ = 0.0
-                        for l in range(3):
-                            rv_ = xq[3 * l + j] if gid == SO3 else xq[4 * l + j]
-                            s_ += Qs[k, 3 * l + i] * rv_
-                        work[3 * i + j] = s_
-                _so3_log_rel(work, phi, 0)
+                _orientation_log(gid, xq, Qs[k], work, phi)
                 f = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] - rho2[k]
                 if f <= 0:
                     feasible = False
@@ -933,14 +937,7 @@ def _clearance_range(m0, m1, gid, X, V, A, h, chart, Bhat0, centers, radii, sidx
                 if c < out[sidx[s]]:
                     out[sidx[s]] = c
             for k in range(K):
-                for i in range(3):
-                    for j in range(3):
-                        s_ = 0.0
-                        for l in range(3):
-                            rv_ = xq[3 * l + j] if gid == SO3 else xq[4 * l + j]
-                            s_ += Qs[k, 3 * l + i] * rv_
-                        work[3 * i + j] = s_
-                _so3_log_rel(work, phi, 0)
+                _orientation_log(gid, xq, Qs[k], work, phi)
                 c = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]) - rhos[k]
                 if c < out[oidx[k]]:
                     out[oidx[k]] = c

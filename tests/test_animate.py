@@ -60,7 +60,7 @@ def test_scenes_for_every_space(se3_traj, so3_traj, se2_traj):
         n_obs = len(traj.problem.obstacles)
         assert sum(p.startswith("/meshcat/obstacles/") for p in paths) >= n_obs
         assert "/meshcat/path" in paths
-        assert sum(p.startswith(f"/meshcat/waypoints/") for p in paths) == 3 * len(traj.problem.times)
+        assert sum(p.startswith("/meshcat/waypoints/") for p in paths) == 3 * len(traj.problem.times)
     so3 = animate(so3_traj).commands()
     assert any(c.get("path", "").startswith("/meshcat/obstacles/0/cone") for c in so3)
     assert any(c.get("path", "").startswith("/meshcat/obstacles/0/ghost") for c in so3)
