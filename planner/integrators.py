@@ -94,7 +94,22 @@ def rkmk4_step(problem: Problem, x: np.ndarray, z: np.ndarray, h):
 
 
 def flow(problem: Problem, x: np.ndarray, z: np.ndarray, duration, steps: int):
-    """Integrate over ``duration`` (scalar or (B,)) with ``steps`` equal RKMK4 steps."""
+    """Integrate over ``duration`` (scalar or (B,)) with ``steps`` equal RKMK4 steps.
+
+    Compiled (:func:`planner.flow_kernels.compiled_flow`) when
+    :func:`planner.compiled.supports` the problem, else :func:`flow_reference`."""
+    from . import compiled
+
+    if compiled.supports(problem):
+        from .flow_kernels import compiled_flow
+
+        return compiled_flow(problem, x, z, duration, steps)
+    return flow_reference(problem, x, z, duration, steps)
+
+
+def flow_reference(problem: Problem, x: np.ndarray, z: np.ndarray, duration, steps: int):
+    """:func:`flow` by batched numpy operations (:func:`rkmk4_step`): the reference the
+    compiled kernels are tested against."""
     h = np.asarray(duration, dtype=float) / steps
     for _ in range(steps):
         x, z = rkmk4_step(problem, x, z, h)

@@ -11,8 +11,10 @@ for all intervals at once, and Newton drives the defects
 to zero (without the w₃ component on intervals that end at an interior waypoint), with the
 waypoints x(T_i) = x_i and the end velocities v(T_0) = v0, v(T_N) = vT eliminated from the
 unknowns. The system is square; its Jacobian is block bidiagonal (flow Jacobians by central
-differences, vectorised across nodes; the right-Jacobian inverse of log for x_{k+1}) and is
-factorised sparse (SuperLU), O(M) per iteration.
+differences, computed by the compiled kernels of :mod:`planner.flow_kernels` when
+:func:`planner.compiled.supports` the problem, else vectorised across nodes in numpy; the
+right-Jacobian inverse of log for x_{k+1}) and is factorised sparse (SuperLU), O(M) per
+iteration.
 
 The returned :class:`ShootingTrajectory` keeps the node states: between knots it is the
 RKMK4 flow of the necessary conditions from the left node (so its derivatives are those of
@@ -30,7 +32,9 @@ from scipy.sparse.linalg import splu
 
 from .direct import internal_waypoints, solve_direct
 from .discretisation import Mesh, evaluate_curve
+from . import compiled
 from .errors import ProblemError, SolverDiagnostics, SolverError
+from .flow_kernels import shooting_jacobian_blocks
 from .integrators import body_acceleration, flow
 from .interpolation import right_jacobian_inverse
 from .problem import Problem
@@ -130,13 +134,35 @@ class _Shooting:
         self.free = free.reshape(-1)
         self.rows = rows.reshape(-1)
         b = 4 * n
-        # sparsity pattern of the block bidiagonal Jacobian
-        kk = np.arange(M)[:, None, None]
-        r = np.arange(b)[None, :, None]
-        c = np.arange(b)[None, None, :]
-        self._rA = np.broadcast_to(kk * b + r, (M, b, b)).reshape(-1)
-        self._cA = np.broadcast_to(kk * b + c, (M, b, b)).reshape(-1)
-        self._cB = self._cA + b
+        # the entries of the kept rows and free columns in CSC order, built once: column
+        # kb + c holds those of B_{k−1} (rows (k−1)b + r: r < n for c < n, the identity's
+        # r = c otherwise), then those of A_k (rows kb + r, r < b); each entry's source
+        # in concat(A.ravel(), J_r⁻¹.ravel(), ones) is kept, and :meth:`_assemble` only
+        # gathers the values and drops exact zeros
+        # (one column block's pattern, then shifted to every block k)
+        OA, OJ = M * b * b, M * n * n
+        c = np.arange(b)[:, None]
+        sl = np.arange(n + b)[None, :]
+        lin = c < n
+        isB = (sl < n) & (lin | (sl == 0))
+        isA = sl >= n
+        rA = sl - n
+        tpl = isB | isA  # per column c: B's slots, then A's (row order)
+        t_row = np.where(isB, np.where(lin, sl, c) - b, rA)[tpl]  # row − k b
+        t_src = np.where(isB, np.where(lin, OA - n * n + sl * n + c, OA + OJ - 3 * n + (c - n)), rA * b + c)[tpl]
+        t_step = np.where(isB, np.where(lin, n * n, 3 * n), b * b)[tpl]  # source stride per block
+        t_col = np.broadcast_to(c, tpl.shape)[tpl]
+        t_B = isB[tpl]
+        kc = np.arange(M + 1)[:, None]
+        row = kc * b + t_row[None, :]
+        col = kc * b + t_col[None, :]
+        valid = np.where(t_B[None, :], kc >= 1, kc < M)
+        valid &= self.rows[np.clip(row, 0, M * b - 1)] & self.free[col]
+        self._src = (t_src[None, :] + kc * t_step[None, :])[valid]
+        self._row = (np.cumsum(self.rows) - 1)[row[valid]]
+        self._col = (np.cumsum(self.free) - 1)[col[valid]]
+        self._shape = (int(self.rows.sum()), int(self.free.sum()))
+        self._ones = np.ones(M * 3 * n)
 
     def defects(self, X, Z):
         """(M, 4, n) defects of all intervals (full, including the rows that are dropped)."""
@@ -145,11 +171,23 @@ class _Shooting:
         return np.concatenate([dx[:, None, :], Z[1:] - Zf], axis=1)
 
     def jacobian(self, X, Z, D):
+        n, M = self.n, self.M
+        b = 4 * n
+        Z0 = Z[:-1]
+        scale = np.concatenate([np.zeros((M, 1, n)), np.abs(Z0)], axis=1).reshape(M, b)
+        eps = self.fd_step * (1.0 + scale)  # (M, b)
+        if compiled.supports(self.problem):
+            A = shooting_jacobian_blocks(self.problem, X, Z, self.mesh.h, self.substeps, eps)
+        else:
+            A = self._flow_jacobian_reference(X, Z, eps)
+        return self._assemble(A, D)
+
+    def _flow_jacobian_reference(self, X, Z, eps):
+        """(M, row, col) central-difference flow Jacobians of the defects in the left node
+        (numpy, all nodes and perturbations stacked into one batched flow)."""
         space, n, M = self.space, self.n, self.M
         b = 4 * n
         X0, Z0 = X[:-1], Z[:-1]
-        scale = np.concatenate([np.zeros((M, 1, n)), np.abs(Z0)], axis=1).reshape(M, b)
-        eps = self.fd_step * (1.0 + scale)  # (M, b)
         E = np.eye(b)
         Xs, Zs = [], []
         for sgn in (1.0, -1.0):
@@ -170,14 +208,42 @@ class _Shooting:
         Db = np.concatenate([space.difference(Y, X1)[:, None, :], Z1 - Zf], axis=1)
         Db = Db.reshape(2, b, M, b)  # (sign, column j, interval, row)
         A = (Db[0] - Db[1]) / (2 * eps.T[:, :, None])  # (j, M, row)
-        A = np.transpose(A, (1, 2, 0))  # (M, row, col)
+        return np.transpose(A, (1, 2, 0))  # (M, row, col)
+
+    def _assemble(self, A, D):
+        """The sparse Jacobian [A_k, B_k] of the defects (kept rows, columns of the free
+        unknowns; CSC, exact zeros dropped), B_k = blockdiag(J_r(log defect)⁻¹, I): the
+        same matrix as :meth:`_assemble_reference`, from the structure built once."""
+        Jr = right_jacobian_inverse(self.space, D[:, 0])
+        data = np.concatenate([A.reshape(-1), Jr.reshape(-1), self._ones])[self._src]
+        nz = data != 0.0
+        if not nz.all():
+            data = data[nz]
+            rows, cols = self._row[nz], self._col[nz]
+        else:
+            rows, cols = self._row, self._col
+        indptr = np.zeros(self._shape[1] + 1, dtype=np.int64)
+        np.cumsum(np.bincount(cols, minlength=self._shape[1]), out=indptr[1:])
+        return sp.csc_matrix((data, rows, indptr), shape=self._shape)
+
+    def _assemble_reference(self, A, D):
+        """:meth:`_assemble` by a COO → CSR conversion and row and column selection."""
+        space, n, M = self.space, self.n, self.M
+        b = 4 * n
+        # sparsity pattern of the block bidiagonal Jacobian
+        kk = np.arange(M)[:, None, None]
+        r = np.arange(b)[None, :, None]
+        c = np.arange(b)[None, None, :]
+        rA = np.broadcast_to(kk * b + r, (M, b, b)).reshape(-1)
+        cA = np.broadcast_to(kk * b + c, (M, b, b)).reshape(-1)
+        cB = cA + b
         B = np.zeros((M, b, b))
         B[:, :n, :n] = right_jacobian_inverse(space, D[:, 0])
         B[:, n:, n:] = np.eye(3 * n)
         N = (M + 1) * b
         data = np.concatenate([A.reshape(-1), B.reshape(-1)])
-        rr = np.concatenate([self._rA, self._rA])
-        cc = np.concatenate([self._cA, self._cB])
+        rr = np.concatenate([rA, rA])
+        cc = np.concatenate([cA, cB])
         J = sp.csr_matrix((data, (rr, cc)), shape=(M * b, N))
         J.eliminate_zeros()
         return J[self.rows][:, self.free]

@@ -1,0 +1,373 @@
+"""Compiled (numba) RKMK4 flow of the necessary conditions, and the shooting method's
+finite-difference flow Jacobians built on it.
+
+They compute exactly what the numpy reference in :mod:`planner.integrators` computes
+(:func:`~planner.integrators.flow`, the tests compare the two to rounding), state by state
+in one pass instead of as batched array operations on thousands of stacked states. The
+group operations are those of :mod:`planner.kernels` (flat points, closed forms, the same
+Taylor thresholds as :mod:`planner.groups`); the connection and the curvature are read from
+the metric's tensors as coordinate lists (:func:`planner.compiled.space_constants`).
+
+Mathematics (state x ∈ G, z = (v, w₂, w₃) ∈ 𝔤³ in body coordinates, see
+:mod:`planner.integrators`):
+
+    x'  = x·v
+    v'  = w₂ − ∇_v v
+    w₂' = w₃ − ∇_v w₂
+    w₃' = −∇_v w₃ − R(w₂, v) v + σ w₂ − ½ 𝕀⁻¹ Σ_r dV_r(x)
+
+with ∇_u w = Σ u_i w_j Γ[i, j, :], R(w₂, v) v = Σ (w₂)_i v_j v_l Rt[i, j, l, :], and the
+obstacle differentials dV = −τ df / f² (Sphere: f = |p − c|² − ρ², df = 2 (p − c)ᵀ P;
+ForbiddenOrientation: f = |φ|² − ρ², φ = Log(QᵀR), df = 2φ on the rotation coordinates).
+One RKMK4 step of size h from (x, z):
+
+    Θ₁ = 0,        K₁ = v,                 L₁ = f(x, z)
+    Θ₂ = ½h K₁,    z₂ = z + ½h L₁,         K₂ = dexp⁻¹_{−Θ₂}(v₂),  L₂ = f(x·Exp(Θ₂), z₂)
+    Θ₃ = ½h K₂,    z₃ = z + ½h L₂,         K₃ = dexp⁻¹_{−Θ₃}(v₃),  L₃ = f(x·Exp(Θ₃), z₃)
+    Θ₄ = h K₃,     z₄ = z + h L₃,          K₄ = dexp⁻¹_{−Θ₄}(v₄),  L₄ = f(x·Exp(Θ₄), z₄)
+    x ← x·Exp(h/6 (K₁ + 2K₂ + 2K₃ + K₄)),   z ← z + h/6 (L₁ + 2L₂ + 2L₃ + L₄)
+
+with dexp⁻¹_{−Θ}(u) = u + ½[Θ, u] + (1/12)[Θ, [Θ, u]] (truncated after the second bracket,
+as :func:`planner.integrators._dexpinv`).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from .kernels import SE3, _compose, _exp, _lie_bracket, _log_rel, _orientation_log, _position
+
+SPHERE, ORIENTATION = 0, 1
+
+
+# ---------------------------------------------------------------------------------------
+# the vector field and one state's flow
+# ---------------------------------------------------------------------------------------
+@njit(cache=True, nogil=True, error_model="numpy")
+def _field(gid, x, z, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2, otaus,
+           out, g3, curv, dV, p, d, P, work, phi):
+    """out = z' = (v', w₂', w₃') of the necessary conditions at (x, z), z and out flat
+    (v, w₂, w₃) of length 3n. (gi, gv): Γ[i, j, :] = ∇_{e_i} e_j as a coordinate list;
+    (ri, rv): Rt[i, j, l, :] = R(e_i, e_j) e_l; iinv = 𝕀⁻¹. The obstacles are taken in the
+    problem's order: okind[r] (SPHERE / ORIENTATION) and opos[r] (row in the sphere arrays
+    (centers, r2, taus) or the forbidden-orientation arrays (Qs, rho2, otaus)).
+    Scratch: g3 (3, n), curv, dV (n), p, d, P (position, p − c and dp/dη), work (≥ 9), phi (3)."""
+    n = iinv.shape[0]
+    # ∇_v v, ∇_v w₂, ∇_v w₃
+    for c in range(3):
+        for k in range(n):
+            g3[c, k] = 0.0
+    for e in range(gv.shape[0]):
+        i, j, k = gi[e, 0], gi[e, 1], gi[e, 2]
+        a = z[i] * gv[e]
+        g3[0, k] += a * z[j]
+        g3[1, k] += a * z[n + j]
+        g3[2, k] += a * z[2 * n + j]
+    # R(w₂, v) v
+    for k in range(n):
+        curv[k] = 0.0
+    for e in range(rv.shape[0]):
+        i, j, l, k = ri[e, 0], ri[e, 1], ri[e, 2], ri[e, 3]
+        curv[k] += (z[j] * z[l] * rv[e]) * z[n + i]
+    for k in range(n):
+        out[k] = z[n + k] - g3[0, k]
+        out[n + k] = z[2 * n + k] - g3[1, k]
+        out[2 * n + k] = (-g3[2, k] - curv[k]) + sigma * z[n + k]
+    O = okind.shape[0]
+    if O == 0:
+        return
+    # Σ_r dV_r(x) = Σ −τ df / f², then −½ 𝕀⁻¹ of it
+    for k in range(n):
+        dV[k] = 0.0
+    have_p = False
+    r_rot = 3 if gid == SE3 else 0
+    for r in range(O):
+        s = opos[r]
+        if okind[r] == SPHERE:
+            if not have_p:
+                _position(gid, x, p, P)
+                have_p = True
+            pd = centers.shape[1]
+            f = 0.0
+            for i in range(pd):
+                di = p[i] - centers[s, i]
+                d[i] = di
+                f += di * di
+            f -= r2[s]
+            f2 = f * f
+            for j in range(n):
+                dfj = 0.0
+                for i in range(pd):
+                    dfj += d[i] * P[i, j]
+                dV[j] += (-taus[s] * (2.0 * dfj)) / f2
+        else:
+            _orientation_log(gid, x, Qs[s], work, phi)
+            f = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] - rho2[s]
+            f2 = f * f
+            for i in range(3):
+                dV[r_rot + i] += (-otaus[s] * (2.0 * phi[i])) / f2
+    for k in range(n):
+        g = 0.0
+        for j in range(n):
+            g += dV[j] * iinv[k, j]
+        out[2 * n + k] -= 0.5 * g
+
+
+@njit(cache=True, nogil=True)
+def _dexpinv(gid, theta, u, out, b1, b2):
+    """out = dexp⁻¹_{−Θ}(u) ≈ u + ½[Θ, u] + (1/12)[Θ, [Θ, u]] (b1, b2: scratch)."""
+    _lie_bracket(gid, theta, u, b1)
+    _lie_bracket(gid, theta, b1, b2)
+    for i in range(u.shape[0]):
+        out[i] = u[i] + 0.5 * b1[i] + (1.0 / 12.0) * b2[i]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _flow_state(gid, x0, z0, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
+                Qs, rho2, otaus, xo, zo, xs, xe, zs, th, K, L, b1, b2, g3, curv, dV, p, d, P, work, phi):
+    """(xo, zo) = the flow of ``steps`` RKMK4 steps of size h from (x0, z0) (flat point,
+    flat z of length 3n; xo, zo distinct from the inputs). The rest is scratch."""
+    n = iinv.shape[0]
+    m3 = 3 * n
+    for i in range(x0.shape[0]):
+        xo[i] = x0[i]
+    for i in range(m3):
+        zo[i] = z0[i]
+    hh = 0.5 * h
+    h6 = h / 6.0
+    for _ in range(steps):
+        _field(gid, xo, zo, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2, otaus,
+               L[0], g3, curv, dV, p, d, P, work, phi)
+        for i in range(n):
+            K[0, i] = zo[i]
+        for st in range(1, 4):
+            c = hh if st < 3 else h
+            for i in range(n):
+                th[i] = c * K[st - 1, i]
+            for i in range(m3):
+                zs[i] = zo[i] + c * L[st - 1, i]
+            _exp(gid, th, xe)
+            _compose(gid, xo, xe, xs)
+            _dexpinv(gid, th, zs[:n], K[st], b1, b2)
+            _field(gid, xs, zs, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2,
+                   otaus, L[st], g3, curv, dV, p, d, P, work, phi)
+        for i in range(n):
+            th[i] = h6 * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
+        _exp(gid, th, xe)
+        _compose(gid, xo, xe, xs)
+        for i in range(xo.shape[0]):
+            xo[i] = xs[i]
+        for i in range(m3):
+            zo[i] = zo[i] + h6 * (L[0, i] + 2.0 * L[1, i] + 2.0 * L[2, i] + L[3, i])
+
+
+@njit(cache=True, nogil=True)
+def _scratch(Pn, n, pd):
+    """Work arrays of :func:`_flow_state` for points of Pn floats, dimension n and
+    position dimension pd."""
+    return (np.empty(Pn), np.empty(Pn), np.empty(3 * n), np.empty(n), np.empty((4, n)), np.empty((4, 3 * n)),
+            np.empty(n), np.empty(n), np.empty((3, n)), np.empty(n), np.empty(n), np.empty(max(pd, 1)),
+            np.empty(max(pd, 1)), np.empty((max(pd, 1), n)), np.empty(16), np.empty(3))
+
+
+# ---------------------------------------------------------------------------------------
+# batched flow
+# ---------------------------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def _flow_range(b0, b1, gid, X, Z, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
+                Qs, rho2, otaus, Xo, Zo):
+    """:func:`flow` on the states b0 … b1 − 1 (serial). The group helpers of
+    :mod:`planner.kernels` count references to the arrays they are given (atomic
+    operations), so they only see this range's own work arrays, never rows of the arrays
+    shared between threads."""
+    n = iinv.shape[0]
+    Pn = X.shape[1]
+    xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d, P, work, phi = _scratch(Pn, n, centers.shape[1])
+    Ql = Qs.copy()
+    x0 = np.empty(Pn)
+    z0 = np.empty(3 * n)
+    x1 = np.empty(Pn)
+    z1 = np.empty(3 * n)
+    for b in range(b0, b1):
+        for i in range(Pn):
+            x0[i] = X[b, i]
+        for i in range(3 * n):
+            z0[i] = Z[b, i]
+        _flow_state(gid, x0, z0, h[b], steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
+                    Ql, rho2, otaus, x1, z1, xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d, P, work, phi)
+        for i in range(Pn):
+            Xo[b, i] = x1[i]
+        for i in range(3 * n):
+            Zo[b, i] = z1[i]
+
+
+@njit(cache=True, parallel=True)
+def flow(gid, X, Z, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2, otaus,
+         Xo, Zo, nthreads):
+    """(Xo[b], Zo[b]) = ``steps`` RKMK4 steps of size h[b] from (X[b], Z[b]) for every
+    state b: X (B, point floats) flat points, Z (B, 3n) flat (v, w₂, w₃). The states are
+    split into chunks (4 per thread of ``nthreads``) integrated in parallel."""
+    B = X.shape[0]
+    nchunk = max(1, min(B // 8, 4 * nthreads))
+    for c in prange(nchunk):
+        _flow_range(c * B // nchunk, (c + 1) * B // nchunk, gid, X, Z, h, steps, gi, gv, ri, rv, iinv, sigma,
+                    okind, opos, centers, r2, taus, Qs, rho2, otaus, Xo, Zo)
+
+
+# ---------------------------------------------------------------------------------------
+# finite-difference flow Jacobians of the shooting defects
+# ---------------------------------------------------------------------------------------
+@njit(cache=True, nogil=True, error_model="numpy")
+def _fd_range(t0, t1, gid, X, Z, h, steps, eps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
+              Qs, rho2, otaus, A):
+    """:func:`fd_jacobian` on the (interval, column) pairs t0 … t1 − 1 (serial; the group
+    helpers only see this range's own arrays, see :func:`_flow_range`)."""
+    n = iinv.shape[0]
+    b = 4 * n
+    Pn = X.shape[1]
+    xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d, P, work, phi = _scratch(Pn, n, centers.shape[1])
+    Ql = Qs.copy()
+    xi = np.zeros(n)
+    x0 = np.empty(Pn)
+    x1 = np.empty(Pn)
+    xp = np.empty(Pn)
+    zp = np.empty(3 * n)
+    y = np.empty(Pn)
+    zf = np.empty(3 * n)
+    dx = np.empty(n)
+    D = np.empty((2, b))
+    m_loaded = -1
+    for t in range(t0, t1):
+        m = t // b
+        j = t - m * b
+        if m != m_loaded:
+            for i in range(Pn):
+                x0[i] = X[m, i]
+                x1[i] = X[m + 1, i]
+            m_loaded = m
+        for sg in range(2):
+            dj = eps[m, j] if sg == 0 else -eps[m, j]
+            for i in range(3 * n):
+                zp[i] = Z[m, i]
+            if j < n:
+                xi[j] = dj
+                _exp(gid, xi, xe)
+                xi[j] = 0.0
+                _compose(gid, x0, xe, xp)
+            else:
+                for i in range(Pn):
+                    xp[i] = x0[i]
+                zp[j - n] += dj
+            _flow_state(gid, xp, zp, h[m], steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
+                        Ql, rho2, otaus, y, zf, xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d, P, work, phi)
+            _log_rel(gid, y, x1, dx, work)
+            for i in range(n):
+                D[sg, i] = dx[i]
+            for i in range(3 * n):
+                D[sg, n + i] = Z[m + 1, i] - zf[i]
+        e2 = 2.0 * eps[m, j]
+        for r in range(b):
+            A[m, r, j] = (D[0, r] - D[1, r]) / e2
+
+
+@njit(cache=True, parallel=True)
+def fd_jacobian(gid, X, Z, h, steps, eps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
+                Qs, rho2, otaus, A, nthreads):
+    """Central-difference Jacobians of the shooting defects of every interval m in its
+    left node s_m = (x_m, z_m) (X (M+1, point floats), Z (M+1, 3n) flat, h (M,) RKMK4 step
+    sizes, eps (M, 4n)):
+
+        A[m, :, j] = (D_m(s_m ⊕ ε_mj e_j) − D_m(s_m ⊕ −ε_mj e_j)) / (2ε_mj),
+        D_m(x, z) = (Log(Φ_x(x, z)⁻¹ x_{m+1}), z_{m+1} − Φ_z(x, z)),
+
+    Φ the flow of ``steps`` RKMK4 steps of size h[m], x ⊕ δ e_j = x·Exp(δ e_j) for j < n and
+    z + δ e_{j−n} otherwise (as :meth:`planner.shooting._Shooting.jacobian`). A (M, 4n, 4n)
+    is indexed (interval, defect row, column). The (interval, column) pairs are split into
+    chunks (4 per thread) evaluated in parallel."""
+    M = h.shape[0]
+    T = M * 4 * iinv.shape[0]
+    nchunk = max(1, min(T // 8, 4 * nthreads))
+    for c in prange(nchunk):
+        _fd_range(c * T // nchunk, (c + 1) * T // nchunk, gid, X, Z, h, steps, eps, gi, gv, ri, rv, iinv, sigma,
+                  okind, opos, centers, r2, taus, Qs, rho2, otaus, A)
+
+
+# ---------------------------------------------------------------------------------------
+# dispatch helpers (Python)
+# ---------------------------------------------------------------------------------------
+class FlowConstants:
+    """What the flow kernels read of a problem: the space's tensors (coordinate lists, from
+    :func:`planner.compiled.space_constants`), 𝕀⁻¹, and the obstacles in the problem's order
+    (kind and row in :func:`planner.compiled.obstacle_arrays`)."""
+
+    def __init__(self, problem):
+        from . import compiled
+
+        space = problem.space
+        k = compiled.space_constants(space)
+        ob = compiled.obstacle_arrays(problem)
+        self.gid = k.gid
+        self.tensors = (k.gi, k.gv, k.ri, k.rv, np.ascontiguousarray(space.metric.inertia_inv))
+        count = len(problem.obstacles)
+        okind = np.empty(count, dtype=np.int64)
+        opos = np.empty(count, dtype=np.int64)
+        okind[ob.sidx] = SPHERE
+        opos[ob.sidx] = np.arange(ob.sidx.size)
+        okind[ob.oidx] = ORIENTATION
+        opos[ob.oidx] = np.arange(ob.oidx.size)
+        self.obstacles = (okind, opos, ob.centers, ob.r2, ob.taus, ob.Qs, ob.rho2, ob.otaus)
+        self.sigma = float(problem.sigma)
+
+    def args(self):
+        return self.tensors + (self.sigma,) + self.obstacles
+
+
+def flow_constants(problem) -> FlowConstants:
+    """Cached :class:`FlowConstants` (rebuilt if the obstacles, the space or σ changed)."""
+    key = (problem.obstacles, problem.space, float(problem.sigma))
+    cache = problem.__dict__.get("_flow_constants")
+    if cache is None or any(a is not b for a, b in zip(cache[0][:2], key[:2])) or cache[0][2] != key[2]:
+        cache = problem._flow_constants = (key, FlowConstants(problem))
+    return cache[1]
+
+
+def compiled_flow(problem, x, z, duration, steps: int):
+    """The compiled :func:`planner.integrators.flow`: ``steps`` RKMK4 steps over
+    ``duration`` (scalar or batched) from the states (x, z), broadcast as numpy would."""
+    space = problem.space
+    ps = space.point_shape
+    n = space.dim
+    x = np.asarray(x, dtype=float)
+    z = np.asarray(z, dtype=float)
+    h = np.asarray(duration, dtype=float) / steps
+    batch = np.broadcast_shapes(x.shape[: x.ndim - len(ps)], z.shape[:-2], h.shape)
+    B = int(np.prod(batch))
+    Pn = int(np.prod(ps))
+    X = np.ascontiguousarray(np.broadcast_to(x, batch + ps).reshape(B, Pn))
+    Z = np.ascontiguousarray(np.broadcast_to(z, batch + (3, n)).reshape(B, 3 * n))
+    H = np.ascontiguousarray(np.broadcast_to(h, batch).reshape(B))
+    Xo = np.empty((B, Pn))
+    Zo = np.empty((B, 3 * n))
+    c = flow_constants(problem)
+    flow(c.gid, X, Z, H, int(steps), *c.args(), Xo, Zo, numba.get_num_threads())
+    return Xo.reshape(batch + ps), Zo.reshape(batch + (3, n))
+
+
+def shooting_jacobian_blocks(problem, X, Z, durations, steps: int, eps):
+    """The (M, 4n, 4n) blocks of :func:`fd_jacobian` for node points X (M+1, *point_shape),
+    states Z (M+1, 3, n), interval lengths ``durations`` (M,) flowed with ``steps`` RKMK4
+    steps each, and difference steps eps (M, 4n)."""
+    space = problem.space
+    n = space.dim
+    Mp1 = X.shape[0]
+    Xf = np.ascontiguousarray(np.reshape(X, (Mp1, -1)), dtype=float)
+    Zf = np.ascontiguousarray(np.reshape(Z, (Mp1, 3 * n)), dtype=float)
+    M = Mp1 - 1
+    A = np.empty((M, 4 * n, 4 * n))
+    c = flow_constants(problem)
+    hs = np.ascontiguousarray(np.asarray(durations, dtype=float) / steps)  # the step size, as flow() takes it
+    fd_jacobian(c.gid, Xf, Zf, hs, int(steps),
+                np.ascontiguousarray(eps, dtype=float), *c.args(), A, numba.get_num_threads())
+    return A
