@@ -32,6 +32,18 @@ from numba import njit, prange
 from .groups import _BDOT_TAYLOR, _BETA_TAYLOR, _C_TAYLOR, _TAYLOR_JINV
 
 EUCLIDEAN, SO3, SE2, SE3 = 0, 1, 2, 3
+
+#: options of the helpers that never allocate: numba's ``_nrt=False`` (a private option,
+#: used only while this numba has it) drops the reference counting of their array
+#: arguments, a measurable share of these nanosecond-scale calls
+_LEAF = {"cache": True}
+try:
+    from numba.core.cpu import CPUTargetOptions as _CPUTargetOptions
+
+    if hasattr(_CPUTargetOptions, "_nrt"):
+        _LEAF["_nrt"] = False
+except Exception:  # pragma: no cover - other numba versions
+    pass
 _SERIES_TOL = 1e-17
 _SERIES_MAX = 60
 _EPS_TAYLOR = 1e-4
@@ -40,7 +52,7 @@ _EPS_TAYLOR = 1e-4
 # ---------------------------------------------------------------------------------------
 # group operations on flat points
 # ---------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(**_LEAF)
 def _so3_abc(th2):
     """a = sinθ/θ, b = (1 − cosθ)/θ², c = (θ − sinθ)/θ³ (Taylor below 1e-4)."""
     th = math.sqrt(th2)
@@ -51,7 +63,7 @@ def _so3_abc(th2):
     return s / th, (1 - math.cos(th)) / th2, (th - s) / (th2 * th)
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _rodrigues(w, a, b, R, r0):
     """R[r0 + 3i + j] (row stride given by the caller's layout) = I + a ŵ + b ŵ²."""
     x, y, z = w[0], w[1], w[2]
@@ -68,7 +80,7 @@ def _rodrigues(w, a, b, R, r0):
     R[8] = 1 + b * (z * z - n2)
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _se2_ab(w):
     """a = sin ω/ω, b = (1 − cos ω)/ω (SE(2)'s V(ω) = [[a, −b], [b, a]]; Taylor below 1e-4)."""
     if abs(w) < _EPS_TAYLOR:
@@ -76,7 +88,7 @@ def _se2_ab(w):
     return math.sin(w) / w, (1 - math.cos(w)) / w
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _exp(gid, xi, out):
     """out = Exp(ξ) as a flat point."""
     if gid == SE3:
@@ -112,7 +124,7 @@ def _exp(gid, xi, out):
             out[i] = xi[i]
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _compose(gid, a, b, out):
     """out = a·b (flat points; out may not alias a or b)."""
     if gid == SE3:
@@ -139,7 +151,7 @@ def _compose(gid, a, b, out):
             out[i] = a[i] + b[i]
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _so3_log_rel(R, out, o0):
     """out[o0:o0+3] = Log(R) for a flat 3×3 R (|φ| ≤ π; the near-π branch of
     :func:`planner.groups.so3_log`)."""
@@ -157,15 +169,14 @@ def _so3_log_rel(R, out, o0):
             d = R[4 * i] - math.cos(th)
             if d > best:
                 best, col = d, i
-        ax = np.empty(3)
-        for j in range(3):
-            ax[j] = 0.5 * (R[3 * col + j] + R[3 * j + col])
-        ax[col] -= math.cos(th)
-        nrm = math.sqrt(ax[0] * ax[0] + ax[1] * ax[1] + ax[2] * ax[2])
-        sg = ax[0] * sx + ax[1] * sy + ax[2] * sz
-        sgn = 1.0 if sg >= 0 else -1.0
-        for j in range(3):
-            out[o0 + j] = sgn * th * ax[j] / nrm
+        ax0 = 0.5 * (R[3 * col] + R[col]) - (math.cos(th) if col == 0 else 0.0)
+        ax1 = 0.5 * (R[3 * col + 1] + R[3 + col]) - (math.cos(th) if col == 1 else 0.0)
+        ax2 = 0.5 * (R[3 * col + 2] + R[6 + col]) - (math.cos(th) if col == 2 else 0.0)
+        nrm = math.sqrt(ax0 * ax0 + ax1 * ax1 + ax2 * ax2)
+        sgn = 1.0 if ax0 * sx + ax1 * sy + ax2 * sz >= 0 else -1.0
+        out[o0] = sgn * th * ax0 / nrm
+        out[o0 + 1] = sgn * th * ax1 / nrm
+        out[o0 + 2] = sgn * th * ax2 / nrm
         return
     if th < _EPS_TAYLOR:
         f = 1 + th * th / 6
@@ -176,7 +187,7 @@ def _so3_log_rel(R, out, o0):
     out[o0 + 2] = f * sz
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _orientation_log(gid, g, Q, work, phi):
     """phi = Log(Qᵀ R(g)) for the rotation R of a flat SO(3) / SE(3) point and a flat
     3×3 Q; work: scratch of ≥ 9 floats."""
@@ -189,7 +200,7 @@ def _orientation_log(gid, g, Q, work, phi):
     _so3_log_rel(work, phi, 0)
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _log_rel(gid, a, b, out, work):
     """out = Log(a⁻¹ b) (the group's ``difference``); work: scratch of ≥ 12 floats."""
     if gid == SE3:
@@ -240,7 +251,7 @@ def _log_rel(gid, a, b, out, work):
             out[i] = b[i] - a[i]
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _position(gid, g, p, P):
     """Position p(g) and its Jacobian P (dp = P η for g → g·Exp(η))."""
     if gid == SE3:
@@ -263,7 +274,7 @@ def _position(gid, g, p, P):
 # ---------------------------------------------------------------------------------------
 # Lie-algebra operations from sparse tensors
 # ---------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(**_LEAF)
 def _matrix3(u, ti, tv, M):
     """M[k, j] = Σ_i u_i T[i, j, k] from the coordinate list (ti[:, 0..2], tv)."""
     M[:, :] = 0.0
@@ -271,7 +282,7 @@ def _matrix3(u, ti, tv, M):
         M[ti[e, 2], ti[e, 1]] += u[ti[e, 0]] * tv[e]
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _lie_bracket(gid, u, w, out):
     """[u, w] in the group's closed form (SE(3): Pinocchio's Motion.cross in (linear,
     angular) order; SO(3): u × w; SE(2); Rⁿ: 0)."""
@@ -295,7 +306,7 @@ def _lie_bracket(gid, u, w, out):
             out[i] = 0.0
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _ad_bound(gid, xi):
     """An upper bound of ‖ad_ξ‖₂ (SE(3): |w| + |ρ|, SO(3): |w|, SE(2): |ω| + |v|, Rⁿ: 0)."""
     if gid == SE3:
@@ -308,7 +319,7 @@ def _ad_bound(gid, xi):
     return 0.0
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _series_terms(rho):
     """Series length for Σ (−ad_ξ)ⁿ/(n+1)! with ‖ad_ξ‖ ≤ ρ: ρ^{N+1}/(N+2)! < 1e-17."""
     term, n = 1.0, 0
@@ -331,7 +342,7 @@ def _br6(u0, u1, u2, u3, u4, u5, w0, w1, w2, w3, w4, w5):
             u3 * w4 - u4 * w3)
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _horner_pair_se3(xi, z, y1, y2, coef, N, t1, t2, dt):
     """:func:`_horner_pair` on SE(3) with the iterates in scalars (registers)."""
     x0, x1, x2, x3, x4, x5 = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
@@ -356,7 +367,7 @@ def _horner_pair_se3(xi, z, y1, y2, coef, N, t1, t2, dt):
     dt[0], dt[1], dt[2], dt[3], dt[4], dt[5] = d0, d1, d2, d3, d4, d5
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _horner_pair(gid, xi, z, y1, y2, coef, N, t1, t2, dt, tmp1, tmp2, tmp3):
     """t1 = J_r(ξ) y1, t2 = J_r(ξ) y2 and dt = DJ_r(ξ)[z] y1 by Horner's scheme
     t ← c_k y − [ξ, t], dt ← −([z, t] + [ξ, dt]) (c_k = 1/(k+1)!)."""
@@ -391,7 +402,7 @@ def _coeffs():
     return c
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _poly(c, x):
     r = c[c.shape[0] - 1]
     for k in range(c.shape[0] - 2, -1, -1):
@@ -399,7 +410,7 @@ def _poly(c, x):
     return r
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _jinv_coeffs(t2):
     """β(θ), β'(θ)/θ, b = (1 − cos θ)/θ², c = (θ − sin θ)/θ³ (:func:`planner.groups._jinv_coeffs`)."""
     t = math.sqrt(t2)
@@ -418,7 +429,7 @@ def _jinv_coeffs(t2):
     return beta, bdot, 0.5 * half * half, c
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _so3_jinv(w, beta, M, o):
     """M[o:o+3, o:o+3] = I + ½ŵ + β ŵ² (J_r(w)⁻¹, Pinocchio's Jlog3)."""
     x, y, z = w[0], w[1], w[2]
@@ -434,7 +445,7 @@ def _so3_jinv(w, beta, M, o):
     M[o + 2, o + 2] = 1 + beta * (z * z - n2)
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _right_jacobian_inv(gid, xi, coef, N, J, piv, col, br):
     """J_r(ξ)⁻¹ into J (True), or the LU factors of J_r(ξ) (False): the closed forms of
     :func:`planner.groups.so3_right_jacobian_inv` / ``se3_right_jacobian_inv`` on SO(3)
@@ -504,7 +515,7 @@ def _right_jacobian_inv(gid, xi, coef, N, J, piv, col, br):
     return False
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _apply_jinv(J, piv, is_inverse, y, out):
     """out = J_r⁻¹ y from :func:`_right_jacobian_inv`'s result (out and y distinct)."""
     n = y.shape[0]
@@ -520,7 +531,7 @@ def _apply_jinv(J, piv, is_inverse, y, out):
         _lu_solve(J, piv, out)
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _chart_interval(gid, x0, x1, v1, a1, coef, xih, d1, s1, work, J, T, piv, vecs):
     """Far-end chart data (ξ_h, ξ'(h), ξ''(h)) of one interval:
     ξ_h = Log(x0⁻¹x1), ξ'(h) = J_r(ξ_h)⁻¹ v1, ξ''(h) = J_r(ξ_h)⁻¹ (a1 − DJ_r(ξ_h)[ξ'(h)] ξ'(h))."""
@@ -536,7 +547,7 @@ def _chart_interval(gid, x0, x1, v1, a1, coef, xih, d1, s1, work, J, T, piv, vec
     _apply_jinv(J, piv, inv, t2, s1)
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _psd_cholesky(H):
     """In place, lower: H = L Lᵀ for a small positive semi-definite H; a pivot below
     1e-13 of the largest diagonal entry gives a zero column (rank-deficient H)."""
@@ -564,7 +575,7 @@ def _psd_cholesky(H):
             H[i, j] = 0.0
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _lu_factor(M, piv):
     """In-place LU factorisation with partial pivoting of a small matrix."""
     n = M.shape[0]
@@ -585,7 +596,7 @@ def _lu_factor(M, piv):
                 M[i, j] -= f * M[k, j]
 
 
-@njit(cache=True)
+@njit(**_LEAF)
 def _lu_solve(LU, piv, b):
     """Solve with the factors of :func:`_lu_factor`, in place."""
     n = LU.shape[0]
