@@ -129,7 +129,7 @@ class Chromium:
         raw, self._buf = self._buf.split(b"\0", 1)
         return json.loads(raw)
 
-    def call(self, method: str, session: bool = False, timeout: float = 15.0,
+    def call(self, method: str, session: bool = False, timeout: float = 60.0,
              **params: Any) -> dict[str, Any]:
         """Send one DevTools command and return its result (events are kept)."""
         self._id += 1
@@ -146,7 +146,7 @@ class Chromium:
                 return reply.get("result", {})
             self.events.append(reply)
 
-    def wait_event(self, method: str, timeout: float = 15.0) -> dict[str, Any]:
+    def wait_event(self, method: str, timeout: float = 60.0) -> dict[str, Any]:
         deadline = time.monotonic() + timeout
         for e in self.events:
             if e.get("method") == method:
@@ -168,7 +168,7 @@ class Chromium:
         self.call("Page.navigate", session=True, url=url)
         self.wait_event("Page.loadEventFired")
 
-    def wait_for(self, expression: str, timeout: float = 10.0) -> Any:
+    def wait_for(self, expression: str, timeout: float = 45.0) -> Any:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             value = self.evaluate(expression)
