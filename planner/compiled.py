@@ -149,6 +149,9 @@ def flat_points(X: np.ndarray) -> np.ndarray:
 
 
 _ANNOUNCED = False
+#: True once this process found the kernels missing from numba's cache (its first solve
+#: then includes their compilation; the solver notes it in SolverInfo.notes)
+COMPILING = False
 
 
 def _announce_compilation() -> None:
@@ -165,6 +168,8 @@ def _announce_compilation() -> None:
     if not cached:
         import sys
 
+        global COMPILING
+        COMPILING = True
         print("planner: compiling the direct method's kernels (first use only, about 30 s; "
               "cached afterwards)", file=sys.stderr, flush=True)
 

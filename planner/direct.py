@@ -393,10 +393,14 @@ def solve_direct(
     Raises:
         SolverError: no convergence, or no collision-free trajectory.
     """
+    first = not compiled.COMPILING
     try:
-        return _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides)
+        traj = _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides)
     finally:
         compiled.trim_scratch()
+    if first and compiled.COMPILING:  # this solve compiled the kernels (first use)
+        traj.info.notes["includes_compilation"] = True
+    return traj
 
 
 def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides):

@@ -193,6 +193,7 @@ class Trajectory:
         lines.append(
             f"  iterations: {self.info.iterations}, residual: {self.info.residual:.2e}, "
             f"solve time: {self.info.solve_time * 1e3:.1f} ms"
+            + (" (includes the kernels' one-time compilation)" if self.info.notes.get("includes_compilation") else "")
         )
         return "\n".join(lines)
 

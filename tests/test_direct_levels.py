@@ -74,3 +74,19 @@ def test_public_evaluation_owns_its_matrix():
     H = ev.hessian.copy()
     planner.solve(p, dt=0.05)
     np.testing.assert_array_equal(ev.hessian, H)
+
+
+def test_first_use_compilation_is_noted(monkeypatch):
+    """The solve that compiled the kernels says so (its time is not the solver's)."""
+    monkeypatch.setattr(compiled, "COMPILING", False)
+
+    def cache_miss():  # what _announce_compilation does when numba's cache is empty
+        compiled.COMPILING = True
+
+    monkeypatch.setattr(compiled, "_announce_compilation", cache_miss)
+    p = paper_se3_problem()
+    first = planner.solve(p, dt=0.05)
+    assert first.info.notes["includes_compilation"] is True
+    assert "one-time compilation" in first.summary()
+    second = planner.solve(p, dt=0.05)
+    assert "includes_compilation" not in second.info.notes
