@@ -222,6 +222,11 @@ def _demo_options(p: argparse.ArgumentParser, default_out: str | None) -> None:
     p.add_argument("--dt", type=float, default=None, help="knot spacing [s] (default: the demo's)")
     p.add_argument("--method", default="direct", help="solver method: direct, shooting, paper (default: %(default)s)")
     p.add_argument("--fast", action="store_true", help="coarse knots for a quick check")
+    _output_options(p)
+
+
+def _output_options(p: argparse.ArgumentParser) -> None:
+    """The output switches shared by the demos and ``planner solve``."""
     p.add_argument("--live", action="store_true", help="also serve the animation on 127.0.0.1 (meshcat)")
     p.add_argument("--open", action="store_true", help="open the animation in a web browser")
     p.add_argument("--show", action="store_true", help="show the figures on screen")
@@ -373,12 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-iter", dest="max_iter", type=int, default=None, help="override [solver].max_iter")
     s.add_argument("--body", default=None, help="override [view].body: auto, box, hector, wheel or a .urdf")
     s.add_argument("--fast", action="store_true", help="coarse knots (dt >= 0.05 s) for a quick check")
-    s.add_argument("--live", action="store_true", help="also serve the animation on 127.0.0.1 (meshcat)")
-    s.add_argument("--open", action="store_true", help="open the animation in a web browser")
-    s.add_argument("--show", action="store_true", help="show the figures on screen")
-    s.add_argument("--no-html", action="store_true", help="do not write the HTML animation")
-    s.add_argument("--no-plots", action="store_true", help="do not write the PNG figures")
-    s.add_argument("-q", "--quiet", action="store_true", help="no per-iteration progress")
+    _output_options(s)
     s.set_defaults(func=_cmd_solve)
     ls = sub.add_parser("list", help="list the demos and the bundled scenario files",
                         description="List the demos and the bundled scenario files.")

@@ -53,7 +53,6 @@ class SpaceConstants:
     def __init__(self, space):
         m = space.metric
         self.gid = _GROUP_IDS[type(space).__name__]
-        self.ci, self.cv = _coo(m.structure)
         self.gi, self.gv = _coo(m.gamma)
         self.ri, self.rv = _coo(m.curvature_tensor)
         self.inertia = np.ascontiguousarray(m.inertia)
@@ -93,39 +92,35 @@ class ObstacleArrays:
 
 
 def obstacle_arrays(problem) -> ObstacleArrays:
-    """Cached :class:`ObstacleArrays` of a problem (rebuilt if its obstacles changed: a
-    copied problem may carry another's cache)."""
-    obs = problem.obstacles
-    cache = problem.__dict__.get("_kernel_obstacles")
-    if cache is None or cache[0] is not obs:
-        cache = problem._kernel_obstacles = (obs, ObstacleArrays(problem))
-    return cache[1]
+    """The problem's :class:`ObstacleArrays` (kept with it: :meth:`Problem.derived`)."""
+    return problem.derived("kernel obstacles", ObstacleArrays)
 
 
 _SCRATCH: dict = {}
 _SCRATCH_MAX_BYTES = 64 * 2**20
 
 
-def trim_scratch(max_bytes: int = _SCRATCH_MAX_BYTES) -> None:
-    """Drop the reused work arrays larger than ``max_bytes`` (the direct solver calls this
-    when it returns: arrays for meshes of up to ~6,000 intervals stay for the next solve,
-    larger ones are released)."""
+def trim_scratch(max_bytes: int = _SCRATCH_MAX_BYTES, max_total: int = 4 * _SCRATCH_MAX_BYTES) -> None:
+    """Drop the reused work arrays larger than ``max_bytes``, and all of them if together
+    they exceed ``max_total`` (the direct solver calls this when it returns: the arrays of
+    meshes up to ~6,000 intervals stay for the next solve, larger ones are released)."""
     for key in [k for k, a in _SCRATCH.items() if a.nbytes > max_bytes]:
         del _SCRATCH[key]
+    if sum(a.nbytes for a in _SCRATCH.values()) > max_total:
+        _SCRATCH.clear()
 
 
 def scratch(name: str, shape: tuple, order: str = "C") -> np.ndarray:
-    """A reused work array (uninitialised) for ``name`` and ``shape``, kept between calls
-    up to 64 MiB each. The direct method's Gauss–Newton blocks and banded matrix are
-    rebuilt every few iterations; allocating them afresh costs a page fault per 4 KiB
+    """A reused work array (uninitialised) for ``name`` and ``shape``. The direct method's
+    Gauss–Newton blocks and banded matrix are rebuilt every few iterations, on each level
+    of its coarse-to-fine ladder; allocating them afresh costs a page fault per 4 KiB
     (the allocator returns such blocks to the system), which on a virtual machine took
-    about a third of a 0.01 s-step solve. Contents are valid until the next call with
-    the same name; :func:`trim_scratch` releases the large ones."""
+    about a third of a 0.01 s-step solve. One array per (name, shape): the levels of a
+    ladder keep theirs. Contents are valid until the next call with the same name and
+    shape; :func:`trim_scratch` releases the large ones."""
     key = (name, shape, order)
     a = _SCRATCH.get(key)
     if a is None:
-        for k in [k for k in _SCRATCH if k[0] == name]:  # one size per name
-            del _SCRATCH[k]
         a = _SCRATCH[key] = np.empty(shape, order=order)
     return a
 
@@ -211,16 +206,10 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     ev = CurveEvaluation(cost, terms, bool(feasible), None, vq, w2q, chart=chart_t)
     if want and feasible:
         ev.gradient = grad
-        ev._lin = ("compiled", X, V, A, tau, weights)
+        ev.matrix_builder = lambda: evaluate(problem, mesh, X, V, A, True, True, tau, weights).hessian
         if hessian:
             ev.hessian = hess
     return ev
-
-
-def hessian(problem, mesh, ev):
-    """The Gauss–Newton matrices of an evaluation made by :func:`evaluate`."""
-    _, X, V, A, tau, weights = ev._lin
-    return evaluate(problem, mesh, X, V, A, True, True, tau, weights).hessian
 
 
 def clearance(problem, mesh, X, V, A, samples_per_interval: int, chart) -> np.ndarray:

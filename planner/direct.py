@@ -18,7 +18,7 @@ import numpy as np
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 
 from . import compiled, kernels
-from .discretisation import Mesh, _evaluate, _hessian, evaluate_curve, fine_clearance
+from .discretisation import Mesh, _evaluate, evaluate_curve, fine_clearance
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .problem import Problem
 from .trajectory import SolverInfo, Trajectory
@@ -113,7 +113,7 @@ def _assemble_gradient(ev, layout: _Layout):
     return g
 
 
-def _assemble(ev, layout: _Layout, n: int, damping: float):
+def _assemble(ev, layout: _Layout, damping: float):
     """Global gradient and Jacobi-scaled banded (lower) Gauss–Newton matrix: LAPACK's
     lower band storage ab[r − c, c] = H[r, c], pinned rows and columns replaced by the
     identity, the diagonal times (1 + damping), then ab ← S ab S with S = diag(H)^{-1/2}
@@ -179,7 +179,6 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     tenth of that.
     """
     space = problem.space
-    n = space.dim
     fixed = _Layout(problem, mesh)
     if ev is None:
         ev = _evaluate(problem, mesh, X, V, A, True, True)
@@ -203,8 +202,8 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     for it in range(1, max_iter + 1):
         if factor is None:
             if ev.hessian is None:
-                ev.hessian = _hessian(problem, mesh, ev)
-            g, ab, sc = _assemble(ev, fixed, n, damping)
+                ev.hessian = ev.matrix_builder()
+            g, ab, sc = _assemble(ev, fixed, damping)
             cb, info_ = dpbtrf(ab, lower=1, overwrite_ab=1)
             if info_ != 0:  # not positive definite at this damping
                 damping = max(damping * 100, 1e-8)

@@ -23,6 +23,7 @@ same linearisation (plus the PSD part of the potentials' Hessians).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -170,7 +171,8 @@ class CurveEvaluation:
     w2: np.ndarray
     gradient: np.ndarray | None = None  # (M, 6n) local, per interval
     hessian: np.ndarray | None = None  # (M, 6n, 6n) local, per interval
-    _lin: tuple | None = None  # linearisation kept for a later Gauss–Newton matrix
+    # builds the Gauss–Newton matrix later (the solver reuses a matrix across iterations)
+    matrix_builder: Callable[[], np.ndarray] | None = None
     chart: tuple | None = None  # far-end chart data (ξ_h, ξ'(h), ξ''(h)) per interval
 
 
@@ -344,21 +346,18 @@ def _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU
         gu[:, :, 0] += (0.5 * om)[..., None] * dV
     grad = (mesh.gradient_basis(tau) @ gu.reshape(M_, 3 * Q, n)).reshape(M_, 6 * n)
     ev.gradient = grad
-    ev._lin = (A0, Gv, HV, om, tau, weights)
+    ev.matrix_builder = lambda: _hessian_reference(problem, mesh, A0, Gv, HV, om, tau, weights)
     if hessian:
-        ev.hessian = _hessian(problem, mesh, ev)
+        ev.hessian = ev.matrix_builder()
     return ev
 
 
 _CHUNK = 32  # intervals per block of the Gauss–Newton matrix (bounded temporaries)
 
 
-def _hessian(problem, mesh, ev):
-    """Gauss–Newton matrix per interval from the linearisation kept by :func:`_evaluate`,
+def _hessian_reference(problem, mesh, A0, Gv, HV, om, tau, weights):
+    """Gauss–Newton matrix per interval from the linearisation of :func:`_evaluate_reference`,
     built in blocks of intervals so that the temporaries stay small (cache-sized)."""
-    if isinstance(ev._lin[0], str):  # made by planner.compiled
-        return compiled.hessian(problem, mesh, ev)
-    A0, Gv, HV, om, tau, weights = ev._lin
     n = problem.space.dim
     M_ = om.shape[0]
     out = np.empty((M_, 6 * n, 6 * n))

@@ -325,12 +325,8 @@ class FlowConstants:
 
 
 def flow_constants(problem) -> FlowConstants:
-    """Cached :class:`FlowConstants` (rebuilt if the obstacles, the space or σ changed)."""
-    key = (problem.obstacles, problem.space, float(problem.sigma))
-    cache = problem.__dict__.get("_flow_constants")
-    if cache is None or any(a is not b for a, b in zip(cache[0][:2], key[:2])) or cache[0][2] != key[2]:
-        cache = problem._flow_constants = (key, FlowConstants(problem))
-    return cache[1]
+    """The problem's :class:`FlowConstants` (kept with it: :meth:`Problem.derived`)."""
+    return problem.derived("flow constants", FlowConstants)
 
 
 def compiled_flow(problem, x, z, duration, steps: int):

@@ -532,7 +532,7 @@ def _apply_jinv(J, piv, is_inverse, y, out):
 
 
 @njit(**_LEAF)
-def _chart_interval(gid, x0, x1, v1, a1, coef, xih, d1, s1, work, J, T, piv, vecs):
+def _chart_interval(gid, x0, x1, v1, a1, coef, xih, d1, s1, work, J, piv, vecs):
     """Far-end chart data (ξ_h, ξ'(h), ξ''(h)) of one interval:
     ξ_h = Log(x0⁻¹x1), ξ'(h) = J_r(ξ_h)⁻¹ v1, ξ''(h) = J_r(ξ_h)⁻¹ (a1 − DJ_r(ξ_h)[ξ'(h)] ξ'(h))."""
     n = v1.shape[0]
@@ -681,7 +681,6 @@ def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, iner
     LO = np.zeros((K, n))
     coef = _coeffs()
     work = np.empty(16)
-    Tm = np.empty((n, n))
     J = np.empty((n, n))
     piv = np.empty(n, dtype=np.int64)
     vecs = np.empty((6, n))
@@ -722,12 +721,10 @@ def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, iner
         d1 = chart[m, 1]
         s1 = chart[m, 2]
         _chart_interval(gid, X[m], X[m + 1], V[m + 1], A[m + 1], coef, xih, d1, s1,
-                        work, J, Tm, piv, vecs)
+                        work, J, piv, vecs)
         if want_grad:
             for r in range(6 * n):
                 grad[m, r] = 0.0
-        if want_hess:
-            hess[m, :, :] = 0.0
         for q in range(Q):
             om = hm * weights[q]
             for j in range(6):
@@ -892,7 +889,7 @@ def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, iner
                         for b in range(n):
                             Wm[r1 + k, j * n + b] = f_ * LO[k, b]
         if want_hess and feasible:
-            hess[m] += Wm.T @ Wm
+            np.dot(Wm.T, Wm, hess[m])  # Σ_q W_qᵀ W_q, written in place
     return acc, vel, feasible
 
 

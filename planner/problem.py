@@ -107,7 +107,17 @@ class Problem:
         free = Problem.__new__(Problem)
         free.__dict__.update(self.__dict__)
         free.obstacles = ()
+        free._derived = {}
         return free
+
+    def derived(self, name: str, build):
+        """``build(self)``, computed once and kept with the problem (the solvers' arrays of
+        its obstacles and metric); rebuilt if the space, the obstacles or σ were replaced."""
+        cache = self.__dict__.setdefault("_derived", {})
+        hit = cache.get(name)
+        if hit is None or hit[0] is not self.space or hit[1] is not self.obstacles or hit[2] != self.sigma:
+            hit = cache[name] = (self.space, self.obstacles, float(self.sigma), build(self))
+        return hit[3]
 
     def potential(self, g: np.ndarray) -> np.ndarray:
         """Σ_r V_r(x), batched."""

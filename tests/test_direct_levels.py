@@ -53,11 +53,14 @@ def test_very_fine_step_converges_in_two_fine_iterations():
 
 def test_work_arrays_are_reused_and_large_ones_released():
     p = paper_se3_problem()
+    compiled._SCRATCH.clear()
     planner.solve(p, dt=0.01)
     kept = {k: id(a) for k, a in compiled._SCRATCH.items()}
-    assert {k[0] for k in kept} >= {"hessian", "banded"}
+    # both levels of the ladder (18 and 187 intervals) keep their matrices
+    assert {k[:2] for k in kept} >= {("hessian", (18, 36, 36)), ("hessian", (187, 36, 36)),
+                                     ("banded", (36, 19 * 18)), ("banded", (36, 188 * 18))}
     planner.solve(p, dt=0.01)
-    assert {k: id(a) for k, a in compiled._SCRATCH.items()} == kept  # same buffers
+    assert {k: id(a) for k, a in compiled._SCRATCH.items()} == kept  # the same buffers
     n = compiled._SCRATCH_MAX_BYTES // 8 + 1
     compiled._SCRATCH[("huge", (n,), "C")] = np.empty(n)
     planner.solve(p, dt=0.05)
@@ -90,3 +93,14 @@ def test_first_use_compilation_is_noted(monkeypatch):
     assert "one-time compilation" in first.summary()
     second = planner.solve(p, dt=0.05)
     assert "includes_compilation" not in second.info.notes
+
+
+def test_derived_arrays_follow_the_problem():
+    """The kernels' obstacle arrays are rebuilt for a problem without obstacles (which
+    starts from a copy of the original's attributes) and when obstacles are replaced."""
+    p = paper_se3_problem()
+    assert compiled.obstacle_arrays(p).count == 2
+    free = p.without_obstacles()
+    assert compiled.obstacle_arrays(free).count == 0 and compiled.obstacle_arrays(p).count == 2
+    p.obstacles = p.obstacles[:1]
+    assert compiled.obstacle_arrays(p).count == 1

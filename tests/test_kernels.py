@@ -112,7 +112,7 @@ def test_energy_gradient_and_matrix_match_reference(name, dt):
     assert _rel(got.hessian, ref.hessian) < 1e-11
     # the lazily built matrix (chord iterations) is the same
     lazy = compiled.evaluate(problem, mesh, X, V, A, True, False, GAUSS_TAU, GAUSS_WEIGHTS)
-    assert lazy.hessian is None and _rel(compiled.hessian(problem, mesh, lazy), ref.hessian) < 1e-11
+    assert lazy.hessian is None and _rel(lazy.matrix_builder(), ref.hessian) < 1e-11
 
 
 def test_the_kernels_cover_the_obstacle_types():

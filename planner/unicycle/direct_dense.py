@@ -45,6 +45,7 @@ from .guess import (
 )
 from .quadrature import GAUSS_NODES, GTAU, GW, _gauss_integration_matrix, gauss_cost_terms, integrated_basis
 from .space import check_unicycle_problem
+from .linesearch import merit_line_search
 from .trajectory import DirectUnicycleTrajectory, UnicycleSolverInfo, check_clearance
 
 
@@ -306,21 +307,7 @@ def sqp(disc: UnicycleDiscretisation, z, targets, tol=1e-9, max_iter=100, verbos
         mu_new = mu_s
         kkt = float(np.max(np.abs(ev.grad + ev.jac.T @ mu_new)))
         rho = max(rho, 2.0 * float(np.max(np.abs(mu_new), initial=0.0)))
-        gl1 = float(np.sum(np.abs(ev.cons)))
-        phi = ev.cost + rho * gl1
-        dphi = float(ev.grad @ d) - rho * gl1
-        alpha = 1.0
-        accepted = False
-        while alpha > 1e-12:
-            zt = z.copy()
-            zt[fr] += alpha * d
-            et = _evaluate(disc, zt, targets)
-            if et.feasible:
-                phit = et.cost + rho * float(np.sum(np.abs(et.cons)))
-                if phit <= phi + 1e-4 * alpha * dphi + 1e-12 * abs(phi):
-                    accepted = True
-                    break
-            alpha *= 0.5
+        accepted, alpha, zt = merit_line_search(lambda zt: _evaluate(disc, zt, targets), z, fr, d, ev, rho)
         if not accepted:
             step = float(np.max(np.abs(d) / (1 + np.abs(z[fr]))))
             break

@@ -13,29 +13,19 @@ components ⟨E, S(v)⟩/⟨S(v), S(v)⟩.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import SolverError
 from ..interpolation import hermite_basis
 from ..problem import Problem
-from ..trajectory import checked_times
+from ..trajectory import SolverInfo, checked_times
 from .quadrature import GTAU, GW, _gauss_integration_matrix, integrated_basis, wrap
 from .residual import world_residual
 
 
-@dataclass
-class UnicycleSolverInfo:
-    """What a unicycle solver did."""
-
-    method: str
-    iterations: int = 0
-    residual: float = float("nan")
-    cost_history: list = field(default_factory=list)
-    solve_time: float = float("nan")
-    converged: bool = True
-    notes: dict = field(default_factory=dict)
+#: the unicycle solvers report like the others (the same class, kept under this name)
+UnicycleSolverInfo = SolverInfo
 
 
 class UnicycleTrajectory:
