@@ -222,9 +222,12 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             continue
         alpha = 1.0
         accepted = False
+        # a full step contracting slower than 0.3 will rebuild the matrix at its end point:
+        # evaluate it there with the matrix at once (not twice, see below)
+        rebuild = np.isfinite(prev_step) and float(np.max(np.abs(c))) > 0.3 * prev_step
         while alpha > 1e-10:
             Xn, Vn, An = _retract(space, X, V, A, c, alpha)
-            evn = _evaluate(problem, mesh, Xn, Vn, An, True, False)
+            evn = _evaluate(problem, mesh, Xn, Vn, An, True, rebuild and alpha == 1.0)
             if evn.feasible:
                 if evn.cost <= ev.cost + 1e-4 * alpha * slope + slack * abs(ev.cost):
                     accepted = True
