@@ -21,13 +21,17 @@ solver data), so it applies to any :class:`~planner.trajectory.Trajectory`:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .discretisation import GAUSS_TAU, GAUSS_WEIGHTS
 from .integrators import potential_gradient
 from .problem import Problem
-from .trajectory import Trajectory
+from .errors import ProblemError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .trajectory import Trajectory
 
 _C1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
 _C2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0
@@ -238,11 +242,16 @@ class UnicycleCertificate:
 def certify(problem: Problem, traj: Trajectory) -> Certificate:
     """The :class:`Certificate` of ``traj`` as a solution of ``problem`` (for a Unicycle
     problem a :class:`UnicycleCertificate` of the constrained condition)."""
-    from .unicycle import Unicycle, unicycle_residual
-
-    if isinstance(problem.space, Unicycle):
-        cost, terms = traj.energy()
-        return UnicycleCertificate(traj.info.method, unicycle_residual(problem, traj), traj.clearance(), cost, terms)
+    space = problem.space
+    if not space.supports_certificate:
+        raise ProblemError(
+            f"certify: the necessary-condition certificate is not implemented on {space.name} "
+            f"(configuration-dependent metric); check the trajectory's cost, clearance and "
+            f"waypoint errors instead"
+        )
+    own = space.own_certificate(problem, traj)
+    if own is not None:
+        return own
     res, sc, ns = _residual_samples(problem, traj)
     jumps, jsc = _jumps(problem, traj)
     cost, terms = _cost(problem, traj)

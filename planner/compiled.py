@@ -171,7 +171,7 @@ def _announce_compilation() -> None:
 
 def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights):
     """The compiled :func:`planner.discretisation._evaluate` (same CurveEvaluation)."""
-    from .discretisation import CurveEvaluation
+    from .evaluation import CurveEvaluation
 
     _announce_compilation()
 

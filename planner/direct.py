@@ -63,7 +63,7 @@ def geodesic_guess(problem: Problem, mesh: Mesh, waypoints: np.ndarray, log_segm
     if compiled.supports_space(space):
         X = compiled.integrate(space, waypoints[seg], xis)
     else:
-        X = space.compose(waypoints[seg], space.exp(xis))
+        X = space.integrate(waypoints[seg], xis)
     X[wk] = waypoints
     for i in range(1, problem.num_segments):
         V[wk[i]] = 0.5 * (seg_vel[i - 1] + seg_vel[i])
@@ -140,8 +140,8 @@ def _retract_reference(space, X, V, A, c: np.ndarray, alpha: float):
     n = space.dim
     c = alpha * c.reshape(X.shape[0], 3, n)
     eta, deta, ddeta = c[:, 0], c[:, 1], c[:, 2]
-    br = space.metric.bracket
-    Xn = space.compose(X, space.exp(eta))
+    br = space.algebra.bracket
+    Xn = space.integrate(X, eta)
     Vn = V + deta + br(V, eta)
     An = A + ddeta + br(A, eta) + br(V, deta)
     return Xn, Vn, An
@@ -435,13 +435,7 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
     if not info.converged:
         diag.message = "not converged"
         raise SolverError("direct method did not converge", diag)
-    traj = Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
-    if problem.obstacles:
-        clr = traj.clearance(16)
-        if np.any(clr <= 0):
-            j = int(np.argmin(clr))
-            raise SolverError(f"trajectory touches obstacle {j} (clearance {clr[j]:.3g})", diag)
-    return traj
+    return Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
 
 
 def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, max_iter, sides):

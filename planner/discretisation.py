@@ -23,13 +23,13 @@ same linearisation (plus the PSD part of the potentials' Hessians).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import compiled
 from .errors import ProblemError
+from .evaluation import CurveEvaluation
 from .interpolation import chart_end_data, chart_velocity_acceleration, hermite_basis
 from .problem import Problem
 
@@ -159,23 +159,6 @@ class Mesh:
         return k, np.clip(tau, 0.0, 1.0)
 
 
-@dataclass
-class CurveEvaluation:
-    """The discrete curve at the quadrature points and its energy (and derivatives)."""
-
-    cost: float
-    cost_terms: dict
-    feasible: bool
-    x: np.ndarray
-    v: np.ndarray
-    w2: np.ndarray
-    gradient: np.ndarray | None = None  # (M, 6n) local, per interval
-    hessian: np.ndarray | None = None  # (M, 6n, 6n) local, per interval
-    # builds the Gauss–Newton matrix later (the solver reuses a matrix across iterations)
-    matrix_builder: Callable[[], np.ndarray] | None = None
-    chart: tuple | None = None  # far-end chart data (ξ_h, ξ'(h), ξ''(h)) per interval
-
-
 def variation_matrices(metric, v: np.ndarray, a: np.ndarray):
     """Matrices of the linearisation under x → x·Exp(εη) (body coordinates, batched):
 
@@ -257,6 +240,9 @@ def _evaluate(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU, weights=
     """:func:`evaluate_curve` with the gradient and the Gauss–Newton matrix optional
     separately (the solver reuses a matrix across iterations): the compiled kernels of
     :mod:`planner.kernels` where they apply, else :func:`_evaluate_reference`."""
+    custom = problem.space.transcription
+    if custom is not None:
+        return custom.evaluate(problem, mesh, X, V, A, gradient, hessian, tau, weights)
     if compiled.supports(problem):
         return compiled.evaluate(problem, mesh, X, V, A, gradient, hessian, tau, weights)
     return _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau, weights)
@@ -390,6 +376,21 @@ def _hessian_block(problem, A0, Gv, HV, om, Bq, BB, out):
         S[:, :, n:, :, 0] = ss * (Ct @ Gv)
         S[:, :, n:, :, 1] = ss * Ct
     S *= sq[..., None]
+    return gauss_newton_blocks(S, Bq, HV, BB, out)
+
+
+def gauss_newton_blocks(S: np.ndarray, Bq: np.ndarray, HV, BB, out: np.ndarray) -> np.ndarray:
+    """Per-interval Gauss–Newton matrices WᵀW (+ the potentials' PSD Hessians) from the
+    weighted residual Jacobians at the quadrature points.
+
+    Args:
+        S: (M, Q, rows, n, 3): √ω ∂r/∂u_d at each point, u = (η, η', η'') there.
+        Bq: (M, Q, 6, 3) Hermite basis (:meth:`Mesh.quadrature_basis`).
+        HV: (M, Q, n, n) PSD Hessian of Σ V at the points (body / tangent coordinates), or None.
+        BB: (M, 36, Q) ½ω B0_j B0_k (:meth:`Mesh.b0_outer`), with HV.
+        out: (M, 6n, 6n), written.
+    """
+    M_, Q, rows, n, _ = S.shape
     # Jacobian of the weighted residuals w.r.t. c: W[m, q, r, b, j] = Σ_d S[r, b, d] B[d, j]
     # (Bq[m, q, j, d] = B[d, m, q, j]); rows (q, r), columns (b, j)
     Wj = (S.reshape(M_, Q, rows * n, 3) @ np.swapaxes(Bq, -1, -2)).reshape(M_, Q * rows, n * 6)
@@ -397,7 +398,6 @@ def _hessian_block(problem, A0, Gv, HV, om, Bq, BB, out):
     o = out.reshape(M_, 6, n, 6, n)
     o[...] = hess.reshape(M_, n, 6, n, 6).transpose(0, 2, 1, 4, 3)  # to [(j, b), (k, c)]
     if HV is not None:
-        # BB (M, 36, Q): ½ω B0_j B0_k
         hp = (BB @ HV.reshape(M_, Q, n * n)).reshape(M_, 6, 6, n, n)
         o += hp.transpose(0, 1, 3, 2, 4)
     return out
@@ -414,6 +414,8 @@ def fine_clearance(
         return np.zeros(0)
     tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
     space = problem.space
+    if space.transcription is not None:
+        return space.transcription.clearance(problem, mesh, X, V, A, samples_per_interval, chart)
     if chart is None:
         chart = chart_end_data(space, X[:-1], X[1:], V[1:], A[1:])
     if compiled.supports(problem):

@@ -7,7 +7,7 @@ segment; and a path may pass an obstacle in its way on either side.
 
 Strategy (not 3^N blindly): greedy coordinate descent. Start from the default class
 (shortest rotations, the direct interpolation); a space with its own solvers
-(``space.solve_methods``: the Unicycle) is solved through them, with windings 0, ±1 per
+(``space.solver_for``: the Unicycle) is solved through them, with windings 0, ±1 per
 segment and no obstacle sides (its initial guess has no side option); sweep the segments in order and, for each
 one, solve the alternatives with every other choice kept, on a coarse mesh with a loose
 tolerance and an iteration cap (a candidate that does not converge there is dropped);
@@ -122,10 +122,10 @@ def _solver_args(problem: Problem, cls: HomotopyClass) -> dict:
 
 
 def _own_solvers(problem: Problem) -> bool:
-    """Whether the space brings its own solvers (``space.solve_methods``, e.g. the
+    """Whether the space brings its own solvers (``space.solver_for``, e.g. the
     Unicycle's constrained ones): then every solve goes through them — the Riemannian
     ``solve_direct`` would ignore the velocity constraint."""
-    return getattr(problem.space, "solve_methods", None) is not None
+    return problem.space.solver_for("direct") is not None
 
 
 def _solve_class(problem: Problem, method: str, dt: float, cls: HomotopyClass, **options):
@@ -133,10 +133,10 @@ def _solve_class(problem: Problem, method: str, dt: float, cls: HomotopyClass, *
     if _own_solvers(problem):
         if method != "direct":
             options = dict(options)
-            options["guess"] = problem.space.solve_methods(
-                problem, method="direct", dt=dt, **args, **{k: v for k, v in options.items() if k in ("tol", "max_iter")})
-            return problem.space.solve_methods(problem, method=method, dt=dt, **options)
-        return problem.space.solve_methods(problem, method="direct", dt=dt, **args, **options)
+            options["guess"] = problem.space.solver_for("direct")(
+                problem, dt=dt, **args, **{k: v for k, v in options.items() if k in ("tol", "max_iter")})
+            return problem.space.solver_for(method)(problem, dt=dt, **options)
+        return problem.space.solver_for("direct")(problem, dt=dt, **args, **options)
     return solve_direct(problem, dt=dt, **args, **options)
 
 
@@ -161,17 +161,19 @@ def explore(
     coarse_dt: float = 0.05,
     passes: int = 2,
     verbose: bool = False,
+    solver=None,
     **options,
 ) -> Trajectory:
     """Solve the alternatives, return the trajectory with the lowest J.
+
+    ``solver``: the function that solves the final class with a method other than
+    ``"direct"`` from the direct solution (``planner.solve`` passes itself).
 
     The returned trajectory has ``homotopy`` (its :class:`HomotopyClass`),
     ``homotopy_description`` and ``alternatives`` (every explored class with its J on the
     exploration mesh; the default's and the winner's entries carry their trajectories at
     the requested dt), sorted by J.
     """
-    from .solve import solve as _solve
-
     space = problem.space
     n_seg = problem.num_segments
     choices = _choices(space.name)
@@ -228,7 +230,7 @@ def explore(
             return _solve_class(problem, method, dt, cls, **options)
         traj = solve_direct(problem, dt=dt, **_solver_args(problem, cls), **{k: v for k, v in options.items() if k in ("tol", "max_iter")})
         if method != "direct":
-            traj = _solve(problem, method=method, dt=dt, guess=traj, **options)
+            traj = solver(problem, method=method, dt=dt, guess=traj, **options)
         return traj
 
     chosen = final(best)

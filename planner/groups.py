@@ -21,6 +21,7 @@ import pinocchio as pin
 
 from .errors import ProblemError
 from .metric import LeftInvariantMetric
+from .space import Space
 
 _EPS_TAYLOR = 1e-4
 
@@ -216,7 +217,7 @@ def se3_right_jacobian_inv(xi: np.ndarray) -> np.ndarray:
     return out
 
 
-class LieGroup:
+class LieGroup(Space):
     """A Lie group with a left-invariant metric, batched.
 
     Subclasses define the point representation, exp/log, composition and the user-facing
@@ -289,14 +290,14 @@ class LieGroup:
         d = self.difference(x0, x1)
         return np.sqrt(np.maximum(self.metric.inner(d, d), 0.0))
 
-    #: True where points carry an unwrapped heading (SE(2)): points differing by 2π in it
-    #: are the same configuration
-    unwrapped_heading: bool = False
+    @property
+    def algebra(self):
+        """The Lie bracket of the algebra (the metric object carries ad and the bracket)."""
+        return self.metric
 
-    def nearest_representative(self, g: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """The representative of the configurations g nearest to ``reference`` (on SE(2) the
-        heading shifted by a multiple of 2π; elsewhere g itself)."""
-        return np.array(g, dtype=float)
+    def covariant_acceleration(self, x, v, a):
+        """v' + ∇_v v (left-invariant: independent of x), batched."""
+        return a + self.metric.connection(v, v)
 
     def configuration_distance(self, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
         """Distance between the configurations (not their representatives): on SE(2) the
@@ -337,18 +338,6 @@ class LieGroup:
                 f"got shape {arr.shape}"
             )
         return arr
-
-    def to_user_point(self, g: np.ndarray):
-        """Internal point (one, not batched) to the user type."""
-        return np.array(g, dtype=float)
-
-    def to_user_velocity(self, v: np.ndarray):
-        """Internal body velocity (one) to the user type."""
-        return np.array(v, dtype=float)
-
-    def configuration(self, g: np.ndarray) -> np.ndarray:
-        """Pinocchio-layout configuration vectors q, batched (see subclasses)."""
-        return np.array(g, dtype=float)
 
     def random(self, rng: np.random.Generator, shape: tuple[int, ...] = (), scale: float = 1.0):
         """A random point integrate(identity, scale·N(0, I)) — for tests."""
@@ -775,6 +764,9 @@ class SE3(LieGroup):
     def to_user_point(self, g):
         g = np.asarray(g)
         return pin.SE3(g[:3, :3].copy(), g[:3, 3].copy())
+
+    def to_user_points(self, g):
+        return [self.to_user_point(T) for T in np.asarray(g).reshape(-1, 4, 4)]
 
     def to_user_velocity(self, v):
         return pin.Motion(np.array(v, dtype=float))

@@ -22,7 +22,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .groups import LieGroup
+from .space import Space
 from .kernels import _series_terms
 
 
@@ -75,7 +75,7 @@ def _hermite_derivative_coeffs(d: int) -> np.ndarray:
     return D @ _hermite_monomial_coeffs()
 
 
-def _num_terms(A: np.ndarray, space: LieGroup | None = None, xi: np.ndarray | None = None) -> int:
+def _num_terms(A: np.ndarray, space: Space | None = None, xi: np.ndarray | None = None) -> int:
     """Terms N of Σ_{n≤N} (−A)ⁿ/(n+1)! for a truncation error below kernels._SERIES_TOL (a bound
     from the largest operator norm ρ of A = ad_ξ in the batch: ρ^{N+1}/(N+2)! < tol).
 
@@ -93,9 +93,9 @@ def _coeffs(N: int) -> np.ndarray:
     return 1.0 / np.cumprod(np.arange(1, N + 2, dtype=float))  # c_n = 1/(n+1)!
 
 
-def right_jacobian_apply(space: LieGroup, xi: np.ndarray, y: np.ndarray) -> np.ndarray:
+def right_jacobian_apply(space: Space, xi: np.ndarray, y: np.ndarray) -> np.ndarray:
     """J_r(ξ) y = Σ (−1)ⁿ/(n+1)! ad_ξⁿ y, batched (Horner's scheme on the ad matrix)."""
-    A = space.metric.ad_matrix(xi)
+    A = space.algebra.ad_matrix(xi)
     N = _num_terms(A, space, xi)
     c = _coeffs(N)
     y = np.broadcast_to(y, A.shape[:-1])[..., None]
@@ -105,7 +105,7 @@ def right_jacobian_apply(space: LieGroup, xi: np.ndarray, y: np.ndarray) -> np.n
     return t[..., 0]
 
 
-def _horner_with_derivative(space: LieGroup, xi: np.ndarray, z: np.ndarray, Y: np.ndarray) -> np.ndarray:
+def _horner_with_derivative(space: Space, xi: np.ndarray, z: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """Horner's scheme for J_r(ξ) Y together with its derivative in the direction ξ → ξ + εz.
 
     The pair (t, dt), t_k = c_k Y − ad_ξ t_{k+1}, evolves linearly:
@@ -114,8 +114,8 @@ def _horner_with_derivative(space: LieGroup, xi: np.ndarray, z: np.ndarray, Y: n
     the derivative only for the first column.
     """
     n = space.dim
-    A = space.metric.ad_matrix(xi)
-    Bz = space.metric.ad_matrix(np.broadcast_to(z, A.shape[:-1]))
+    A = space.algebra.ad_matrix(xi)
+    Bz = space.algebra.ad_matrix(np.broadcast_to(z, A.shape[:-1]))
     N = _num_terms(A, space, xi)
     c = _coeffs(N)
     big = np.zeros(A.shape[:-2] + (2 * n, 2 * n))
@@ -132,16 +132,16 @@ def _horner_with_derivative(space: LieGroup, xi: np.ndarray, z: np.ndarray, Y: n
 
 
 def right_jacobian_derivative_apply(
-    space: LieGroup, xi: np.ndarray, z: np.ndarray, y: np.ndarray
+    space: Space, xi: np.ndarray, z: np.ndarray, y: np.ndarray
 ) -> np.ndarray:
     """DJ_r(ξ)[z] y = d/dε J_r(ξ + εz) y at ε = 0, batched."""
     y = np.broadcast_to(y, np.broadcast_shapes(np.shape(xi), np.shape(y)))[..., None]
     return _horner_with_derivative(space, xi, z, y)[1][..., 0]
 
 
-def right_jacobian_matrix(space: LieGroup, xi: np.ndarray) -> np.ndarray:
+def right_jacobian_matrix(space: Space, xi: np.ndarray) -> np.ndarray:
     """J_r(ξ) as a matrix, shape (..., n, n)."""
-    A = space.metric.ad_matrix(xi)
+    A = space.algebra.ad_matrix(xi)
     N = _num_terms(A, space, xi)
     c = _coeffs(N)
     eye = np.eye(space.dim)
@@ -151,7 +151,7 @@ def right_jacobian_matrix(space: LieGroup, xi: np.ndarray) -> np.ndarray:
     return T
 
 
-def chart_velocity_acceleration(space: LieGroup, xi, dxi, ddxi):
+def chart_velocity_acceleration(space: Space, xi, dxi, ddxi):
     """Body velocity v = J_r(ξ)ξ' and its derivative v' = J_r(ξ)ξ'' + DJ_r(ξ)[ξ']ξ' in one
     pass of Horner's scheme (:func:`_horner_with_derivative` on the columns ξ', ξ''), batched."""
     xi, dxi, ddxi = np.broadcast_arrays(xi, dxi, ddxi)
@@ -164,7 +164,7 @@ def chart_velocity_acceleration(space: LieGroup, xi, dxi, ddxi):
     return J[..., 0], J[..., 1] + dJ[..., 0]
 
 
-def right_jacobian_inverse(space: LieGroup, xi: np.ndarray) -> np.ndarray:
+def right_jacobian_inverse(space: Space, xi: np.ndarray) -> np.ndarray:
     """J_r(ξ)⁻¹, shape (..., n, n): the group's closed form when it has one (SO(3), SE(3):
     Pinocchio's Jlog3/Jlog6 formulas), else the inverse of the series matrix."""
     jinv = space.closed_form_right_jacobian_inv
@@ -172,7 +172,7 @@ def right_jacobian_inverse(space: LieGroup, xi: np.ndarray) -> np.ndarray:
 
 
 def chart_end_data(
-    space: LieGroup,
+    space: Space,
     x0: np.ndarray,
     x1: np.ndarray,
     v1: np.ndarray,
@@ -188,7 +188,7 @@ def chart_end_data(
 
 
 def chart_curve(
-    space: LieGroup,
+    space: Space,
     basis: np.ndarray,
     v0: np.ndarray,
     a0: np.ndarray,
@@ -210,11 +210,10 @@ def chart_curve(
     return tuple(np.einsum("...j,...jn->...n", basis[d], data) for d in range(3))
 
 
-def curve_state(space: LieGroup, x0: np.ndarray, xi, dxi, ddxi):
+def curve_state(space: Space, x0: np.ndarray, xi, dxi, ddxi):
     """Point, body velocity, body acceleration v' and covariant acceleration of
     x0·Exp(ξ(t)) from the chart polynomial's values, batched.
     """
-    x = space.compose(x0, space.exp(xi))
+    x = space.integrate(x0, xi)
     v, a = chart_velocity_acceleration(space, xi, dxi, ddxi)
-    w2 = a + space.metric.connection(v, v)
-    return x, v, a, w2
+    return x, v, a, space.covariant_acceleration(x, v, a)

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .errors import ProblemError
-from .groups import LieGroup
+from .space import Space
 from .obstacles import Obstacle
 
 
@@ -19,12 +19,12 @@ class Problem:
     """A validated planning problem.
 
     Args:
-        space: a :class:`~planner.groups.LieGroup` (Euclidean, SO3, SE2, SE3, ...).
+        space: a :class:`~planner.space.Space` (Euclidean, SO3, SE2, SE3, Unicycle, JointSpace).
         times: waypoint times T_0 < … < T_N [s].
         waypoints: points x_0 … x_N, of the space's point type.
         v0, vT: body velocities at T_0 and T_N.
         sigma: σ ≥ 0, weight of the velocity term [s⁻²].
-        obstacles: potentials (Sphere, ForbiddenOrientation).
+        obstacles: potentials (Sphere, ForbiddenOrientation; Box, Cylinder on a JointSpace).
 
     Raises:
         ProblemError: naming the offending item, for any inadmissible input.
@@ -32,7 +32,7 @@ class Problem:
 
     def __init__(
         self,
-        space: LieGroup,
+        space: Space,
         times: Sequence[float],
         waypoints: Sequence,
         v0,
@@ -40,9 +40,10 @@ class Problem:
         sigma: float = 0.0,
         obstacles: Sequence[Obstacle] = (),
     ):
-        if not isinstance(space, LieGroup):
+        if not isinstance(space, Space):
             raise ProblemError(
-                f"space: expected a planner space (Euclidean, SO3, SE2, SE3), got {type(space).__name__}"
+                f"space: expected a planner space (Euclidean, SO3, SE2, SE3, Unicycle, JointSpace), "
+                f"got {type(space).__name__}"
             )
         self.space = space
         try:
@@ -86,16 +87,7 @@ class Problem:
                 raise ProblemError(f"obstacles[{j}]: expected a Sphere or ForbiddenOrientation, got {ob!r}")
             ob.check_space(space, f"obstacles[{j}]")
         self.obstacles = tuple(obstacles)
-        for j, ob in enumerate(self.obstacles):
-            clr = ob.clearance(space, self.waypoints)
-            lvl = ob.level(space, self.waypoints)
-            for i in range(t.size):
-                if lvl[i] <= 0 or clr[i] <= 0:
-                    where = "on" if abs(clr[i]) < 1e-12 else "inside"
-                    raise ProblemError(
-                        f"waypoints[{i}]: {where} obstacle {j} ({ob.kind}, clearance "
-                        f"{clr[i]:+.3g} {ob.unit})"
-                    )
+        space.check_waypoints(self.waypoints, self.obstacles)
 
     @property
     def num_segments(self) -> int:

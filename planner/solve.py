@@ -1,24 +1,57 @@
-"""``planner.solve``: one entry point for every method."""
+"""``planner.solve``: one entry point for every method, and one guard on every result.
+
+Every method's trajectory passes the same post-conditions before it is returned
+(:func:`check_result`): through the waypoints, with the end velocities, clear of every
+obstacle on a grid 16 times finer than the knots, and inside the space's own limits (a
+robot's joint limits and self-collision pairs). A method that cannot meet them raises
+:class:`~planner.errors.SolverError`; a trajectory that fails them is never returned.
+"""
 
 from __future__ import annotations
 
-import importlib
+from collections.abc import Callable
 
-from .errors import ProblemError
+import numpy as np
+
+from .direct import solve_direct
+from .errors import ProblemError, SolverDiagnostics, SolverError
+from .explore import explore as _explore
+from .paper_method import solve_paper
 from .problem import Problem
+from .shooting import solve_shooting
 from .trajectory import Trajectory
 
-#: method name -> "module:function" implementing it for the Riemannian spaces
-METHODS = {
-    "direct": "planner.direct:solve_direct",
-    "shooting": "planner.shooting:solve_shooting",
-    "paper": "planner.paper_method:solve_paper",
+#: method name -> solver(problem, dt=..., **options) -> Trajectory
+METHODS: dict[str, Callable[..., Trajectory]] = {
+    "direct": solve_direct,
+    "shooting": solve_shooting,
+    "paper": solve_paper,
 }
 
+#: waypoint error [in the space's distance] above which a result is rejected
+WAYPOINT_TOL = 1e-6
 
-def _load(spec: str):
-    module, func = spec.split(":")
-    return getattr(importlib.import_module(module), func)
+
+def check_result(problem: Problem, traj: Trajectory, method: str = "") -> Trajectory:
+    """Raise SolverError unless ``traj`` meets the planner's post-conditions (see the module
+    docstring); return it otherwise."""
+    diag = SolverDiagnostics(method or traj.info.method, traj.info.iterations, traj.info.residual,
+                             list(traj.info.cost_history))
+    scale = 1.0 + float(np.max(np.abs(problem.space.configuration(problem.waypoints))))
+    err = traj.waypoint_errors()
+    if np.max(err) > WAYPOINT_TOL * scale:
+        i = int(np.argmax(err))
+        diag.message = "waypoint missed"
+        raise SolverError(f"trajectory misses waypoints[{i}] by {err[i]:.3g}", diag)
+    if problem.obstacles:
+        clr = traj.clearance(16)
+        if np.any(clr <= 0):
+            j = int(np.argmin(clr))
+            diag.message = "collision"
+            ob = problem.obstacles[j]
+            raise SolverError(f"trajectory touches obstacle {j} ({ob.kind}, clearance {clr[j]:.3g} {ob.unit})", diag)
+    problem.space.check_trajectory(traj)
+    return traj
 
 
 def solve(
@@ -39,22 +72,26 @@ def solve(
         **options: passed to the method (``guess``, ``tol``, ``max_iter``, ``verbose``, ...).
 
     Returns:
-        A :class:`~planner.trajectory.Trajectory`.
+        A :class:`~planner.trajectory.Trajectory` that meets :func:`check_result`.
 
     Raises:
-        ProblemError: bad input (unknown method, bad dt, ...).
+        ProblemError: bad input (unknown method, bad dt, a method the space does not
+            support, ...).
         SolverError: the method could not produce a valid trajectory.
     """
     if not isinstance(problem, Problem):
         raise ProblemError(f"problem: expected a planner.Problem, got {type(problem).__name__}")
     if not isinstance(method, str) or method not in METHODS:
         raise ProblemError(f"method: unknown method {method!r}; valid methods: {', '.join(METHODS)}")
+    space = problem.space
+    if method != "direct" and not space.supports_shooting:
+        raise ProblemError(
+            f"method: {method!r} is not available on {space.name} (its necessary conditions are "
+            f"not implemented for a configuration-dependent metric); use method='direct'"
+        )
     if explore:
-        from .explore import explore as _explore
-
-        return _explore(problem, method=method, dt=dt, **options)
-    # spaces with velocity constraints (sub-Riemannian) bring their own solvers
-    custom = getattr(problem.space, "solve_methods", None)
-    if custom is not None:
-        return custom(problem, method=method, dt=dt, **options)
-    return _load(METHODS[method])(problem, dt=dt, **options)
+        traj = _explore(problem, method=method, dt=dt, solver=solve, **options)
+    else:
+        own = space.solver_for(method)
+        traj = (own or METHODS[method])(problem, dt=dt, **options)
+    return check_result(problem, traj, method)

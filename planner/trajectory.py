@@ -114,9 +114,7 @@ class Trajectory:
         x = self.state(t)[0]
         if np.ndim(t) == 0:
             return self.space.to_user_point(x)
-        if self.space.name == "SE3":
-            return [self.space.to_user_point(g) for g in x.reshape(-1, 4, 4)]
-        return x
+        return self.space.to_user_points(x)
 
     def velocity(self, t):
         """Body velocity at t (pin.Motion on SE3 for a scalar t; else an (..., n) array)."""
@@ -160,8 +158,7 @@ class Trajectory:
 
     def clearance_profile(self, t) -> np.ndarray:
         """Signed clearance to each obstacle at times t, shape (len(obstacles), ...)."""
-        x = self.points(t)
-        return np.array([ob.clearance(self.space, x) for ob in self.problem.obstacles])
+        return self.space.obstacle_clearances(self.problem.obstacles, self.points(t))
 
     def waypoint_errors(self) -> np.ndarray:
         """Metric distance between x(T_i) and each waypoint (as configurations: on SE(2) the
@@ -173,12 +170,6 @@ class Trajectory:
         """|v(T_0) − v0| and |v(T_N) − vT| (Euclidean norm of body-velocity coordinates)."""
         v = self.state(np.array([self.t0, self.tf]))[1]
         return float(np.linalg.norm(v[0] - self.problem.v0)), float(np.linalg.norm(v[1] - self.problem.vT))
-
-    def certify(self):
-        """The optimality certificate of this trajectory (:func:`planner.certify`)."""
-        from .certificate import certify
-
-        return certify(self.problem, self)
 
     def summary(self) -> str:
         """A short readable report: J by term, clearances, errors, solver info."""

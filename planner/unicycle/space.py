@@ -66,16 +66,25 @@ class Unicycle(SE2):
         cov = -np.einsum("...ji,j->...i", ad, self.constraint_covector())
         return self.metric.sharp(cov)
 
-    def solve_methods(self, problem: Problem, method: str = "direct", dt: float = 0.01, **options):
-        """``planner.solve`` hook: the unicycle's own solvers."""
+    def own_certificate(self, problem, trajectory):
+        """The constrained necessary condition E = λ'Y + λS(v) (:class:`UnicycleCertificate`)."""
+        from ..certificate import UnicycleCertificate
+        from .residual import unicycle_residual
+
+        cost, terms = trajectory.energy()
+        return UnicycleCertificate(trajectory.info.method, unicycle_residual(problem, trajectory),
+                                   trajectory.clearance(), cost, terms)
+
+    def solver_for(self, method: str):
+        """The unicycle's own solvers (the knife-edge constraint)."""
         if method == "direct":
             from .direct import solve_unicycle_direct
 
-            return solve_unicycle_direct(problem, dt=dt, **options)
+            return solve_unicycle_direct
         if method == "shooting":
             from .shooting import solve_unicycle_shooting
 
-            return solve_unicycle_shooting(problem, dt=dt, **options)
+            return solve_unicycle_shooting
         raise ProblemError(
             f"method: {method!r} is not available for the Unicycle (knife-edge constraint); "
             f"valid methods: {', '.join(self.methods)}"

@@ -1,0 +1,305 @@
+"""A robot's joint space: Pinocchio's configuration manifold with its kinetic-energy metric.
+
+Points are configurations q (nq, Pinocchio's layout), tangent vectors are Pinocchio's
+velocities v (nv, joint by joint; a free-flyer's is its body twist (linear [m/s],
+angular [rad/s]), a planar joint's (vx, vy, ω), a spherical joint's body ω), and the group
+operations are Pinocchio's: integrate(q, v) = ``pin.integrate``, difference(q0, q1) =
+``pin.difference``. The configuration space is the product of the joints' Lie groups —
+ℝ (revolute, prismatic), SO(2) (continuous), SE(2) (planar), SO(3) (spherical), SE(3)
+(free-flyer) — whose algebra has a block-diagonal bracket; the direct method's
+exponential charts q ⊕ ξ(t) and their right Jacobians use it.
+
+Metrics:
+
+- ``"kinetic"``: ⟨u, w⟩_q = uᵀ M(q) w, M = ``pin.crba``; the Levi-Civita covariant
+  acceleration is D²q/dt² = M⁻¹ rnea₀(q, v, v') (``pin.rnea`` with zero gravity: M v' +
+  C(q, v) v), so ½‖D²q‖² = ½ τᵀ M⁻¹ τ with τ = rnea₀(q, v, v').
+- ``"identity"``: the left-invariant metric with 𝕀 = I joint by joint: D²q = v' + ∇_v v
+  (just v' on revolute and prismatic joints: the clamped cubic spline per joint when σ = 0
+  and there are no obstacles).
+
+Obstacles (Sphere, Box, Cylinder) act on every collision geometry of the robot through
+coal's signed distances (:mod:`planner.robot_collision`), and the robot's SRDF-enabled
+self-collision pairs are kept apart the same way. Bounded joints carry a barrier that
+keeps them strictly inside their position limits
+(:func:`planner.joint_transcription.limit_barrier`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ProblemError, SolverError
+from .groups import SE2, SE3, SO3, _as_float_array
+from .joint_transcription import JointTranscription
+from .metric import LeftInvariantMetric
+from .space import Space
+
+#: Pinocchio joint models (by ``shortname()``) and the Lie algebra of their tangent space
+_ABELIAN = {
+    "JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
+    "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned",
+    "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned",
+    "JointModelTranslation",
+}
+_BLOCKS = {"JointModelPlanar": SE2, "JointModelSpherical": SO3, "JointModelFreeFlyer": SE3}
+
+
+def _structure_constants(model: pin.Model) -> np.ndarray:
+    """c[i, j] = [e_i, e_j] of the product algebra of the model's joints, (nv, nv, nv)."""
+    nv = model.nv
+    c = np.zeros((nv, nv, nv))
+    for jid in range(1, model.njoints):
+        joint = model.joints[jid]
+        kind = joint.shortname()
+        if kind in _ABELIAN:
+            continue
+        group = _BLOCKS.get(kind)
+        if group is None:
+            supported = sorted(_ABELIAN | set(_BLOCKS))
+            raise ProblemError(
+                f"robot: joint {model.names[jid]!r} is a {kind}, which the planner does not "
+                f"support; supported joint models: {', '.join(supported)}"
+            )
+        s = slice(joint.idx_v, joint.idx_v + joint.nv)
+        c[s, s, s] = group().structure_constants()
+    return c
+
+
+def _batched(f, out_dim: int, *arrays: np.ndarray) -> np.ndarray:
+    """Apply the Pinocchio function f(a, b, ...) → (out_dim,) over broadcast leading axes."""
+    batch = np.broadcast_shapes(*(a.shape[:-1] for a in arrays))
+    flat = [np.broadcast_to(a, batch + a.shape[-1:]).reshape(-1, a.shape[-1]) for a in arrays]
+    out = np.empty((flat[0].shape[0], out_dim))
+    for k in range(out.shape[0]):
+        out[k] = f(*(a[k] for a in flat))
+    return out.reshape(batch + (out_dim,))
+
+
+class JointSpace(Space):
+    """A robot's configuration space (see the module docstring).
+
+    Args:
+        robot: a :class:`planner.Robot`.
+        metric: ``"kinetic"`` (M(q), the default) or ``"identity"``.
+        self_collision: keep the robot's SRDF-enabled self pairs apart (default True).
+        influence: distance [m] beyond which a geometry pair contributes no potential
+            (the barrier's C² cut-off); pairs farther apart cost nothing.
+        limit_margin: width [rad or m] of the joint-limit barrier inside each bounded
+            joint's range (capped at a tenth of the range).
+        limit_tau: strength of the joint-limit barrier, in the cost's units.
+    """
+
+    supports_world_shapes = True
+    supports_certificate = False
+    supports_shooting = False
+    position_dim = 3
+
+    def __init__(
+        self,
+        robot,
+        metric: str = "kinetic",
+        self_collision: bool = True,
+        influence: float = 0.1,
+        limit_margin: float = 0.05,
+        limit_tau: float = 1e-3,
+    ):
+        if metric not in ("kinetic", "identity"):
+            raise ProblemError(f"metric: expected 'kinetic' or 'identity', got {metric!r}")
+        for name, val in (("influence", influence), ("limit_margin", limit_margin), ("limit_tau", limit_tau)):
+            if not np.isfinite(val) or val <= 0:
+                raise ProblemError(f"{name}: expected a positive number, got {val!r}")
+        self.robot = robot
+        self.metric_name = metric
+        self.self_collision = bool(self_collision)
+        self.influence = float(influence)
+        self.limit_tau = float(limit_tau)
+        self.model = pin.Model(robot.model)
+        self.model.gravity.setZero()  # rnea₀: the covariant acceleration needs no gravity
+        self.nq = self.model.nq
+        self.nv = self.dim = self.model.nv
+        self.point_shape = (self.nq,)
+        self.name = f"JointSpace({robot.name})"
+        structure = _structure_constants(self.model)
+        self._algebra = LeftInvariantMetric(structure, np.eye(self.nv))
+        self.abelian = not np.any(structure)
+        # bounded scalar joints: their q index, v index, limits and barrier width
+        lo, hi = np.asarray(robot.lower, float), np.asarray(robot.upper, float)
+        idx_q, idx_v, widths = [], [], []
+        for jid in range(1, self.model.njoints):
+            j = self.model.joints[jid]
+            if j.nq == 1 and j.nv == 1 and np.isfinite(lo[j.idx_q]) and np.isfinite(hi[j.idx_q]):
+                idx_q.append(j.idx_q)
+                idx_v.append(j.idx_v)
+                widths.append(min(float(limit_margin), 0.1 * (hi[j.idx_q] - lo[j.idx_q])))
+        self.limit_q = np.array(idx_q, dtype=int)
+        self.limit_v = np.array(idx_v, dtype=int)
+        self.limit_width = np.array(widths)
+        self.lower = lo
+        self.upper = hi
+        self.transcription = JointTranscription(self)
+        self._collisions = {}
+
+    def __reduce__(self):
+        return (
+            _rebuild_joint_space,
+            (self.robot, self.metric_name, self.self_collision, self.influence,
+             float(self.limit_width.max(initial=0.05)), self.limit_tau),
+        )
+
+    # ---- geometry ------------------------------------------------------------------------
+    @property
+    def algebra(self):
+        return self._algebra
+
+    def integrate(self, x, v):
+        x = np.asarray(x, dtype=float)
+        v = np.asarray(v, dtype=float)
+        return _batched(lambda q, w: pin.integrate(self.model, q, w), self.nq, x, v)
+
+    def difference(self, x0, x1):
+        x0 = np.asarray(x0, dtype=float)
+        x1 = np.asarray(x1, dtype=float)
+        return _batched(lambda a, b: pin.difference(self.model, a, b), self.nv, x0, x1)
+
+    def covariant_acceleration(self, x, v, a):
+        """D²q/dt²: M(q)⁻¹ rnea₀(q, v, a) (kinetic) or a + ∇_v v (identity), batched."""
+        if self.metric_name == "identity":
+            return a + self._algebra.connection(v, v)
+        data = self.model.createData()
+
+        def one(q, w, dw):
+            tau = pin.rnea(self.model, data, q, w, dw)
+            return np.linalg.solve(pin.crba(self.model, data, q), tau)
+
+        return _batched(one, self.nv, np.asarray(x, float), np.asarray(v, float), np.asarray(a, float))
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) [kg, kg m, kg m²] (symmetric), one configuration."""
+        if self.metric_name == "identity":
+            return np.eye(self.nv)
+        M = pin.crba(self.model, self.model.createData(), np.asarray(q, float))
+        return np.triu(M) + np.triu(M, 1).T
+
+    def configuration_distance(self, x0, x1):
+        return np.linalg.norm(self.difference(x0, x1), axis=-1)
+
+    # ---- limits and collisions ---------------------------------------------------------------
+    def collision(self, obstacles: Sequence):
+        """The :class:`~planner.robot_collision.RobotCollision` of this robot against
+        ``obstacles`` (and its enabled self pairs), built once per obstacle set."""
+        key = tuple(id(ob) for ob in obstacles)
+        hit = self._collisions.get(key)
+        if hit is None or hit[0] != list(obstacles):
+            from .robot_collision import RobotCollision
+
+            pairs = self.robot.self_collision_pairs if self.self_collision else ()
+            rc = RobotCollision(self.robot.model, self.robot.collision_model, list(obstacles),
+                                self_pairs=pairs, influence=self.influence)
+            hit = self._collisions[key] = (list(obstacles), rc)
+        return hit[1]
+
+    def limit_margins(self, q: np.ndarray) -> np.ndarray:
+        """Margins to the lower and upper limits of the bounded joints, (..., 2, k) [rad or m]."""
+        qb = np.asarray(q)[..., self.limit_q]
+        return np.stack([qb - self.lower[self.limit_q], self.upper[self.limit_q] - qb], axis=-2)
+
+    def check_waypoints(self, waypoints, obstacles):
+        rc = self.collision(obstacles)
+        names = rc.pair_names()
+        for i, q in enumerate(waypoints):
+            d = rc.distances(q)
+            if d.size and np.min(d) <= 0:
+                p = int(np.argmin(d))
+                a, b = names[p]
+                raise ProblemError(
+                    f"waypoints[{i}]: in collision: {a} and {b} (signed distance {d[p]:+.4g} m)"
+                )
+
+    def obstacle_clearances(self, obstacles, x):
+        x = np.asarray(x, dtype=float)
+        rc = self.collision(obstacles)
+        owner = rc.pair_obstacle()
+        flat = x.reshape(-1, self.nq)
+        out = np.full((len(obstacles), flat.shape[0]), np.inf)
+        for k, q in enumerate(flat):
+            d = rc.distances(q)
+            for j in range(len(obstacles)):
+                sel = owner == j
+                if np.any(sel):
+                    out[j, k] = np.min(d[sel])
+        return out.reshape((len(obstacles),) + x.shape[:-1])
+
+    def self_clearance(self, x) -> np.ndarray:
+        """Smallest signed distance over the enabled self-collision pairs at each point [m]
+        (inf without pairs)."""
+        x = np.asarray(x, dtype=float)
+        rc = self.collision(())
+        flat = x.reshape(-1, self.nq)
+        out = np.full(flat.shape[0], np.inf)
+        if rc.num_pairs:
+            for k, q in enumerate(flat):
+                out[k] = np.min(rc.distances(q))
+        return out.reshape(x.shape[:-1])
+
+    def check_states(self, x: np.ndarray, what: str = "trajectory", self_collision_stride: int = 1) -> None:
+        """SolverError if any configuration leaves the joint limits or (every
+        ``self_collision_stride``-th one) self-collides."""
+        x = np.asarray(x, dtype=float).reshape(-1, self.nq)
+        if self.limit_q.size:
+            m = self.limit_margins(x)
+            if np.min(m) < 0:
+                k, side, i = np.unravel_index(np.argmin(m), m.shape)
+                jq = self.limit_q[i]
+                raise SolverError(
+                    f"{what} leaves the joint limits: q[{jq}] {'below' if side == 0 else 'above'} "
+                    f"its limit by {-m[k, side, i]:.3g}"
+                )
+        if self.self_collision:
+            s = self.self_clearance(x[::self_collision_stride])
+            if s.size and np.min(s) <= 0:
+                raise SolverError(f"{what} self-collides (signed distance {np.min(s):.3g} m)")
+
+    def check_trajectory(self, trajectory) -> None:
+        """Joint limits on a grid 16 times finer than the knots, self-collision on a grid 4
+        times finer (SolverError otherwise)."""
+        mesh = trajectory.mesh
+        t = (mesh.knots[:-1, None] + mesh.h[:, None] * np.linspace(0, 1, 17)[None, :-1]).ravel()
+        x = trajectory.points(np.append(t, mesh.knots[-1]))
+        self.check_states(x, "trajectory", self_collision_stride=4)
+
+    # ---- user types --------------------------------------------------------------------------
+    def parse_point(self, p, name):
+        return self.robot.check_configuration(p, name)
+
+    def parse_velocity(self, v, name):
+        arr = _as_float_array(v, name)
+        if arr.shape != (self.nv,):
+            raise ProblemError(f"{name}: expected a joint velocity of shape ({self.nv},), got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ProblemError(f"{name}: contains NaN or inf: {arr}")
+        return arr
+
+    def report_lines(self, trajectory) -> list[str]:
+        s = trajectory.sample(1000.0)
+        vmax = np.max(np.abs(s["v"]), axis=0)
+        lim = np.asarray(self.robot.velocity_limit, float)
+        ratio = np.where(np.isfinite(lim) & (lim > 0), vmax / np.where(lim > 0, lim, 1.0), 0.0)
+        i = int(np.argmax(ratio))
+        lines = [f"  peak |v|: {vmax.max():.3g} (joint velocity {i}: {vmax[i]:.3g} of its limit "
+                 f"{lim[i]:.3g}, {100 * ratio[i]:.0f} %)"]
+        if self.limit_q.size:
+            lines.append(f"  smallest joint-limit margin: {np.min(self.limit_margins(s['x'])):.3g}")
+        if self.self_collision and self.robot.self_collision_pairs:
+            lines.append(f"  smallest self-collision distance: {np.min(self.self_clearance(s['x'][::10])):.3g} m")
+        return lines
+
+    def __repr__(self):
+        return f"JointSpace({self.robot.name!r}, metric={self.metric_name!r}, nq={self.nq}, nv={self.nv})"
+
+
+def _rebuild_joint_space(robot, metric, self_collision, influence, limit_margin, limit_tau):
+    return JointSpace(robot, metric, self_collision, influence, limit_margin, limit_tau)
