@@ -33,6 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ProblemError, SolverError
+from .frame_pose import FramePose, solve_frame_pose
 from .groups import SE2, SE3, SO3, _as_float_array
 from .joint_transcription import JointTranscription
 from .metric import LeftInvariantMetric
@@ -274,6 +275,12 @@ class JointSpace(Space):
     # ---- user types --------------------------------------------------------------------------
     def parse_point(self, p, name):
         return self.robot.check_configuration(p, name)
+
+    def parse_waypoint(self, p, name, previous, obstacles):
+        if isinstance(p, FramePose):
+            start = self.robot.q_reference if previous is None else previous
+            return solve_frame_pose(self, p, start, obstacles, name)
+        return self.parse_point(p, name)
 
     def parse_velocity(self, v, name):
         arr = _as_float_array(v, name)

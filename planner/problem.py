@@ -21,7 +21,9 @@ class Problem:
     Args:
         space: a :class:`~planner.space.Space` (Euclidean, SO3, SE2, SE3, Unicycle, JointSpace).
         times: waypoint times T_0 < … < T_N [s].
-        waypoints: points x_0 … x_N, of the space's point type.
+        waypoints: points x_0 … x_N, of the space's point type (on a JointSpace also
+            :class:`~planner.frame_pose.FramePose`, solved by inverse kinematics nearest
+            the previous waypoint).
         v0, vT: body velocities at T_0 and T_N.
         sigma: σ ≥ 0, weight of the velocity term [s⁻²].
         obstacles: potentials (Sphere, ForbiddenOrientation; Box, Cylinder on a JointSpace).
@@ -67,9 +69,12 @@ class Problem:
             raise ProblemError(
                 f"waypoints: got {len(waypoints)} waypoints for {t.size} times (they must match)"
             )
-        self.waypoints = np.array(
-            [space.parse_point(p, f"waypoints[{i}]") for i, p in enumerate(waypoints)]
-        )
+        self.obstacles = self._checked_obstacles(space, obstacles)
+        parsed = []
+        for i, p in enumerate(waypoints):
+            previous = parsed[-1] if parsed else None
+            parsed.append(space.parse_waypoint(p, f"waypoints[{i}]", previous, self.obstacles))
+        self.waypoints = np.array(parsed)
         self.v0 = space.parse_velocity(v0, "v0")
         self.vT = space.parse_velocity(vT, "vT")
         try:
@@ -81,13 +86,19 @@ class Problem:
         if s < 0:
             raise ProblemError(f"sigma: must be >= 0, got {s}")
         self.sigma = s
+        space.check_waypoints(self.waypoints, self.obstacles)
+
+    @staticmethod
+    def _checked_obstacles(space, obstacles) -> tuple:
         obstacles = list(obstacles)
         for j, ob in enumerate(obstacles):
             if not isinstance(ob, Obstacle):
-                raise ProblemError(f"obstacles[{j}]: expected a Sphere or ForbiddenOrientation, got {ob!r}")
+                raise ProblemError(
+                    f"obstacles[{j}]: expected a planner obstacle (Sphere, ForbiddenOrientation, "
+                    f"Box, Cylinder), got {ob!r}"
+                )
             ob.check_space(space, f"obstacles[{j}]")
-        self.obstacles = tuple(obstacles)
-        space.check_waypoints(self.waypoints, self.obstacles)
+        return tuple(obstacles)
 
     @property
     def num_segments(self) -> int:

@@ -170,3 +170,23 @@ def test_bad_inputs_name_the_item(panda):
     traj = planner.solve(pb, dt=0.05)
     with pytest.raises(planner.ProblemError, match="certif"):
         planner.certify(pb, traj)
+
+
+def test_frame_pose_waypoint_is_solved_by_inverse_kinematics(panda):
+    from planner.frame_pose import FramePose
+
+    space = JointSpace(panda, self_collision=True)
+    q0 = panda.q_reference
+    q_goal = q0 + np.array([0.4, 0.2, -0.3, 0.3, 0.2, -0.2, 0.3])
+    model, data = panda.model, panda.model.createData()
+    fid = model.getFrameId("panda_hand")
+    pin.framesForwardKinematics(model, data, q_goal)
+    target = pin.SE3(data.oMf[fid])
+    pb = planner.Problem(space, [0, 2], [q0, FramePose("panda_hand", target)], np.zeros(7), np.zeros(7))
+    q1 = pb.waypoints[1]
+    pin.framesForwardKinematics(model, data, q1)
+    assert np.linalg.norm(pin.log6(data.oMf[fid].actInv(target)).vector) < 1e-9
+    assert np.all(q1 > panda.lower) and np.all(q1 < panda.upper)
+    assert np.linalg.norm(q1 - q0) < 1.5 * np.linalg.norm(q_goal - q0)  # the solution near the start
+    with pytest.raises(planner.ProblemError, match=r"waypoints\[1\].*no frame 'tool'"):
+        planner.Problem(space, [0, 2], [q0, FramePose("tool", target)], np.zeros(7), np.zeros(7))
