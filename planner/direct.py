@@ -24,6 +24,10 @@ from .problem import Problem
 from .trajectory import SolverInfo, Trajectory
 
 
+#: rounds of local mesh refinement where a converged curve dips between quadrature points
+REFINEMENTS = 3
+
+
 def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
@@ -368,6 +372,23 @@ def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int 
     )
 
 
+def _repair(problem: Problem, mesh: Mesh, X, V, A, sides=None):
+    """The space's own guess repair if it has one, else :func:`collision_free_guess`."""
+    repair = problem.space.guess_repair or collision_free_guess
+    return repair(problem, mesh, X, V, A, sides=sides)
+
+
+def dipping_intervals(problem: Problem, traj: Trajectory, samples_per_interval: int = 16) -> np.ndarray:
+    """Intervals on which the curve comes within zero clearance of an obstacle between
+    the quadrature points (on a grid ``samples_per_interval`` times finer than the knots)."""
+    mesh = traj.mesh
+    tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
+    t = mesh.knots[:-1, None] + mesh.h[:, None] * tau[None, :]
+    clr = traj.space.obstacle_clearances(problem.obstacles, traj.points(t.ravel()))
+    clr = clr.reshape(len(problem.obstacles), mesh.num_intervals, tau.size)
+    return np.nonzero(np.any(clr <= 0, axis=(0, 2)))[0]
+
+
 def solve_direct(
     problem: Problem,
     dt: float = 0.01,
@@ -413,7 +434,7 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
     if guess is not None:
         X, V, A = _from_guess(problem, mesh, guess, W)
         if problem.obstacles and not _clear(problem, mesh, X, V, A):
-            X, V, A = collision_free_guess(problem, mesh, X, V, A)
+            X, V, A = _repair(problem, mesh, X, V, A)
     else:
         levels = _coarse_meshes(problem, dt)
         if levels:
@@ -430,12 +451,31 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
         else:
             X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, sides)
     X, V, A, info, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose, ev=ev0)
+    traj = Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
+    for _ in range(REFINEMENTS if problem.obstacles else 0):
+        # between-sample safety: where the curve dips into an obstacle between quadrature
+        # points, split those intervals (and their neighbours) in four and solve again
+        # from the current solution (repaired where it is inside an obstacle)
+        bad = dipping_intervals(problem, traj)
+        if bad.size == 0:
+            break
+        bad = np.unique(np.clip(np.concatenate([bad - 1, bad, bad + 1]), 0, mesh.num_intervals - 1))
+        mesh = mesh.refined(bad, parts=4)
+        X, V, A = _from_guess(problem, mesh, traj, W)
+        if not _clear(problem, mesh, X, V, A):
+            X, V, A = _repair(problem, mesh, X, V, A, sides=sides)
+        X, V, A, more, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose)
+        more.iterations += info.iterations
+        more.cost_history = info.cost_history + more.cost_history
+        more.notes["refined_intervals"] = info.notes.get("refined_intervals", 0) + int(bad.size)
+        info = more
+        traj = Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
     info.solve_time = time.perf_counter() - t_start
     diag = SolverDiagnostics("direct", info.iterations, info.residual, info.cost_history)
     if not info.converged:
         diag.message = "not converged"
         raise SolverError("direct method did not converge", diag)
-    return Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
+    return traj
 
 
 def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, max_iter, sides):
@@ -485,7 +525,7 @@ def _initial_data_evaluated(problem: Problem, mesh: Mesh, W, log_segments, max_i
         free = problem.without_obstacles()
         X, V, A, _ = gauss_newton(free, mesh, X, V, A, tol=1e-7, max_iter=max_iter, label="direct/free")
         if not _clear(problem, mesh, X, V, A):
-            X, V, A = collision_free_guess(problem, mesh, X, V, A, sides=sides)
+            X, V, A = _repair(problem, mesh, X, V, A, sides=sides)
     return X, V, A, ev
 
 

@@ -93,6 +93,17 @@ class Mesh:
         knots[wp] = times  # exact waypoint times at the segment ends
         return cls(knots, np.diff(knots), wp, np.array(seg))
 
+    def refined(self, intervals: np.ndarray, parts: int = 4) -> Mesh:
+        """This mesh with each of ``intervals`` split into ``parts`` equal intervals."""
+        split = np.ones(self.num_intervals, dtype=int)
+        split[np.asarray(intervals, dtype=int)] = int(parts)
+        knots = [self.knots[:1]]
+        for m in range(self.num_intervals):
+            knots.append(np.linspace(self.knots[m], self.knots[m + 1], split[m] + 1)[1:])
+        knots = np.concatenate(knots)
+        first = np.concatenate([[0], np.cumsum(split)])  # new index of each old knot
+        return Mesh(knots, np.diff(knots), first[self.waypoint_knots], np.repeat(self.segment_of_interval, split))
+
     def basis(self, tau: np.ndarray, order: int = 2) -> np.ndarray:
         """Hermite basis at local points tau of every interval, (order+1, M, Q, 6), cached."""
         cache = self.__dict__.setdefault("_basis_cache", {})

@@ -117,9 +117,10 @@ class Space:
         None for the shared one."""
         return None
 
-    def repair_guess(self, problem, mesh, X, V, A, sides=None):
-        """Nodal data whose curve is clear of the obstacles, from data that is not."""
-        raise SolverError(f"no collision-free initial guess on {self.name}; pass guess=")
+    #: the space's own repair of a colliding initial guess, a callable
+    #: (problem, mesh, X, V, A, sides) → (X, V, A), or None for the direct method's
+    #: push-out of points out of the obstacles (positions and rotations)
+    guess_repair = None
 
     # ---- user types ---------------------------------------------------------------------------
     def parse_point(self, p, name: str) -> np.ndarray:  # pragma: no cover
