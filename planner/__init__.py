@@ -9,7 +9,12 @@ obstacle avoidance on Riemannian manifolds").
 from ._version import __version__
 from .errors import PlannerError, ProblemError, SolverError
 from .groups import SE2, SE3, SO3, Euclidean, LieGroup
+from .joint_space import JointSpace
+from .robots import Robot
+from .space import Space
 from .obstacles import ForbiddenOrientation, Obstacle, Sphere
+from .shapes import Box, Cylinder
+from .frame_pose import FramePose
 from .problem import Problem
 from .certificate import Certificate, certify
 from .solve import solve
@@ -26,7 +31,13 @@ __all__ = [
     "unicycle_residual",
     "SE3",
     "LieGroup",
+    "Space",
+    "JointSpace",
+    "Robot",
     "Sphere",
+    "Box",
+    "Cylinder",
+    "FramePose",
     "ForbiddenOrientation",
     "Obstacle",
     "Problem",
