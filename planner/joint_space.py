@@ -46,6 +46,10 @@ _ABELIAN = {
     "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned",
     "JointModelTranslation",
 }
+_VECTOR = {
+    "JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
+    "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned", "JointModelTranslation",
+}
 _BLOCKS = {"JointModelPlanar": SE2, "JointModelSpherical": SO3, "JointModelFreeFlyer": SE3}
 
 
@@ -127,18 +131,24 @@ class JointSpace(Space):
         structure = _structure_constants(self.model)
         self._algebra = LeftInvariantMetric(structure, np.eye(self.nv))
         self.abelian = not np.any(structure)
+        #: every joint is revolute or prismatic (q ∈ ℝⁿ, ⊕ is +)
+        self.vector_space = all(
+            self.model.joints[j].shortname() in _VECTOR for j in range(1, self.model.njoints)
+        )
         # bounded scalar joints: their q index, v index, limits and barrier width
         lo, hi = np.asarray(robot.lower, float), np.asarray(robot.upper, float)
-        idx_q, idx_v, widths = [], [], []
+        idx_q, idx_v, widths, names = [], [], [], []
         for jid in range(1, self.model.njoints):
             j = self.model.joints[jid]
             if j.nq == 1 and j.nv == 1 and np.isfinite(lo[j.idx_q]) and np.isfinite(hi[j.idx_q]):
                 idx_q.append(j.idx_q)
                 idx_v.append(j.idx_v)
                 widths.append(min(float(limit_margin), 0.1 * (hi[j.idx_q] - lo[j.idx_q])))
+                names.append(self.model.names[jid])
         self.limit_q = np.array(idx_q, dtype=int)
         self.limit_v = np.array(idx_v, dtype=int)
         self.limit_width = np.array(widths)
+        self.limit_names = names
         self.lower = lo
         self.upper = hi
         self.transcription = JointTranscription(self)
@@ -159,11 +169,15 @@ class JointSpace(Space):
     def integrate(self, x, v):
         x = np.asarray(x, dtype=float)
         v = np.asarray(v, dtype=float)
+        if self.vector_space:  # revolute and prismatic joints only: pin.integrate is q + v
+            return x + v
         return _batched(lambda q, w: pin.integrate(self.model, q, w), self.nq, x, v)
 
     def difference(self, x0, x1):
         x0 = np.asarray(x0, dtype=float)
         x1 = np.asarray(x1, dtype=float)
+        if self.vector_space:
+            return x1 - x0
         return _batched(lambda a, b: pin.difference(self.model, a, b), self.nv, x0, x1)
 
     def covariant_acceleration(self, x, v, a):
@@ -274,7 +288,20 @@ class JointSpace(Space):
 
     # ---- user types --------------------------------------------------------------------------
     def parse_point(self, p, name):
-        return self.robot.check_configuration(p, name)
+        q = self.robot.check_configuration(p, name)
+        if self.limit_q.size:
+            m = self.limit_margins(q)
+            if np.min(m) <= 0:
+                side, i = np.unravel_index(np.argmin(m), m.shape)
+                jq = self.limit_q[i]
+                joint = self.limit_names[i]
+                bound = self.lower[jq] if side == 0 else self.upper[jq]
+                raise ProblemError(
+                    f"{name}: joint {joint} = {q[jq]:.6g} is on its {'lower' if side == 0 else 'upper'} "
+                    f"limit {bound:.6g}; waypoints must lie strictly inside the limits (the "
+                    f"joint-limit barrier is infinite on them)"
+                )
+        return q
 
     def parse_waypoint(self, p, name, previous, obstacles):
         if isinstance(p, FramePose):

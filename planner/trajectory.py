@@ -181,6 +181,7 @@ class Trajectory:
             lines.append(f"  clearance to obstacle {j} ({ob.kind}): {c:.4g} {ob.unit}")
         e0, e1 = self.end_velocity_errors()
         lines.append(f"  max waypoint error: {np.max(self.waypoint_errors()):.2e}; end-velocity errors: {e0:.1e}, {e1:.1e}")
+        lines.extend(self.space.report_lines(self))
         lines.append(
             f"  iterations: {self.info.iterations}, residual: {self.info.residual:.2e}, "
             f"solve time: {self.info.solve_time * 1e3:.1f} ms"

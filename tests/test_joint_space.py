@@ -160,6 +160,10 @@ def test_bad_inputs_name_the_item(panda):
     bad[3] = 1.0  # panda_joint4 upper limit is about −0.07 rad
     with pytest.raises(planner.ProblemError, match=r"waypoints\[1\].*panda_joint4"):
         planner.Problem(space, [0, 1], [q0, bad], np.zeros(7), np.zeros(7))
+    on = q0.copy()
+    on[3] = panda.upper[3]
+    with pytest.raises(planner.ProblemError, match=r"waypoints\[1\]: joint panda_joint4 .* on its upper limit"):
+        planner.Problem(space, [0, 1], [q0, on], np.zeros(7), np.zeros(7))
     with pytest.raises(planner.ProblemError, match="vT"):
         planner.Problem(space, [0, 1], [q0, q0], np.zeros(7), np.zeros(6))
     with pytest.raises(planner.ProblemError, match="metric"):
@@ -190,3 +194,37 @@ def test_frame_pose_waypoint_is_solved_by_inverse_kinematics(panda):
     assert np.linalg.norm(q1 - q0) < 1.5 * np.linalg.norm(q_goal - q0)  # the solution near the start
     with pytest.raises(planner.ProblemError, match=r"waypoints\[1\].*no frame 'tool'"):
         planner.Problem(space, [0, 2], [q0, FramePose("tool", target)], np.zeros(7), np.zeros(7))
+
+
+@pytest.mark.parametrize("name", ["ur5", "solo12", "tiago_no_hand"])
+def test_other_robots_solve_clear_inside_limits_through_waypoints(name):
+    """A UR5 arm past a box, a free-flyer quadruped (solo12) and a planar-root mobile
+    manipulator (tiago): each solved collision-free, within the limits, C² through the
+    waypoints."""
+    robot = Robot.from_example(name)
+    # solo12's standing pose puts the convex hulls of its base and upper legs 4 mm into
+    # each other (the meshes themselves are clear): its self pairs are left out here
+    space = JointSpace(robot, self_collision=name != "solo12")
+    q0 = np.clip(robot.q_reference, robot.lower + 0.06, robot.upper - 0.06)
+    if name == "ur5":
+        q0 = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])  # elbow up, tool down
+    rng = np.random.default_rng(5)
+    dq = np.zeros(robot.nv)
+    dq[-min(6, robot.nv):] = 0.25 * rng.uniform(-1, 1, min(6, robot.nv))
+    if robot.nq != robot.nv:  # a floating / planar base also moves
+        dq[:3] += np.array([0.3, 0.1, 0.2])
+    q1 = pin.integrate(robot.model, q0, dq)
+    q1 = np.clip(q1, robot.lower + 0.06, robot.upper - 0.06)
+    obstacles = []
+    if name == "ur5":
+        obstacles = [planner.Box(pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.1])), [2.0, 2.0, 0.05], tau=1e-4)]
+    pb = planner.Problem(space, [0.0, 1.0], [q0, q1], np.zeros(robot.nv), np.zeros(robot.nv), obstacles=obstacles)
+    traj = planner.solve(pb, dt=0.1)
+    assert traj.info.converged
+    s = traj.sample(200.0)
+    bounded = np.isfinite(robot.lower) & np.isfinite(robot.upper)
+    assert np.all(s["q"][:, bounded] > robot.lower[bounded]) and np.all(s["q"][:, bounded] < robot.upper[bounded])
+    assert np.max(traj.waypoint_errors()) < 1e-9
+    if obstacles:
+        assert np.min(traj.clearance_profile(s["t"])) > 0
+    assert "peak |v|" in traj.summary()
