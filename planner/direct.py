@@ -381,12 +381,9 @@ def _repair(problem: Problem, mesh: Mesh, X, V, A, sides=None):
 def dipping_intervals(problem: Problem, traj: Trajectory, samples_per_interval: int = 16) -> np.ndarray:
     """Intervals on which the curve comes within zero clearance of an obstacle between
     the quadrature points (on a grid ``samples_per_interval`` times finer than the knots)."""
-    mesh = traj.mesh
-    tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
-    t = mesh.knots[:-1, None] + mesh.h[:, None] * tau[None, :]
-    clr = traj.space.obstacle_clearances(problem.obstacles, traj.points(t.ravel()))
-    clr = clr.reshape(len(problem.obstacles), mesh.num_intervals, tau.size)
-    return np.nonzero(np.any(clr <= 0, axis=(0, 2)))[0]
+    if np.all(traj.clearance(samples_per_interval) > 0):  # the common case, one pass
+        return np.zeros(0, dtype=int)
+    return np.nonzero(np.any(traj.interval_clearance(samples_per_interval) <= 0, axis=0))[0]
 
 
 def solve_direct(
@@ -415,7 +412,14 @@ def solve_direct(
 
     Raises:
         SolverError: no convergence, or no collision-free trajectory.
+
+    A space with a velocity constraint (``space.velocity_constraint``, the unicycle) is
+    solved by its constrained transcription's SQP (:mod:`planner.constraint.solve`), which
+    starts from this method's solution of the relaxed problem and shares its mesh and ladder.
     """
+    if problem.space.velocity_constraint is not None:
+        return problem.space.transcription.solve(problem, dt, guess, tol, max_iter, verbose, windings,
+                                                 log_segments, sides)
     first = not compiled.COMPILING
     try:
         traj = _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides)

@@ -154,7 +154,22 @@ class Trajectory:
     def clearance(self, samples_per_interval: int = 8) -> np.ndarray:
         """Minimum signed clearance to each obstacle over the whole trajectory, checked on a
         grid ``samples_per_interval`` times finer than the knots [m or rad]."""
-        return fine_clearance(self.problem, self.mesh, self.X, self.V, self.A, samples_per_interval, self._chart)
+        cache = self.__dict__.setdefault("_clearance", {})
+        if samples_per_interval not in cache:
+            cache[samples_per_interval] = fine_clearance(
+                self.problem, self.mesh, self.X, self.V, self.A, samples_per_interval, self._chart)
+        return cache[samples_per_interval]
+
+    def interval_clearance(self, samples_per_interval: int = 16) -> np.ndarray:
+        """Minimum signed clearance to each obstacle on each knot interval, on a grid
+        ``samples_per_interval`` times finer than the knots, (len(obstacles), intervals);
+        also fills :meth:`clearance` for that grid."""
+        tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
+        t = self.mesh.knots[:-1, None] + self.mesh.h[:, None] * tau[None, :]
+        clr = self.space.obstacle_clearances(self.problem.obstacles, self.points(t.ravel()))
+        per = clr.reshape(len(self.problem.obstacles), self.mesh.num_intervals, tau.size).min(axis=2)
+        self.__dict__.setdefault("_clearance", {})[samples_per_interval] = per.min(axis=1, initial=np.inf)
+        return per
 
     def clearance_profile(self, t) -> np.ndarray:
         """Signed clearance to each obstacle at times t, shape (len(obstacles), ...)."""
