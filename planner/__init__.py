@@ -20,6 +20,8 @@ from .certificate import Certificate, certify
 from .solve import solve
 from .trajectory import Trajectory
 from .unicycle import Unicycle, UnicycleTrajectory, unicycle_residual
+from .scenario import load_scenario
+from .batch import BatchResult, solve_many
 
 __all__ = [
     "__version__",
@@ -48,4 +50,7 @@ __all__ = [
     "PlannerError",
     "ProblemError",
     "SolverError",
+    "load_scenario",
+    "BatchResult",
+    "solve_many",
 ]

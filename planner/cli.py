@@ -1,10 +1,13 @@
-"""The ``planner`` command line: ``python -m planner {demo,solve,list}``.
+"""The ``planner`` command line: ``python -m planner {demo,solve,batch,list}``.
 
 * ``planner demo [NAME] [--out DIR]`` — run one of the paper's examples (default
   ``se3_two_spheres``): solve, print a report, write the HTML animation, the PNG plots
   and the trajectory (.npz, .csv) into DIR.
 * ``planner solve SCENARIO.toml --out DIR`` — the same for a scenario file (format:
   :mod:`planner.scenario`); a bundled scenario may be named without its path.
+* ``planner batch SCENARIO.toml... --out DIR [--scheduler tcp://HOST:PORT] [--workers N]`` —
+  many scenario files in parallel on Dask (:mod:`planner.batch`): DIR/NAME per scenario as
+  ``solve`` writes it, DIR/summary.csv; exit 3 when some failed, re-runs skip finished ones.
 * ``planner list`` — the demos and the bundled scenario files.
 
 Exit codes: 0 success, 2 bad input (malformed scenario file, ProblemError, bad command
@@ -133,6 +136,39 @@ def report(problem, traj, name: str, wall: float) -> str:
     return "\n".join(lines)
 
 
+def write_outputs(problem, traj, out: str | pathlib.Path, name: str, wall: float, body: str = "auto",
+                  html: bool = True, plots: bool = True, keep_scene: bool = False, show: bool = False,
+                  fps: float = 30.0, stream=None) -> tuple[str, list[pathlib.Path], Any]:
+    """The outputs of a solved case in ``out`` (created): print the report, write
+    ``trajectory.npz``, ``trajectory.csv``, ``animation.html``, ``plot_*.png``, ``report.txt``.
+
+    Shared by :func:`run_case` (``demo``, ``solve``) and ``batch`` (on the workers).
+
+    Returns:
+        (report text, written files, the animation scene if ``html`` or ``keep_scene``, else None).
+    """
+    stream = stream or sys.stdout
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    text = report(problem, traj, name, wall)
+    print(text, file=stream, flush=True)
+    files = _save_trajectory(traj, out)
+    sc = None
+    if html or keep_scene:
+        from planner.viz.animate import animate
+
+        sc = animate(traj, body=body, fps=fps, title=f"{name}: J = {traj.cost:.5g}")
+        if html:
+            files.append(sc.write_html(out / "animation.html"))
+    if plots:
+        from planner.viz.plots import save_figures
+
+        files += save_figures(traj, out, prefix="plot_", show=show)
+    (out / "report.txt").write_text(text + "\n", encoding="utf-8")
+    files.append(out / "report.txt")
+    return text, files, sc
+
+
 def run_case(problem, out: str | pathlib.Path, name: str, body: str = "auto",
              method: str = "direct", dt: float = 0.01, options: dict | None = None,
              html: bool = True, plots: bool = True, live: bool = False, open_browser: bool = False,
@@ -171,24 +207,11 @@ def run_case(problem, out: str | pathlib.Path, name: str, body: str = "auto",
     t0 = time.perf_counter()
     traj = planner.solve(problem, method=method, dt=dt, **opts)
     wall = time.perf_counter() - t0
-    text = report(problem, traj, name, wall)
-    print(text, file=stream, flush=True)
-    files = _save_trajectory(traj, out)
+    text, files, scene = write_outputs(problem, traj, out, name, wall, body=body, html=html,
+                                       plots=plots, keep_scene=live, show=show, fps=fps, stream=stream)
     viewer = None
-    if html or live:
-        from planner.viz.animate import animate
-
-        scene = animate(traj, body=body, fps=fps, title=f"{name}: J = {traj.cost:.5g}")
-        if html:
-            files.append(scene.write_html(out / "animation.html"))
-        if live:
-            viewer = scene.show_live(open_browser=open_browser)
-    if plots:
-        from planner.viz.plots import save_figures
-
-        files += save_figures(traj, out, prefix="plot_", show=show)
-    (out / "report.txt").write_text(text + "\n", encoding="utf-8")
-    files.append(out / "report.txt")
+    if live:
+        viewer = scene.show_live(open_browser=open_browser)
     print("wrote " + ", ".join(str(f) for f in files), file=stream, flush=True)
     if open_browser and html and not live:
         import webbrowser
@@ -283,21 +306,28 @@ def _cmd_demo(args) -> int:
     return _run_demo(DEMOS[args.name], args)
 
 
+def scenario_settings(sc, method: str | None = None, dt: float | None = None, fast: bool = False,
+                      options: dict | None = None) -> tuple[str, float, dict]:
+    """(method, dt, options) for :func:`planner.solve` of a loaded scenario: its ``[solver]``
+    table, then ``fast`` (dt >= 0.05 s), then the given overrides (None keeps the file's)."""
+    solver = dict(sc.solver)
+    file_method = solver.pop("method", "direct")
+    method = method or file_method
+    step = solver.pop("dt", 0.01)
+    if fast:
+        step = max(step, 0.05)
+    if dt is not None:
+        step = dt
+    solver.update({k: v for k, v in (options or {}).items() if v is not None})
+    return method, step, solver
+
+
 def _cmd_solve(args) -> int:
     from planner.scenario import load_scenario, resolve_scenario
 
     sc = load_scenario(resolve_scenario(args.scenario))
-    solver = dict(sc.solver)
-    method = args.method or solver.pop("method", "direct")
-    solver.pop("method", None)
-    dt = solver.pop("dt", 0.01)
-    if args.fast:
-        dt = max(dt, 0.05)
-    if args.dt is not None:
-        dt = args.dt
-    for k in ("tol", "max_iter"):
-        if getattr(args, k) is not None:
-            solver[k] = getattr(args, k)
+    method, dt, solver = scenario_settings(sc, args.method, args.dt, args.fast,
+                                           {k: getattr(args, k) for k in ("tol", "max_iter")})
     out = args.out if args.out is not None else pathlib.Path("out") / sc.name
     if sc.description:
         print(f"{sc.name}: {sc.description}")
@@ -329,6 +359,177 @@ def _cmd_list(args) -> int:
     return EXIT_OK
 
 
+# ------------------------------------------------------------------------ batch
+#: the file that makes an output folder of ``planner batch`` complete (written last)
+DONE_MARKER = "done.json"
+SUMMARY_FIELDS = ("name", "status", "J", "seconds", "error")
+
+
+@dataclass
+class _BatchEntry:
+    folder: str          # DIR/<folder>: the file's stem (made unique)
+    path: pathlib.Path   # absolute path of the scenario file
+    digest: str          # sha256 of the file's bytes and the batch settings
+
+
+def _batch_entries(scenarios: list[str], settings_key: str) -> list[_BatchEntry]:
+    import hashlib
+
+    from planner.scenario import ScenarioError, resolve_scenario
+
+    used: set[str] = set()
+    entries = []
+    for a in scenarios:
+        try:
+            path = resolve_scenario(a)
+        except ScenarioError:  # reported by the worker that reads it, as a failed row
+            path = pathlib.Path(a)
+        path = path.expanduser().absolute()
+        base = path.stem or "scenario"
+        folder, k = base, 2
+        while folder in used:
+            folder, k = f"{base}-{k}", k + 1
+        used.add(folder)
+        h = hashlib.sha256(settings_key.encode())
+        try:
+            h.update(path.read_bytes())
+        except OSError:
+            h.update(b"\0unreadable")
+        entries.append(_BatchEntry(folder, path, h.hexdigest()))
+    return entries
+
+
+def _batch_complete(folder: pathlib.Path, digest: str) -> dict | None:
+    """The marker of a complete output folder made from the same file and settings, else None."""
+    import json
+
+    try:
+        marker = json.loads((folder / DONE_MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(marker, dict) or marker.get("digest") != digest or marker.get("status") != "ok":
+        return None
+    return marker
+
+
+def _batch_commit(out: pathlib.Path, entry: _BatchEntry, res, files: dict[str, bytes]) -> dict:
+    """Write one solved scenario's folder atomically: into DIR/.tmp-NAME, the marker last,
+    then renamed to DIR/NAME (a stale or incomplete DIR/NAME is replaced)."""
+    import json
+    import os
+    import shutil
+
+    final, tmp = out / entry.folder, out / f".tmp-{entry.folder}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    for name, data in files.items():
+        (tmp / name).write_bytes(data)
+    marker = {"name": res.name, "scenario": str(entry.path), "digest": entry.digest, "status": "ok",
+              "J": res.trajectory.cost, "seconds": res.seconds, "worker": res.worker,
+              "files": sorted(files), "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    (tmp / DONE_MARKER).write_text(json.dumps(marker, indent=1) + "\n", encoding="utf-8")
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    return marker
+
+
+def _batch_row(folder: str, ok: bool, cost=None, seconds=None, error=None) -> dict:
+    return {"name": folder, "status": "ok" if ok else "failed",
+            "J": "" if cost is None else f"{cost:.12g}",
+            "seconds": "" if seconds is None or seconds != seconds else f"{seconds:.4f}",
+            "error": "" if error is None else " ".join(str(error).split())}
+
+
+def _batch_summary(out: pathlib.Path, entries: list[_BatchEntry], rows: dict[str, dict]) -> None:
+    """DIR/summary.csv, one row per finished scenario in the command line's order (atomic)."""
+    import csv
+    import os
+
+    tmp = out / ".summary.csv.tmp"
+    with tmp.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=SUMMARY_FIELDS)
+        w.writeheader()
+        for e in entries:
+            if e.folder in rows:
+                w.writerow(rows[e.folder])
+    os.replace(tmp, out / "summary.csv")
+
+
+def _cmd_batch(args) -> int:
+    import json
+
+    from planner import batch
+
+    out: pathlib.Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    render = {"html": not args.no_html, "plots": not args.no_plots, "body": args.body}
+    settings = batch.Settings(method=args.method, dt=args.dt, fast=args.fast,
+                              options={k: getattr(args, k) for k in ("tol", "max_iter")
+                                       if getattr(args, k) is not None}, render=render)
+    key = json.dumps({"method": args.method, "dt": args.dt, "fast": args.fast, "tol": args.tol,
+                      "max_iter": args.max_iter, **render}, sort_keys=True)
+    entries = _batch_entries(args.scenarios, key)
+    rows: dict[str, dict] = {}
+    todo = []
+    for e in entries:
+        marker = _batch_complete(out / e.folder, e.digest)
+        if marker is None:
+            todo.append(e)
+        else:
+            rows[e.folder] = _batch_row(e.folder, True, marker.get("J"), marker.get("seconds"))
+    _batch_summary(out, entries, rows)
+    say = (lambda m: None) if args.quiet else batch.echo
+    print(f"planner batch: {len(entries)} scenario(s), {len(entries) - len(todo)} already done, "
+          f"{len(todo)} to solve -> {out}", file=sys.stderr, flush=True)
+    client = None
+    if todo and args.scheduler:
+        from distributed import Client
+
+        try:
+            client = Client(args.scheduler, timeout="30s", set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise _Unavailable(f"cannot connect to the scheduler {args.scheduler}: {exc}") from None
+        if args.workers:
+            client.wait_for_workers(args.workers, timeout=300)
+    results = batch.iter_results([e.path for e in todo], settings, client=client,
+                                 n_workers=args.workers, progress=args.progress)
+    try:
+        for i, res, files in results:
+            e = todo[i]
+            if res.ok:
+                try:
+                    _batch_commit(out, e, res, files or {})
+                except OSError as exc:
+                    res.ok, res.error = False, f"writing {out / e.folder}: {exc}"
+            rows[e.folder] = _batch_row(e.folder, res.ok, res.trajectory.cost if res.ok else None,
+                                        res.seconds, res.error)
+            _batch_summary(out, entries, rows)
+            if res.ok:
+                say(f"ok      {e.folder}: J = {res.trajectory.cost:.6g} ({res.seconds:.2f} s)")
+            else:
+                say(f"failed  {e.folder}: {res.error}")
+    except KeyboardInterrupt:
+        _batch_summary(out, entries, rows)
+        print(f"planner: interrupted: {len(rows)} of {len(entries)} scenario(s) finished and kept "
+              f"(summary in {out / 'summary.csv'}); run the same command again to solve the rest",
+              file=sys.stderr, flush=True)
+        try:
+            results.close()
+        except KeyboardInterrupt:
+            pass
+        return 130
+    finally:
+        results.close()
+        if client is not None:
+            client.close()
+    failed = [r for r in rows.values() if r["status"] != "ok"]
+    print(f"planner batch: {len(rows) - len(failed)} solved, {len(failed)} failed; summary in "
+          f"{out / 'summary.csv'}", file=sys.stderr, flush=True)
+    return EXIT_SOLVER if failed else EXIT_OK
+
+
 EPILOG = """\
 examples:
   python -m planner demo                          # the paper's SE(3) example into out/se3_two_spheres
@@ -336,6 +537,7 @@ examples:
   python -m planner demo unicycle --fast          # coarse knots, quick
   python -m planner solve models/se3_two_spheres.toml --out out/mine
   python -m planner solve so3_forbidden --dt 0.02 # a bundled scenario by name
+  python -m planner batch models/se3_*.toml so3_forbidden --out out/batch   # in parallel (Dask)
   python -m planner list
 
 outputs (in --out DIR): animation.html (self-contained meshcat page, open it from disk),
@@ -356,7 +558,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "solve the paper's examples or your own scenario files, and write an "
                     "HTML animation, plots and the trajectory.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", metavar="{demo,solve,list}")
+    sub = p.add_subparsers(dest="command", metavar="{demo,solve,batch,list}")
     d = sub.add_parser("demo", help="run one of the paper's examples",
                        description="Run a demo: solve, print J by term, clearances, certificate "
                                    "and solve time, and write the outputs.\n\ndemos:\n" +
@@ -380,6 +582,36 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fast", action="store_true", help="coarse knots (dt >= 0.05 s) for a quick check")
     _output_options(s)
     s.set_defaults(func=_cmd_solve)
+    b = sub.add_parser("batch", help="solve many scenario files on Dask (this machine or a cluster)",
+                       description=textwrap.fill("Solve many scenario files in parallel on Dask: an embedded "
+                                   "cluster of one worker process per core, or the workers of a "
+                                   "running `dask scheduler` (--scheduler). Writes DIR/NAME (the "
+                                   "outputs of `planner solve`, NAME = the file's stem) as each "
+                                   "result arrives, atomically (complete when NAME/done.json is "
+                                   "there), and DIR/summary.csv (name, status, J, seconds, error). "
+                                   "Re-running skips the complete folders. Exit 0 when every "
+                                   "scenario solved, 3 when some failed, 130 on Ctrl-C (finished "
+                                   "results kept).", 88),
+                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    b.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario files (.toml) or bundled names")
+    b.add_argument("--out", type=pathlib.Path, required=True, help="output folder")
+    b.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="address of a running dask scheduler (default: an embedded cluster on this machine)")
+    b.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="embedded cluster: N worker processes (default: one per core); with "
+                        "--scheduler: wait for N workers before starting")
+    b.add_argument("--method", default=None, help="override [solver].method (direct, shooting, paper)")
+    b.add_argument("--dt", type=float, default=None, help="override [solver].dt, knot spacing [s]")
+    b.add_argument("--tol", type=float, default=None, help="override [solver].tol")
+    b.add_argument("--max-iter", dest="max_iter", type=int, default=None, help="override [solver].max_iter")
+    b.add_argument("--body", default=None, help="override [view].body: auto, box, hector, wheel or a .urdf")
+    b.add_argument("--fast", action="store_true", help="coarse knots (dt >= 0.05 s) for a quick check")
+    b.add_argument("--no-html", action="store_true", help="do not write the HTML animations")
+    b.add_argument("--no-plots", action="store_true", help="do not write the PNG figures")
+    b.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: only on a terminal)")
+    b.add_argument("-q", "--quiet", action="store_true", help="no line per finished scenario")
+    b.set_defaults(func=_cmd_batch)
     ls = sub.add_parser("list", help="list the demos and the bundled scenario files",
                         description="List the demos and the bundled scenario files.")
     ls.set_defaults(func=_cmd_list)

@@ -1,0 +1,308 @@
+"""Throughput of batch solving (:func:`planner.solve_many` on Dask) against a serial loop.
+
+    python -m benchmarks.bench_batch [--n 200] [--dt 0.01] [--repeat 3] [--out benchmarks/results/batch.md]
+
+Workloads (``--n`` problems each, seeded):
+
+* ``paper_se3``: the paper's SE(3) example with its two interior waypoints moved by
+  N(0, 0.15 m) per coordinate (about 10 ms per solve on one thread at dt = 0.01: the
+  per-task overhead shows);
+* ``mix``: the five benchmark scenarios of :mod:`benchmarks.scenarios` (paper SE(3),
+  hector inertia, SO(3) forbidden orientation, unicycle, se3_blocked) in turn.
+
+Configurations: serial ``planner.solve`` in a loop (numba's default threads = all cores,
+and one thread), the embedded LocalCluster (``client=None``: one worker process per
+core, one thread each; its start-up and warm-up timed apart, and once end to end), and
+a real ``dask scheduler`` with two ``dask worker --nthreads 1`` processes on 127.0.0.1.
+Throughput = plans / wall time (best of ``--repeat``).
+
+Overhead per task: the round trip of a no-op task (submit -> result, one at a time), the
+cost per no-op task in bulk (1000 submitted at once), and, in the real batches, the
+time outside the solve per task = (wall x workers - sum of the workers' time in the
+task) / plans, which counts scheduling, transfer (pickled Problem out, Trajectory back)
+and idle workers. The machine's load average is written with the results.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pickle
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import planner
+from planner.examples import paper_se3_problem
+
+
+def perturbed_paper_se3(n: int, seed: int = 2024, scale: float = 0.15) -> list[planner.Problem]:
+    base = paper_se3_problem()
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        wps = [base.space.to_user_point(w) for w in base.waypoints]
+        for w in wps[1:-1]:
+            w.translation = w.translation + rng.normal(scale=scale, size=3)
+        try:
+            out.append(planner.Problem(base.space, base.times, wps, base.v0, base.vT, sigma=base.sigma,
+                                       obstacles=base.obstacles))
+        except planner.ProblemError:  # a waypoint moved into an obstacle
+            continue
+    return out
+
+
+def mix(n: int) -> list[planner.Problem]:
+    from benchmarks.scenarios import main_scenarios
+
+    base = [p for p, _ in main_scenarios().values() if p is not None]
+    return [base[i % len(base)] for i in range(n)]
+
+
+def noop(x):
+    return x
+
+
+# ------------------------------------------------------------------ measurements
+def serial(problems, dt: float, threads: int | None) -> dict:
+    import numba
+
+    old = numba.get_num_threads()
+    if threads:
+        numba.set_num_threads(threads)
+    try:
+        planner.solve(problems[0], dt=dt)  # warm
+        t0 = time.perf_counter()
+        costs = [planner.solve(p, dt=dt).cost for p in problems]
+        wall = time.perf_counter() - t0
+    finally:
+        numba.set_num_threads(old)
+    return {"wall": wall, "costs": costs}
+
+
+def batch(problems, dt: float, client) -> dict:
+    t0 = time.perf_counter()
+    res = planner.solve_many(problems, dt=dt, client=client)
+    wall = time.perf_counter() - t0
+    bad = [r.error for r in res if not r.ok]
+    if bad:
+        raise RuntimeError(f"{len(bad)} failed: {bad[:3]}")
+    return {"wall": wall, "task_s": float(sum(r.seconds for r in res)),
+            "solve_s": float(sum(r.trajectory.info.solve_time for r in res)),
+            "costs": [r.trajectory.cost for r in res], "results": res}
+
+
+def noop_overhead(client, n_seq: int = 200, n_bulk: int = 1000) -> dict:
+    for _ in range(10):
+        client.submit(noop, 0, pure=False).result()
+    lat = []
+    for i in range(n_seq):
+        t0 = time.perf_counter()
+        client.submit(noop, i, pure=False).result()
+        lat.append(time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    futs = [client.submit(noop, i, pure=False) for i in range(n_bulk)]
+    client.gather(futs)
+    bulk = (time.perf_counter() - t0) / n_bulk
+    del futs
+    return {"roundtrip_ms": 1e3 * float(np.median(lat)), "bulk_ms": 1e3 * bulk}
+
+
+def best(fn, repeat: int) -> dict:
+    runs = [fn() for _ in range(repeat)]
+    return min(runs, key=lambda r: r["wall"])
+
+
+# ------------------------------------------------------------------ a real scheduler
+def start_scheduler(tmp: Path, workers: int = 2):
+    from distributed import Client
+
+    sched = tmp / "scheduler.json"
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(sched)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)]
+    for k in range(workers):
+        procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", "--scheduler-file", str(sched),
+                                       "--host", "127.0.0.1", "--nthreads", "1", "--nworkers", "1",
+                                       "--no-dashboard", "--local-directory", str(tmp / f"w{k}")],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
+                                      start_new_session=True))
+    deadline = time.monotonic() + 60
+    while not sched.exists():
+        if time.monotonic() > deadline:
+            stop(procs)
+            raise RuntimeError("dask scheduler did not start")
+        time.sleep(0.1)
+    client = Client(scheduler_file=str(sched), timeout=30, set_as_default=False)
+    client.wait_for_workers(workers, timeout=120)
+    return client, procs
+
+
+def stop(procs) -> None:
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for p in procs:
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+        for p in procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                pass
+
+
+# ------------------------------------------------------------------ the CLI's writer
+def writer_costs(dt: float) -> dict:
+    """Rendering one scenario's outputs (what the workers do) vs writing the rendered bytes
+    (what the client does)."""
+    import shutil
+
+    from planner.batch import BatchResult, _render
+    from planner.cli import _batch_commit, _BatchEntry
+
+    sc = planner.load_scenario(Path(__file__).resolve().parents[1] / "models" / "se3_two_spheres.toml")
+    traj = sc.solve(dt=dt)
+    _render(sc.problem, traj, sc.name, 0.0, sc.view, {})  # imports
+    t0 = time.perf_counter()
+    files = _render(sc.problem, traj, sc.name, 0.0, sc.view, {})
+    render = time.perf_counter() - t0
+    tmp = Path(tempfile.mkdtemp())
+    try:
+        res = BatchResult(True, traj, None, 0.0, sc.name)
+        t0 = time.perf_counter()
+        for k in range(5):
+            _batch_commit(tmp, _BatchEntry(f"x{k}", Path("x.toml"), "d"), res, files)
+        commit = (time.perf_counter() - t0) / 5
+    finally:
+        shutil.rmtree(tmp)
+    return {"render_s": render, "commit_ms": 1e3 * commit, "MB": sum(map(len, files.values())) / 1e6}
+
+
+# ------------------------------------------------------------------ main
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--dt", type=float, default=0.01)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--workloads", nargs="+", default=["paper_se3", "mix"])
+    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "batch.md")
+    args = ap.parse_args(argv)
+    from planner.batch import WarmUp, local_cluster
+    from distributed import Client
+
+    cores = os.cpu_count() or 1
+    load0 = os.getloadavg()
+    work = {"paper_se3": perturbed_paper_se3(args.n), "mix": mix(args.n)}
+    sizes = {k: (np.mean([len(pickle.dumps(p)) for p in v[:5]]),
+                 np.mean([len(pickle.dumps(planner.solve(p, dt=args.dt))) for p in v[:5]]))
+             for k, v in work.items()}
+    rows, over = [], {}
+    tmp = Path(tempfile.mkdtemp(prefix="bench-batch-"))
+
+    # embedded cluster, started once (timed), reused for the steady-state runs
+    t0 = time.perf_counter()
+    cluster = local_cluster(cores)
+    client = Client(cluster, set_as_default=False)
+    t_start = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    client.register_plugin(WarmUp(), name=WarmUp.name)
+    t_warm = time.perf_counter() - t0
+    over["embedded"] = noop_overhead(client)
+    emb = {w: best(lambda: batch(work[w], args.dt, client), args.repeat) for w in args.workloads if w in work}
+    client.close()
+    cluster.close()
+
+    sched_client, procs = start_scheduler(tmp)
+    try:
+        sched_client.register_plugin(WarmUp(), name=WarmUp.name)
+        over["scheduler"] = noop_overhead(sched_client)
+        sch = {w: best(lambda: batch(work[w], args.dt, sched_client), args.repeat) for w in emb}
+    finally:
+        sched_client.close()
+        stop(procs)
+
+    for w in emb:
+        probs = work[w]
+        s_def = best(lambda: serial(probs, args.dt, None), args.repeat)
+        s_one = best(lambda: serial(probs, args.dt, 1), args.repeat)
+        t0 = time.perf_counter()
+        e2e = planner.solve_many(probs, dt=args.dt)  # embedded, start-up included
+        t_e2e = time.perf_counter() - t0
+        assert all(r.ok for r in e2e)
+        for lab, r in (("embedded", emb[w]), ("scheduler", sch[w])):
+            dj = max(abs(a - b) / abs(b) for a, b in zip(r["costs"], s_def["costs"]))
+            assert dj < 1e-9, (w, lab, dj)
+        n = len(probs)
+        rows.append((w, "serial (numba threads = %d)" % cores, s_def["wall"], None, None))
+        rows.append((w, "serial (1 thread)", s_one["wall"], None, None))
+        for lab, r, wk in (("embedded LocalCluster, %d workers" % cores, emb[w], cores),
+                           ("dask scheduler + 2 dask workers", sch[w], 2)):
+            outside = (r["wall"] * wk - r["task_s"]) / n
+            rows.append((w, lab, r["wall"], outside, r["task_s"] / n))
+        rows.append((w, "embedded, end to end (start-up included)", t_e2e, None, None))
+        print(f"{w}: serial {n / s_def['wall']:.1f}/s, 1 thread {n / s_one['wall']:.1f}/s, "
+              f"embedded {n / emb[w]['wall']:.1f}/s, scheduler {n / sch[w]['wall']:.1f}/s, "
+              f"end to end {n / t_e2e:.1f}/s", flush=True)
+
+    wr = writer_costs(0.05)
+    load1 = os.getloadavg()
+    lines = ["# Batch throughput (planner.solve_many on Dask)", "",
+             f"`python -m benchmarks.bench_batch --n {args.n} --dt {args.dt} --repeat {args.repeat}`, "
+             f"{time.strftime('%Y-%m-%d %H:%M')}, {platform.machine()} VM, {cores} cores, Python "
+             f"{platform.python_version()}, dask {__import__('dask').__version__}, numba "
+             f"{__import__('numba').__version__}.",
+             f"Load average (1, 5, 15 min) before: {load0[0]:.2f}, {load0[1]:.2f}, {load0[2]:.2f}; "
+             f"after: {load1[0]:.2f}, {load1[1]:.2f}, {load1[2]:.2f} (the machine is shared).", "",
+             f"{args.n} problems per workload, dt = {args.dt}; wall time best of {args.repeat}; the "
+             "clusters were started and warmed before the timed runs except in the end-to-end row.",
+             "", "| workload | configuration | wall [s] | plans/s | × serial | × serial 1 thread "
+             "| worker time per plan [ms] | outside the solve per plan [ms] |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    ref = {w: next(r[2] for r in rows if r[0] == w and r[1].startswith("serial (numba"))
+           for w in emb}
+    ref1 = {w: next(r[2] for r in rows if r[0] == w and r[1] == "serial (1 thread)") for w in emb}
+    for w, lab, wall, outside, per in rows:
+        lines.append(f"| {w} | {lab} | {wall:.2f} | {args.n / wall:.1f} | {ref[w] / wall:.2f} | "
+                     f"{ref1[w] / wall:.2f} | {'' if per is None else f'{1e3 * per:.1f}'} | "
+                     f"{'' if outside is None else f'{1e3 * outside:.2f}'} |")
+    for w in emb:
+        sp = {lab: ref[w] / wall for ww, lab, wall, _, _ in rows if ww == w}
+        e = next(v for k, v in sp.items() if k.startswith("embedded Local"))
+        s2 = next(v for k, v in sp.items() if k.startswith("dask scheduler"))
+        lines.append("")
+        lines.append(f"Target >= 1.8x serial on {cores} cores, {w}: embedded {e:.2f}x, scheduler "
+                     f"{s2:.2f}x ({'met' if min(e, s2) >= 1.8 else 'not met'}; against the "
+                     f"one-thread serial loop {ref1[w] / ref[w] * e:.2f}x and {ref1[w] / ref[w] * s2:.2f}x).")
+    lines += ["", "Per-task overhead of Dask itself (no-op task):", "",
+              "| cluster | round trip, one at a time [ms] | per task, 1000 in bulk [ms] |", "|---|---:|---:|"]
+    for k, v in over.items():
+        lines.append(f"| {k} | {v['roundtrip_ms']:.2f} | {v['bulk_ms']:.2f} |")
+    lines += ["", f"Embedded cluster start-up: {t_start:.2f} s to start {cores} worker processes, "
+              f"{t_warm:.2f} s to warm them (import planner, load the compiled kernels from numba's "
+              "cache, one tiny solve).",
+              "Transfer per task (pickled): " + "; ".join(
+                  f"{w}: Problem {a / 1e3:.1f} kB out, Trajectory {b / 1e3:.1f} kB back (means)"
+                  for w, (a, b) in sizes.items() if w in emb) + ".",
+              "", "`planner batch` output folders (se3_two_spheres, dt = 0.05): rendering the "
+              f"report, trajectory files, HTML animation and plots takes {wr['render_s']:.2f} s "
+              f"(done on the worker), the client writes the {wr['MB']:.1f} MB of bytes it gets "
+              f"back in {wr['commit_ms']:.1f} ms (temporary folder, marker, rename), so the "
+              "client stays free to receive results while the workers render.", ""]
+    text = "\n".join(lines) + "\n"
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

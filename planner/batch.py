@@ -1,0 +1,419 @@
+"""Many plans at once: :func:`solve_many` on Dask (``dask.distributed``).
+
+``solve_many(items)`` solves Problems or scenario files on an embedded
+:class:`~distributed.LocalCluster` (one worker process per core, one thread each), or on
+any Dask cluster through a :class:`~distributed.Client` (``dask scheduler`` +
+``dask worker``), and returns one :class:`BatchResult` per item, in input order::
+
+    results = planner.solve_many(["models/se3_two_spheres.toml", problem], dt=0.02)
+    [r.trajectory.cost for r in results if r.ok]
+
+* A failing item (ProblemError, ScenarioError, SolverError, any exception, a task lost
+  for good) becomes ``ok=False`` with its message; the batch goes on.
+* A worker that dies mid-task: the scheduler re-runs its tasks on the other workers
+  (up to ``distributed.scheduler.allowed-failures`` deaths, default 3); an exception that
+  escapes the task (e.g. a worker out of memory while unpickling) is retried ``RETRIES``
+  times (``Client.submit(retries=...)``).
+* Threads: the compiled kernels use numba's workqueue threading layer, which aborts the
+  process when two threads launch parallel kernels at once, so each worker runs one task
+  at a time (the embedded cluster has one thread per worker and ``NUMBA_NUM_THREADS=1``;
+  on other workers a task runs the kernels on one numba thread unless ``NUMBA_NUM_THREADS``
+  is set, and a worker with several threads runs its solves one after another).
+* Each worker loads (or compiles, on a cold cache) the kernels once, with a tiny solve
+  when it joins (:class:`WarmUp`, a worker plugin), not in its first task.
+* Scenario files are read on the workers: give paths the workers can read (the embedded
+  cluster shares this machine's files; relative paths are made absolute here).
+
+The command line's ``planner batch`` (:mod:`planner.cli`) is built on :func:`iter_results`,
+which yields the results as they arrive.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import os
+import pathlib
+import pickle
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Iterator
+
+#: Client.submit(retries=...) of every task: re-runs of a task whose exception escaped it
+RETRIES = 2
+#: Seconds a worker that is closing waits for its running tasks, and the client for the scheduler
+CLOSE_TIMEOUT = 20
+
+_SOLVE_LOCK = threading.Lock()  # one solve at a time per worker process (numba's workqueue layer)
+
+
+@dataclass
+class BatchResult:
+    """One item's outcome.
+
+    Attributes:
+        ok: solved.
+        trajectory: the :class:`~planner.trajectory.Trajectory` (None if not ok).
+        error: the error message (None if ok), e.g. ``"SolverError: ..."``.
+        seconds: wall time on the worker (reading the scenario file and solving) [s].
+        name: the scenario's name, or ``problem-<index>`` for a Problem.
+        worker: address of the worker that produced the result (None if none did).
+    """
+
+    ok: bool
+    trajectory: Any | None
+    error: str | None
+    seconds: float
+    name: str
+    worker: str | None = None
+
+
+@dataclass(frozen=True)
+class Settings:
+    """How the workers solve (and, for the command line, write) each item.
+
+    ``method``/``dt`` None: the scenario file's ``[solver]`` value (``"direct"``/0.01 for a
+    Problem); ``fast``: dt >= 0.05 s before the ``dt`` override (as ``planner solve --fast``);
+    ``options``: keywords of :func:`planner.solve` (over the file's); ``render``: None, or the
+    output switches of :func:`planner.cli.write_outputs` (``html``, ``plots``, ``body``) to
+    render each solved item's output folder on the worker and return its files' bytes.
+    """
+
+    method: str | None = "direct"
+    dt: float | None = 0.01
+    fast: bool = False
+    options: dict = field(default_factory=dict)
+    render: dict | None = None
+
+
+# ------------------------------------------------------------------ worker side
+def _message(exc: BaseException) -> str:
+    from .errors import PlannerError
+
+    text = str(exc) or repr(exc)
+    if isinstance(exc, PlannerError):
+        return f"{type(exc).__name__}: {text}"
+    return f"{type(exc).__module__}.{type(exc).__name__}: {text}".removeprefix("builtins.")
+
+
+def item_name(index: int, item: Any) -> str:
+    """The name of an item before it is read: a scenario file's stem, ``problem-<index>``."""
+    if isinstance(item, (str, os.PathLike)):
+        return pathlib.Path(item).stem
+    return f"problem-{index}"
+
+
+def _one_numba_thread() -> None:
+    """Run this thread's kernels on one numba thread, unless NUMBA_NUM_THREADS says otherwise
+    (one worker process per core: numba's own threads would oversubscribe the cores)."""
+    if "NUMBA_NUM_THREADS" in os.environ:
+        return
+    import numba
+
+    if numba.get_num_threads() != 1:
+        numba.set_num_threads(1)
+
+
+def _worker_address() -> str | None:
+    try:
+        from distributed import get_worker
+
+        return get_worker().address
+    except Exception:  # not on a worker (called directly)
+        return None
+
+
+def _prepare(index: int, item: Any, s: Settings):
+    """(problem, method, dt, options, name, view) of one item."""
+    from .problem import Problem
+
+    if isinstance(item, Problem):
+        return (item, s.method or "direct", 0.01 if s.dt is None else s.dt, dict(s.options),
+                item_name(index, item), {})
+    if isinstance(item, (str, os.PathLike)):
+        from .cli import scenario_settings
+        from .scenario import load_scenario
+
+        sc = load_scenario(item)
+        method, dt, options = scenario_settings(sc, s.method, s.dt, s.fast, s.options)
+        return sc.problem, method, dt, options, sc.name, dict(sc.view)
+    from .errors import ProblemError
+
+    raise ProblemError(f"items[{index}]: expected a planner.Problem or a scenario file path, "
+                       f"got {type(item).__name__}")
+
+
+def _render(problem, traj, name: str, seconds: float, view: dict, render: dict) -> dict[str, bytes]:
+    """The output folder of ``planner solve`` (:func:`planner.cli.write_outputs`), rendered in
+    a temporary folder here and returned as {file name: bytes}."""
+    import tempfile
+
+    from .cli import write_outputs
+
+    body = render.get("body") or view.get("body", "auto")
+    with tempfile.TemporaryDirectory(prefix="planner-batch-") as tmp:
+        _, files, _ = write_outputs(problem, traj, tmp, name, seconds, body=body,
+                                    html=render.get("html", True), plots=render.get("plots", True),
+                                    fps=float(view.get("fps", 30.0)), stream=io.StringIO())
+        return {pathlib.Path(f).name: pathlib.Path(f).read_bytes() for f in files}
+
+
+def run_item(index: int, item: Any, settings: Settings) -> tuple[BatchResult, dict | None]:
+    """Solve one item (the task run on a worker): (result, rendered files or None).
+
+    Never raises for a bad item: the error is the result."""
+    name = item_name(index, item)
+    worker = _worker_address()
+    with _SOLVE_LOCK:
+        t0 = time.perf_counter()
+        _one_numba_thread()
+        try:
+            problem, method, dt, options, name, view = _prepare(index, item, settings)
+            from .solve import solve
+
+            traj = solve(problem, method=method, dt=dt, **options)
+        except Exception as exc:
+            return BatchResult(False, None, _message(exc), time.perf_counter() - t0, name, worker), None
+        seconds = time.perf_counter() - t0
+        files = None
+        if settings.render is not None:
+            try:
+                files = _render(problem, traj, name, seconds, view, settings.render)
+            except Exception as exc:
+                return BatchResult(False, None, f"writing the outputs: {_message(exc)}", seconds, name,
+                                   worker), None
+    return BatchResult(True, traj, None, seconds, name, worker), files
+
+
+def warm_up() -> float:
+    """Load (or compile) the direct method's kernels in this process with a tiny solve;
+    returns its time [s]."""
+    import numpy as np
+
+    from .groups import SE3
+    from .obstacles import Sphere
+    from .problem import Problem
+    from .solve import solve
+
+    t0 = time.perf_counter()
+    with _SOLVE_LOCK:
+        _one_numba_thread()
+        eye = np.eye(4)
+        far = eye.copy()
+        far[:3, 3] = [1.0, 0.0, 0.0]
+        p = Problem(SE3(), [0.0, 1.0], [SE3().to_user_point(eye), SE3().to_user_point(far)],
+                    np.zeros(6), np.zeros(6), sigma=0.5, obstacles=[Sphere([0.5, 2.0, 0.0], 0.5, 0.1)])
+        solve(p, dt=0.1)
+    return time.perf_counter() - t0
+
+
+def _make_warm_up():
+    from distributed import WorkerPlugin
+
+    class WarmUp(WorkerPlugin):
+        """Worker plugin: :func:`warm_up` once when a worker joins (off its event loop, so
+        it keeps answering the scheduler while the kernels load). Idempotent: registering
+        it again on the same cluster does nothing."""
+
+        idempotent = True
+        name = "planner-warm-up"
+
+        async def setup(self, worker) -> None:
+            import asyncio
+
+            if worker.state.nthreads > 1:
+                logging.getLogger("planner.batch").warning(
+                    "worker %s has %d threads: its solves run one at a time (numba's workqueue "
+                    "layer); start workers with --nthreads 1 and one process per core",
+                    worker.address, worker.state.nthreads)
+            try:
+                await asyncio.get_running_loop().run_in_executor(None, warm_up)
+            except Exception:  # a broken install shows up in the tasks' results
+                logging.getLogger("planner.batch").exception("planner warm-up failed")
+
+    WarmUp.__module__ = __name__
+    WarmUp.__qualname__ = "WarmUp"
+    return WarmUp
+
+
+def __getattr__(name: str):
+    # ``WarmUp`` subclasses distributed.WorkerPlugin: built on first use, so that ``import
+    # planner`` does not import dask (pickled by reference as planner.batch.WarmUp)
+    if name == "WarmUp":
+        cls = globals()["WarmUp"] = _make_warm_up()
+        return cls
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+# ------------------------------------------------------------------ client side
+def local_cluster(n_workers: int | None = None):
+    """The embedded cluster: ``n_workers`` (default: the cores) worker processes with one
+    thread and ``NUMBA_NUM_THREADS=1`` each, on 127.0.0.1, no dashboard."""
+    from distributed import LocalCluster
+
+    return LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1,
+                        processes=True, host="127.0.0.1", dashboard_address=None,
+                        worker_dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"},
+                        silence_logs=logging.CRITICAL)
+
+
+class _Progress:
+    """tqdm bar on stderr: done / failed / running, rate, ETA."""
+
+    def __init__(self, total: int, enabled: bool | None, client):
+        from tqdm.auto import tqdm
+
+        if enabled is None:
+            enabled = sys.stderr.isatty()
+        self.client = client
+        self.failed = 0
+        self._last = 0.0
+        self._running: int | None = None
+        self.bar = tqdm(total=total, file=sys.stderr, disable=not enabled, unit="plan",
+                        dynamic_ncols=True, desc="batch")
+
+    def running(self) -> int | None:
+        try:
+            return sum(len(v) for v in self.client.processing().values())
+        except Exception:
+            return None
+
+    def update(self, res: BatchResult) -> None:
+        if self.bar.disable:
+            return
+        self.failed += not res.ok
+        now = time.monotonic()
+        if now - self._last > 0.5 or self.bar.n + 1 >= self.bar.total:
+            self._last = now
+            self._running = self.running() if self.bar.n + 1 < self.bar.total else 0
+        run = "" if self._running is None else f", running={self._running}"
+        self.bar.set_postfix_str(f"failed={self.failed}{run}", refresh=False)
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def echo(msg: str, file=None) -> None:
+    """Print a line without breaking the progress bar."""
+    from tqdm.auto import tqdm
+
+    tqdm.write(msg, file=file or sys.stdout)
+
+
+def _absolute(item):
+    if isinstance(item, (str, os.PathLike)):
+        return pathlib.Path(item).expanduser().absolute()
+    return item
+
+
+def iter_results(items: Iterable, settings: Settings | None = None, client=None,
+                 n_workers: int | None = None, progress: bool | None = False,
+                 warm: bool = True) -> Iterator[tuple[int, BatchResult, dict | None]]:
+    """Submit every item and yield ``(index, result, files)`` as each one completes.
+
+    Args:
+        items: Problems or scenario-file paths.
+        settings: :class:`Settings` (default: direct, dt = 0.01).
+        client: a ``dask.distributed.Client``; None starts :func:`local_cluster` with
+            ``n_workers`` (default one per core, no more than the items), closed when the
+            iteration ends (also on an exception, Ctrl-C, or a consumer that stops early).
+        progress: True: a progress bar on stderr; None: only on a terminal; False: none.
+        warm: register :class:`WarmUp` on the workers first.
+
+    Each index is yielded exactly once; the tasks still pending when the iteration stops
+    are cancelled.
+    """
+    from distributed import Client, as_completed
+
+    settings = settings or Settings()
+    items = [_absolute(it) for it in items]
+    if not items:
+        return
+    cluster = None
+    own = client is None
+    futures: dict[str, Any] = {}
+    bar = None
+    try:
+        if own:
+            cluster = local_cluster(n_workers or min(os.cpu_count() or 1, len(items)))
+            client = Client(cluster, set_as_default=False)
+        if warm:
+            plugin = sys.modules[__name__].WarmUp()
+            client.register_plugin(plugin, name=plugin.name)
+        index: dict[str, int] = {}
+        early: list[tuple[int, BatchResult]] = []
+        for i, item in enumerate(items):
+            try:
+                fut = client.submit(run_item, i, item, settings, pure=False, retries=RETRIES)
+            except Exception as exc:  # e.g. an item that cannot be pickled
+                try:  # the plain reason (Dask's message names its own task graph)
+                    pickle.dumps(item)
+                except Exception as why:
+                    exc = why
+                early.append((i, BatchResult(False, None, f"cannot send to the workers: {_message(exc)}",
+                                             float("nan"), item_name(i, item))))
+                continue
+            futures[fut.key] = fut
+            index[fut.key] = i
+        bar = _Progress(len(items), progress, client)
+        for i, res in early:
+            bar.update(res)
+            yield i, res, None
+        for fut in as_completed(list(futures.values()), loop=client.loop):
+            i = index[fut.key]
+            try:
+                res, files = fut.result()
+            except Exception as exc:  # KilledWorker (lost too often), an escaped exception
+                res, files = BatchResult(False, None, _message(exc), float("nan"),
+                                         item_name(i, items[i])), None
+            del futures[fut.key]
+            fut.release()
+            bar.update(res)
+            yield i, res, files
+    finally:
+        if bar is not None:
+            bar.close()
+        if futures and client is not None:
+            try:
+                client.cancel(list(futures.values()))
+            except Exception:
+                pass
+        if own:
+            if client is not None:
+                client.close(timeout=CLOSE_TIMEOUT)
+            if cluster is not None:
+                cluster.close(timeout=CLOSE_TIMEOUT)
+
+
+def solve_many(items: Iterable, method: str | None = "direct", dt: float | None = 0.01, client=None,
+               progress: bool | None = False, **options) -> list[BatchResult]:
+    """Solve many problems on Dask; one :class:`BatchResult` per item, in input order.
+
+    Args:
+        items: :class:`planner.Problem` objects or scenario-file paths (str or Path; read on
+            the workers by :func:`planner.load_scenario`, so they must be readable there).
+        method, dt, **options: as :func:`planner.solve`. For a scenario file they override
+            its ``[solver]`` table; ``method=None``/``dt=None`` keep the file's values.
+        client: a ``dask.distributed.Client``, or None for an embedded ``LocalCluster``
+            (one worker process per core, one thread each, 127.0.0.1, no dashboard),
+            started here and closed afterwards.
+        progress: True: a progress bar on stderr (done, failed, running, rate, ETA); None:
+            only when stderr is a terminal; False: none.
+
+    Returns:
+        ``list[BatchResult]``: ``.ok``, ``.trajectory`` (or None), ``.error`` (or None),
+        ``.seconds`` (on the worker), ``.name``. A failing item never raises.
+    """
+    items = list(items)
+    out: list[BatchResult | None] = [None] * len(items)
+    settings = Settings(method=method, dt=dt, options=dict(options))
+    for i, res, _ in iter_results(items, settings, client=client, progress=progress):
+        out[i] = res
+    return out  # type: ignore[return-value]
+
+
+__all__ = ["BatchResult", "Settings", "solve_many", "iter_results", "run_item", "local_cluster",
+           "warm_up", "WarmUp", "item_name", "echo", "RETRIES"]
