@@ -396,6 +396,7 @@ def solve_direct(
     windings=None,
     log_segments=None,
     sides=None,
+    steps=None,
 ) -> Trajectory:
     """Solve ``problem`` by the direct method (see module docstring).
 
@@ -409,6 +410,9 @@ def solve_direct(
         log_segments: initial one-parameter subgroups per segment (homotopy class).
         sides: {obstacle index: ±1}: on which side a repaired initial guess passes an
             obstacle that the obstacle-free interpolation crosses.
+        steps: optional number of equal knot intervals on each segment (instead of
+            round(T_i/dt); the waypoint-time optimisation keeps it fixed so that J is a
+            smooth function of the times).
 
     Raises:
         SolverError: no convergence, or no collision-free trajectory.
@@ -422,7 +426,7 @@ def solve_direct(
                                                  log_segments, sides)
     first = not compiled.COMPILING
     try:
-        traj = _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides)
+        traj = _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides, steps)
     finally:
         compiled.trim_scratch()
     if first and compiled.COMPILING:  # this solve compiled the kernels (first use)
@@ -430,9 +434,12 @@ def solve_direct(
     return traj
 
 
-def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides):
+def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides, steps=None):
     t_start = time.perf_counter()
-    mesh = Mesh.build(problem.times, dt)
+    if steps is None:
+        mesh = Mesh.build(problem.times, dt)
+    else:
+        mesh = Mesh.from_steps(problem.times, _checked_steps(steps, problem))
     ev0 = None
     W = internal_waypoints(problem, windings)
     if guess is not None:
@@ -542,6 +549,13 @@ def _clear(problem: Problem, mesh: Mesh, X, V, A) -> bool:
 def _clear_grid(problem: Problem, mesh: Mesh, X, V, A, chart=None) -> bool:
     """True if the curve is outside every obstacle on a grid 8 times finer than the knots."""
     return bool(np.all(fine_clearance(problem, mesh, X, V, A, 8, chart) > 0))
+
+
+def _checked_steps(steps, problem: Problem) -> np.ndarray:
+    k = np.asarray(steps)
+    if k.shape != (problem.num_segments,) or not np.issubdtype(k.dtype, np.integer) or np.any(k < 2):
+        raise ProblemError(f"steps: expected {problem.num_segments} integers >= 2 (intervals per segment), got {steps!r}")
+    return k
 
 
 def _from_guess(problem: Problem, mesh: Mesh, guess, W):

@@ -105,6 +105,18 @@ class Problem:
         """N, the number of segments between waypoints."""
         return self.times.size - 1
 
+    def with_times(self, times) -> "Problem":
+        """The same problem with other waypoint times (strictly increasing, same count);
+        the waypoints are re-checked against the obstacles only where these move."""
+        t = np.asarray(times, dtype=float)
+        if t.shape != self.times.shape or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise ProblemError(f"times: expected {self.times.size} strictly increasing times, got {times!r}")
+        out = Problem.__new__(Problem)
+        out.__dict__.update(self.__dict__)
+        out.times = t
+        out._derived = {}
+        return out
+
     def without_obstacles(self) -> "Problem":
         """The same problem with no obstacles (already validated: no re-check)."""
         free = Problem.__new__(Problem)

@@ -19,6 +19,7 @@ from .explore import explore as _explore
 from .paper_method import solve_paper
 from .problem import Problem
 from .shooting import solve_shooting
+from .timing import optimize_waypoint_times
 from .trajectory import Trajectory
 
 #: method name -> solver(problem, dt=..., **options) -> Trajectory
@@ -55,7 +56,12 @@ def check_result(problem: Problem, traj: Trajectory, method: str = "") -> Trajec
 
 
 def solve(
-    problem: Problem, method: str = "direct", dt: float = 0.01, explore: bool = False, **options
+    problem: Problem,
+    method: str = "direct",
+    dt: float = 0.01,
+    explore: bool = False,
+    optimize_times: bool = False,
+    **options,
 ) -> Trajectory:
     """Solve a planning problem.
 
@@ -69,6 +75,9 @@ def solve(
             windings, sides of obstacles; see :mod:`planner.explore`) and return the
             lowest-J trajectory, with ``homotopy`` and ``alternatives`` attached. The
             default keeps the shortest rotations and the direct interpolation.
+        optimize_times: also choose the interior waypoint times (first and last fixed,
+            order kept) that minimise J (:mod:`planner.timing`); ``traj.waypoint_times``
+            holds them and ``traj.cost`` is J there.
         **options: passed to the method (``guess``, ``tol``, ``max_iter``, ``verbose``, ...).
 
     Returns:
@@ -89,6 +98,13 @@ def solve(
             f"method: {method!r} is not available on {space.name} (its necessary conditions are "
             f"not implemented for a configuration-dependent metric); use method='direct'"
         )
+    if optimize_times:
+        if explore:
+            raise ProblemError("optimize_times: cannot be combined with explore=True yet")
+        traj = optimize_waypoint_times(problem, dt=dt, **options)
+        if method != "direct":
+            traj = METHODS[method](traj.problem, dt=dt, guess=traj, **options)
+        return check_result(traj.problem, traj, method)
     if explore:
         traj = _explore(problem, method=method, dt=dt, solver=solve, **options)
     else:

@@ -86,6 +86,12 @@ class Trajectory:
         return self.mesh.knots
 
     @property
+    def waypoint_times(self) -> np.ndarray:
+        """The waypoint times T_0 … T_N of the problem this trajectory solves [s] (the
+        optimised ones after ``solve(..., optimize_times=True)``)."""
+        return self.problem.times
+
+    @property
     def t0(self) -> float:
         return float(self.mesh.knots[0])
 
