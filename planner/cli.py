@@ -44,6 +44,9 @@ class Demo:
     dt: float = 0.01
     fast_dt: float = 0.05
     options: dict = field(default_factory=dict)
+    #: problem -> a collision-free initial trajectory (``guess=`` of planner.solve), for
+    #: problems whose straight path collides
+    guess: Callable[[Any], Any] | None = None
 
 
 def _se3():
@@ -76,6 +79,31 @@ def _planar():
     return paper_planar_body_problem()
 
 
+def _bundled(name: str) -> Callable[[], Any]:
+    """The problem of the bundled scenario file ``models/<name>.toml``."""
+    def build():
+        from planner.scenario import load_scenario, models_dir
+
+        return load_scenario(models_dir() / f"{name}.toml").problem
+
+    return build
+
+
+def ur5_via_guess(problem, dt: float = 0.1):
+    """A collision-free initial trajectory for the UR5 table scene: the straight joint
+    path swings the arm through the post, so solve first through a via configuration at
+    mid-time that folds the arm in front of it (shoulder lift −1.0 rad, elbow +0.7 rad
+    from the midpoint of the two waypoints)."""
+    import planner
+
+    q0, q1 = problem.waypoints[0], problem.waypoints[-1]
+    via = 0.5 * (q0 + q1) + np.array([0.0, -1.0, 0.7, 0.0, 0.0, 0.0])
+    t0, t1 = problem.times[0], problem.times[-1]
+    detour = planner.Problem(problem.space, [t0, 0.5 * (t0 + t1), t1], [q0, via, q1], problem.v0,
+                             problem.vT, sigma=problem.sigma, obstacles=problem.obstacles)
+    return planner.solve(detour, dt=dt)
+
+
 DEMOS: dict[str, Demo] = {d.name: d for d in (
     Demo("se3_two_spheres", "the paper's SE(3) example: J = M = I, two spheres, T = 1.87 s", _se3),
     Demo("se3_hector", "the same data with the hector quadrotor's inertia, drawn with its mesh",
@@ -86,6 +114,12 @@ DEMOS: dict[str, Demo] = {d.name: d for d in (
          "(nearest admissible data)", _unicycle, dt=0.05, fast_dt=0.08),
     Demo("planar_body", "a free rigid body on SE(2) on the unicycle's data (no velocity "
          "constraint)", _planar),
+    Demo("panda_bookshelf", "the Panda reaching from its ready pose into MotionBenchMaker's tall "
+         "bookshelf (models/panda_bookshelf_tall.toml)", _bundled("panda_bookshelf_tall"),
+         dt=0.01, fast_dt=0.1),
+    Demo("ur5_table", "a UR5 over a table, around a post (models/ur5_table.toml; seeded through "
+         "a via configuration)", _bundled("ur5_table"), dt=0.02, fast_dt=0.1,
+         options={"tol": 1e-6}, guess=ur5_via_guess),
 )}
 DEFAULT_DEMO = "se3_two_spheres"
 
@@ -265,8 +299,11 @@ def _run_demo(demo: Demo, args) -> int:
         raise _Unavailable(f"demo {demo.name}: its example module is not available yet ({exc})") from None
     dt = args.dt if args.dt is not None else (demo.fast_dt if args.fast else demo.dt)
     out = args.out if args.out is not None else pathlib.Path("out") / demo.name
+    options = dict(demo.options)
+    if demo.guess is not None:
+        options["guess"] = demo.guess(problem)
     run_case(problem, out, demo.name, body=demo.body, method=args.method, dt=dt,
-             options=demo.options, html=not args.no_html, plots=not args.no_plots, live=args.live,
+             options=options, html=not args.no_html, plots=not args.no_plots, live=args.live,
              open_browser=args.open, show=args.show, verbose=not args.quiet)
     return EXIT_OK
 
@@ -542,7 +579,8 @@ examples:
 
 outputs (in --out DIR): animation.html (self-contained meshcat page, open it from disk),
 plot_path.png / plot_attitude.png, plot_clearance.png, plot_profiles.png,
-plot_convergence.png, trajectory.npz, trajectory.csv (t, q in Pinocchio layout, body
+plot_convergence.png (robots: plot_joints.png, plot_clearance.png, plot_convergence.png;
+the animation draws the robot's visual meshes), trajectory.npz, trajectory.csv (t, q in Pinocchio layout, body
 velocity, covariant acceleration at 100 Hz), report.txt.
 
 exit codes: 0 ok, 2 bad input (scenario file, problem, command line), 3 solver failed,

@@ -55,6 +55,40 @@ Format (lengths in m, angles in rad, times in s)::
     [view]                              # optional, for the animation
     body = "auto"                       # "auto" | "box" | "hector" | "wheel" | "x.urdf"
 
+Robots (a :class:`planner.JointSpace`; points are joint configurations q in Pinocchio's
+layout, velocities Pinocchio's v; see models/ur5_table.toml, models/panda_*.toml)::
+
+    [space]
+    type = "Robot"
+    robot = "panda"                     # an example-robot-data name (planner.Robot.from_example;
+                                        #   loaded once per process: scenario.example_robot)
+    # or: urdf = "arm.urdf"             #   relative to this file, or "example-robot-data:<path>"
+    #     srdf = "arm.srdf"             #   optional: reference states, self-collision pairs
+    #     package_dirs = ["meshes"]     #   where package:// URIs resolve
+    #     root_joint = "fixed"          #   "fixed" | "freeflyer" | "planar"
+    locked_joints = ["panda_finger_joint1", "panda_finger_joint2"]   # default: the example's
+    metric = "kinetic"                  # "kinetic" (M(q)) | "identity"
+    self_collision = true               # keep the SRDF-enabled self pairs apart (default)
+
+    [problem]
+    v0 = [0, 0, 0, 0, 0, 0, 0]          # nv numbers (omitted: zero)
+
+    [[waypoints]]
+    t = 0.0
+    q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]   # nq numbers, within the limits
+
+    [[queries]]                         # optional: alternative final waypoints, kept as
+    q = [...]                           #   Scenario.queries (Scenario.query_problem(i));
+    frame_pose = [x, y, z, qx, qy, qz, qw]   # optional, informative (Scenario.query_poses)
+
+    [[obstacles]]
+    type = "box"                        # "box" | "cylinder" | "sphere" (center, radius)
+    position = [0.7, 0.0, -0.02]        # the shape's centre [m]
+    quaternion = [0, 0, 0, 1]           # [x, y, z, w], or rotation / rpy / axis_angle /
+    size = [0.8, 1.2, 0.04]             #   rotation_vector as for waypoints (default: identity)
+    tau = 1e-3                          # box: full edge lengths; cylinder: radius, length
+                                        #   (along the pose's z axis)
+
 Velocities: SE(3) twists are written as tables ``{ linear = [...], angular = [...] }``
 (or a 6-list in Pinocchio's (linear, angular) order). The paper writes twists as
 (a, b) = (angular, linear): its (a, b) is ``{ linear = b, angular = a }`` here. SO(3):
@@ -64,6 +98,7 @@ Omitted ``v0``/``vT`` are zero.
 
 from __future__ import annotations
 
+import functools
 import math
 import pathlib
 import tomllib
@@ -92,6 +127,24 @@ class Scenario:
     solver: dict = field(default_factory=dict)
     view: dict = field(default_factory=dict)
     path: pathlib.Path | None = None
+    #: ``[[queries]]``: alternative final waypoints (robots: joint configurations (nq,))
+    queries: list = field(default_factory=list)
+    #: the ``frame_pose`` of each query ([x, y, z, qx, qy, qz, qw]) or None, informative
+    query_poses: list = field(default_factory=list)
+
+    def query_problem(self, i: int):
+        """``problem`` with its final waypoint replaced by ``queries[i]`` (same times,
+        velocities, σ and obstacles)."""
+        from .problem import Problem
+
+        p = self.problem
+        wps = list(p.space.to_user_points(p.waypoints))
+        wps[-1] = self.queries[i]
+        try:
+            return Problem(p.space, p.times, wps, p.space.to_user_velocity(p.v0),
+                           p.space.to_user_velocity(p.vT), sigma=p.sigma, obstacles=p.obstacles)
+        except ProblemError as exc:
+            raise ScenarioError(f"{self.path}: [[queries]][{i}]: {exc}") from None
 
     def solve(self, **overrides):
         """``planner.solve(self.problem, **self.solver, **overrides)``."""
@@ -236,7 +289,9 @@ def _space(r: _Reader, d: dict):
     import planner
 
     sp = r.table(d, "space", "[space]", required=True)
-    kind = r.choice(sp, "type", "[space].type", SPACES)
+    kind = r.choice(sp, "type", "[space].type", SPACES + tuple(SPACE_READERS))
+    if kind in SPACE_READERS:
+        return SPACE_READERS[kind](r, sp)
     if kind == "SE3":
         r.unknown(sp, ("type", "urdf", "mass", "com", "rotational_inertia"), "[space]")
         if "urdf" in sp:
@@ -346,6 +401,9 @@ def _waypoint(r: _Reader, space, w: Any, name: str):
     from .groups import SE2
 
     t = r.number(w, "t", f"{name}.t")
+    reader = _point_reader(space)
+    if reader is not None:
+        return t, reader(r, space, w, name, ("t",))
     kind = "SE2" if isinstance(space, SE2) else space.name
     if kind == "SE3":
         r.unknown(w, ("t", "position", "rotation", "rpy", "axis_angle", "rotation_vector"), name)
@@ -372,9 +430,12 @@ def _obstacle(r: _Reader, space, o: Any, name: str):
 
     if not isinstance(o, dict):
         r.fail(name, "expected a table", o)
-    kind = r.choice(o, "type", f"{name}.type", ("sphere", "disk", "forbidden_orientation"),
+    kind = r.choice(o, "type", f"{name}.type",
+                    ("sphere", "disk", "forbidden_orientation") + tuple(OBSTACLE_READERS),
                     default="sphere")
     tau = r.number(o, "tau", f"{name}.tau", positive=True)
+    if kind in OBSTACLE_READERS:
+        return OBSTACLE_READERS[kind](r, o, name, tau)
     if kind in ("sphere", "disk"):
         r.unknown(o, ("type", "center", "radius", "tau"), name)
         if "center" not in o:
@@ -391,13 +452,200 @@ def _obstacle(r: _Reader, space, o: Any, name: str):
     return _wrap(r, lambda: ForbiddenOrientation(Q, tau, rad))
 
 
+# ---------------------------------------------------------------------- robots
+ROBOT_KEYS = ("type", "robot", "urdf", "srdf", "package_dirs", "root_joint", "metric",
+              "locked_joints", "self_collision")
+ROOT_JOINTS = ("fixed", "freeflyer", "planar")
+POSE_KEYS = ("position", "quaternion", "rotation", "rpy", "axis_angle", "rotation_vector")
+
+
+def _file(r: _Reader, spec: Any, name: str, directory: bool = False) -> pathlib.Path:
+    """A path relative to the scenario file, or ``example-robot-data:<path>`` inside
+    example-robot-data's ``robots`` folder."""
+    what = "folder" if directory else "file"
+    if not isinstance(spec, str) or not spec:
+        r.fail(name, f"expected a {what} path (relative to this file) or 'example-robot-data:<path>'", spec)
+    if spec.startswith("example-robot-data:"):
+        from .robots import example_robot_data_dir
+
+        try:
+            path = example_robot_data_dir() / spec.split(":", 1)[1]
+        except ProblemError as exc:
+            raise ScenarioError(f"{r.path}: {name}: {exc}") from None
+    else:
+        path = pathlib.Path(spec).expanduser()
+        if not path.is_absolute():
+            path = r.path.parent / path
+    if not (path.is_dir() if directory else path.is_file()):
+        r.fail(name, f"no such {what} ({path})", spec)
+    return path
+
+
+def _robot_error(r: _Reader, exc: ProblemError) -> ScenarioError:
+    """A Robot's ProblemError ("locked_joints: unknown joint ...") named as its [space] key."""
+    msg = str(exc)
+    key = msg.split(":", 1)[0]
+    if key in ROBOT_KEYS or key == "robot":
+        msg = f"[space].{msg}"
+    return ScenarioError(f"{r.path}: {msg}")
+
+
+@functools.lru_cache(maxsize=8)
+def example_robot(name: str, locked_joints: tuple[str, ...] | None = None):
+    """``planner.Robot.from_example(name, locked_joints)``, loaded once per process: the
+    scenarios of one example robot share it (loading the Panda's meshes takes seconds)."""
+    from .robots import Robot
+
+    return Robot.from_example(name, locked_joints=locked_joints)
+
+
+def _robot_space(r: _Reader, sp: dict):
+    """``[space] type = "Robot"``: a :class:`planner.JointSpace` of an example robot or a URDF."""
+    from .joint_space import JointSpace
+    from .robots import Robot
+
+    r.unknown(sp, ROBOT_KEYS, "[space]")
+    given = [k for k in ("robot", "urdf") if k in sp]
+    if len(given) != 1:
+        r.fail("[space]", "give one of robot = \"<example name>\" or urdf = \"<path>\"" +
+               (", not both" if given else ""), has_got=False)
+    metric = r.choice(sp, "metric", "[space].metric", ("kinetic", "identity"), default="kinetic")
+    self_collision = sp.get("self_collision", True)
+    if not isinstance(self_collision, bool):
+        r.fail("[space].self_collision", "expected true or false", self_collision)
+    locked = sp.get("locked_joints")
+    if locked is not None and not (isinstance(locked, list) and all(isinstance(j, str) for j in locked)):
+        r.fail("[space].locked_joints", "expected a list of joint names", locked)
+    if "robot" in sp:
+        for k in ("srdf", "package_dirs", "root_joint"):
+            if k in sp:
+                r.fail(f"[space].{k}", "only with urdf = ... (an example robot brings its own)",
+                       has_got=False)
+        name = sp["robot"]
+        if not isinstance(name, str):
+            r.fail("[space].robot", "expected an example-robot-data name such as \"panda\"", name)
+
+        def make():
+            return example_robot(name, None if locked is None else tuple(locked))
+    else:
+        urdf = _file(r, sp["urdf"], "[space].urdf")
+        srdf = _file(r, sp["srdf"], "[space].srdf") if "srdf" in sp else None
+        dirs = sp.get("package_dirs", [])
+        if not isinstance(dirs, list):
+            r.fail("[space].package_dirs", "expected a list of folders", dirs)
+        dirs = [_file(r, d, f"[space].package_dirs[{i}]", directory=True) for i, d in enumerate(dirs)]
+        root = r.choice(sp, "root_joint", "[space].root_joint", ROOT_JOINTS, default="fixed")
+
+        def make():
+            return Robot.from_urdf(urdf, package_dirs=dirs, srdf=srdf, locked_joints=locked or (),
+                                   root_joint=None if root == "fixed" else root)
+    try:
+        robot = make()
+    except ProblemError as exc:
+        raise _robot_error(r, exc) from None
+    return _wrap(r, lambda: JointSpace(robot, metric=metric, self_collision=self_collision))
+
+
+def _joint_point(r: _Reader, space, w: dict, name: str, extra: tuple) -> np.ndarray:
+    """A joint configuration ``q = [...]`` (Pinocchio layout, nq numbers) within the limits."""
+    r.unknown(w, extra + ("q",), name)
+    if "q" not in w:
+        r.fail(f"{name}.q", f"missing (expected a configuration: a list of {space.nq} numbers)",
+               has_got=False)
+    q = r.vector(w["q"], f"{name}.q", space.nq)
+    try:
+        return space.robot.check_configuration(q, f"{name}.q")
+    except ProblemError as exc:
+        raise ScenarioError(f"{r.path}: {exc}") from None
+
+
+def _point_reader(space):
+    """The reader of a waypoint table for ``space``'s class (None: the built-in spaces)."""
+    from .joint_space import JointSpace
+
+    readers = {JointSpace: _joint_point}
+    return next((readers[c] for c in type(space).__mro__ if c in readers), None)
+
+
+def _queries(r: _Reader, space, raw: Any) -> tuple[list, list]:
+    """``[[queries]]``: alternative final waypoints (``q``, optional ``frame_pose``)."""
+    if not isinstance(raw, list):
+        r.fail("[[queries]]", "expected an array of tables", raw)
+    reader = _point_reader(space)
+    if raw and reader is None:
+        r.fail("[[queries]]", 'alternative final waypoints are read for [space] type = "Robot" only',
+               has_got=False)
+    qs, poses = [], []
+    for i, d in enumerate(raw):
+        name = f"[[queries]][{i}]"
+        if not isinstance(d, dict):
+            r.fail(name, "expected a table", d)
+        qs.append(reader(r, space, d, name, ("frame_pose",)))
+        poses.append(r.vector(d["frame_pose"], f"{name}.frame_pose", 7) if "frame_pose" in d else None)
+    return qs, poses
+
+
+def _shape_pose(r: _Reader, o: dict, name: str):
+    """pin.SE3 of a shape: ``position`` and one of ``quaternion`` [x, y, z, w], rotation,
+    rpy, axis_angle, rotation_vector (default: identity)."""
+    import pinocchio as pin
+
+    if "position" not in o:
+        r.fail(f"{name}.position", "missing (expected [x, y, z])", has_got=False)
+    p = r.vector(o["position"], f"{name}.position", 3)
+    if "quaternion" not in o:
+        return pin.SE3(r.rotation(o, name), p)
+    others = [k for k in POSE_KEYS[2:] if k in o]
+    if others:
+        r.fail(name, f"give one of quaternion, rotation, rpy, axis_angle, rotation_vector, not "
+                     f"{['quaternion'] + others}", has_got=False)
+    x, y, z, w = r.vector(o["quaternion"], f"{name}.quaternion", 4)
+    if abs(math.sqrt(x * x + y * y + z * z + w * w) - 1.0) > 1e-3:
+        r.fail(f"{name}.quaternion", "expected a unit quaternion [x, y, z, w]", o["quaternion"])
+    return pin.SE3(pin.Quaternion(w, x, y, z).normalized().toRotationMatrix(), p)
+
+
+def _positive_vector(r: _Reader, o: dict, key: str, name: str, n: int) -> np.ndarray:
+    if key not in o:
+        r.fail(f"{name}.{key}", f"missing (expected {n} positive lengths [m])", has_got=False)
+    v = r.vector(o[key], f"{name}.{key}", n)
+    if np.any(v <= 0):
+        r.fail(f"{name}.{key}", f"expected {n} positive lengths [m]", o[key])
+    return v
+
+
+def _box(r: _Reader, o: dict, name: str, tau: float):
+    from .shapes import Box
+
+    r.unknown(o, ("type", *POSE_KEYS, "size", "tau"), name)
+    pose = _shape_pose(r, o, name)
+    size = _positive_vector(r, o, "size", name, 3)
+    return _wrap(r, lambda: Box(pose, size, tau))
+
+
+def _cylinder(r: _Reader, o: dict, name: str, tau: float):
+    from .shapes import Cylinder
+
+    r.unknown(o, ("type", *POSE_KEYS, "radius", "length", "tau"), name)
+    pose = _shape_pose(r, o, name)
+    rad = r.number(o, "radius", f"{name}.radius", positive=True)
+    length = r.number(o, "length", f"{name}.length", positive=True)
+    return _wrap(r, lambda: Cylinder(pose, rad, length, tau))
+
+
+#: [space] type -> reader(r, table) of the spaces beyond the built-in SPACES
+SPACE_READERS = {"Robot": _robot_space}
+#: [[obstacles]] type -> reader(r, table, name, tau) of the world shapes (robots)
+OBSTACLE_READERS = {"box": _box, "cylinder": _cylinder}
+
+
 def parse_scenario(data: dict, path: str | pathlib.Path = "<scenario>") -> Scenario:
     """Build a :class:`Scenario` from already-parsed TOML data (``path`` for messages)."""
     from .problem import Problem
 
     path = pathlib.Path(path)
     r = _Reader(path)
-    r.unknown(data, ("name", "description", "space", "problem", "waypoints", "obstacles",
+    r.unknown(data, ("name", "description", "space", "problem", "waypoints", "queries", "obstacles",
                      "solver", "view"), "")
     name = data.get("name", path.stem)
     desc = data.get("description", "")
@@ -421,6 +669,7 @@ def parse_scenario(data: dict, path: str | pathlib.Path = "<scenario>") -> Scena
         if times[i] <= times[i - 1]:
             r.fail(f"[[waypoints]][{i}].t", f"expected times in increasing order (> {times[i - 1]})",
                    times[i])
+    queries, query_poses = _queries(r, space, data.get("queries", []))
     obs_raw = data.get("obstacles", [])
     if not isinstance(obs_raw, list):
         r.fail("[[obstacles]]", "expected an array of tables", obs_raw)
@@ -451,7 +700,8 @@ def parse_scenario(data: dict, path: str | pathlib.Path = "<scenario>") -> Scena
             view["body"] = str(path.parent / b)
     if "fps" in view:
         r.number(view, "fps", "[view].fps", positive=True)
-    return Scenario(name=name, description=desc, problem=problem, solver=solver, view=view, path=path)
+    return Scenario(name=name, description=desc, problem=problem, solver=solver, view=view, path=path,
+                    queries=queries, query_poses=query_poses)
 
 
 def load_scenario(path: str | pathlib.Path) -> Scenario:

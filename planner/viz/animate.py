@@ -29,6 +29,10 @@ What is drawn, by space (meshcat world frame, z up, lengths in m):
   a free planar body a flat box; both carry a heading arrow along body x. Disk obstacles
   are translucent red cylinders standing on the plane.
 * **Rⁿ** (n = 2, 3): a small sphere (2-D points on the plane z = 0).
+* **Robots** (:class:`planner.JointSpace`): drawn by :func:`planner.viz.robot.animate_robot`
+  — the visual meshes moved by forward kinematics, Box/Cylinder/Sphere obstacles, the
+  end-effector path. A space class gets its own drawing through :func:`drawer_for`'s
+  registry (no space names are tested here for it).
 
 In every space the waypoints are small axes triads (their pose; for SO(3) at the
 waypoint's x-axis tip), and the path is a dark polyline sampled at ``path_rate`` [Hz].
@@ -133,6 +137,21 @@ def _sample_times(traj, rate: float) -> np.ndarray:
     return np.linspace(traj.t0, traj.tf, n + 1)
 
 
+def _drawers() -> dict[type, Any]:
+    """Space class -> its own animation (same keywords as :func:`animate`)."""
+    from planner.joint_space import JointSpace
+    from planner.viz.robot import animate_robot
+
+    return {JointSpace: animate_robot}
+
+
+def drawer_for(space):
+    """The animation registered for ``space``'s class or a base class (None: the rigid-body
+    drawing of this module)."""
+    drawers = _drawers()
+    return next((drawers[c] for c in type(space).__mro__ if c in drawers), None)
+
+
 # --------------------------------------------------------------------- the animation
 def animate(traj, scene: Scene | None = None, body: str | pathlib.Path = "auto",
             fps: float = 30.0, title: str | None = None, path_rate: float = 100.0,
@@ -141,7 +160,8 @@ def animate(traj, scene: Scene | None = None, body: str | pathlib.Path = "auto",
     """Draw a solved trajectory and animate its body in real time.
 
     Args:
-        traj: a :class:`planner.Trajectory` (SE(3), SO(3), SE(2)/Unicycle, R² or R³).
+        traj: a :class:`planner.Trajectory` (SE(3), SO(3), SE(2)/Unicycle, R² or R³, or a
+            robot's JointSpace: see :func:`planner.viz.robot.animate_robot`).
         scene: add to this :class:`Scene` (default: a new one).
         body: ``"auto"`` (SE(3)/SO(3): ``"box"``; Unicycle: ``"wheel"``; SE(2): a flat
             box), ``"box"`` (the inertia's equivalent box), ``"hector"`` (the hector
@@ -161,6 +181,10 @@ def animate(traj, scene: Scene | None = None, body: str | pathlib.Path = "auto",
         attribute ``scene.body_info`` (dict: what the body is drawn as, its scale).
     """
     space = traj.space
+    own = drawer_for(space)
+    if own is not None:
+        return own(traj, scene=scene, body=body, fps=fps, title=title, path_rate=path_rate,
+                   loop=loop)
     problem = traj.problem
     name = space_kind(space)
     if name == "Euclidean" and space.dim not in (2, 3):
@@ -386,4 +410,5 @@ def show_live(traj, open_browser: bool = False, **kw: Any):
     return animate(traj, **kw).show_live(open_browser=open_browser)
 
 
-__all__ = ["animate", "write_animation_html", "show_live", "equivalent_box", "inertia_parts"]
+__all__ = ["animate", "write_animation_html", "show_live", "equivalent_box", "inertia_parts",
+           "drawer_for"]

@@ -15,7 +15,11 @@ object-oriented API (``Figure`` + the Agg canvas), so nothing needs a display an
 * :func:`plot_profiles` — speed and covariant-acceleration norm over time.
 * :func:`plot_convergence` — the solver's cost history (``traj.info.cost_history``) and
   its notes.
-* :func:`save_figures` — all figures that apply, as PNG files.
+* :func:`plot_joints` — a robot's joint positions and velocities against their limits.
+* :func:`plot_robot_clearance` — a robot's distance to each obstacle and its
+  self-collision distance over time [m].
+* :func:`save_figures` — all figures that apply, as PNG files (a robot: joints,
+  clearance, convergence).
 """
 
 from __future__ import annotations
@@ -326,10 +330,127 @@ def _short(v: Any) -> str:
     return s if len(s) < 60 else s[:57] + "..."
 
 
+# ------------------------------------------------------------------------ robots
+def _joint_rows(model) -> list[tuple[str, int, int, int, int]]:
+    """(name, idx_q, nq, idx_v, nv) of each joint of a pin.Model but the universe."""
+    return [(model.names[j], model.joints[j].idx_q, model.joints[j].nq, model.joints[j].idx_v,
+             model.joints[j].nv) for j in range(1, model.njoints)]
+
+
+def plot_joints(traj, show: bool = False):
+    """A robot's joints over time, one row per joint: position against its limits (left;
+    a continuous joint's angle atan2(sin, cos), a multi-coordinate joint's first three
+    coordinates) and velocity against the URDF's velocity limit (right), limits dashed red.
+    Units: rad, rad/s for revolute joints; m, m/s for prismatic ones."""
+    robot = traj.space.robot
+    rows = _joint_rows(robot.model)
+    t = _times(traj, 600)
+    _, v, _, _ = traj.state(t)
+    q = traj.configurations(t)
+    lo, hi, vlim = robot.lower, robot.upper, robot.velocity_limit
+    fig = _figure(show, figsize=(10, 0.6 + 1.35 * len(rows)))
+    axes = fig.subplots(len(rows), 2, sharex=True, squeeze=False)
+    for r, (name, iq, nq, iv, nv) in enumerate(rows):
+        axq, axv = axes[r]
+        if nq == 1:
+            axq.plot(t, q[:, iq], color=_PATH, lw=1.8)
+            for lim in (lo[iq], hi[iq]):
+                if np.isfinite(lim):
+                    axq.axhline(lim, color=_OBST, ls="--", lw=1)
+            axq.plot(traj.problem.times, traj.problem.waypoints[:, iq], "ko", ms=4)
+        elif nq == 2 and nv == 1:  # continuous: unit complex (cos, sin)
+            axq.plot(t, np.unwrap(np.arctan2(q[:, iq + 1], q[:, iq])), color=_PATH, lw=1.8)
+        else:
+            for c in range(min(nq, 3)):
+                axq.plot(t, q[:, iq + c], lw=1.5, label=f"q[{iq + c}]")
+            axq.legend(fontsize=7, loc="best")
+        axq.set_ylabel(name, fontsize=8)
+        for c in range(nv):
+            axv.plot(t, v[:, iv + c], lw=1.5, color=_PATH if nv == 1 else None)
+            lim = vlim[iv + c]
+            if np.isfinite(lim):
+                axv.axhline(lim, color=_OBST, ls="--", lw=1)
+                axv.axhline(-lim, color=_OBST, ls="--", lw=1)
+        peak = float(np.max(np.abs(v[:, iv:iv + nv])))
+        frac = [peak / vlim[iv + c] for c in range(nv) if np.isfinite(vlim[iv + c]) and vlim[iv + c] > 0]
+        axv.text(0.99, 0.95, f"peak |v| {peak:.3g}" + (f" ({100 * max(frac):.0f} % of limit)" if frac else ""),
+                 transform=axv.transAxes, ha="right", va="top", fontsize=7)
+        for ax in (axq, axv):
+            _mark_waypoints(ax, traj)
+            ax.grid(alpha=0.3)
+            ax.tick_params(labelsize=7)
+    axes[0, 0].set_title("joint position (limits dashed) [rad or m]", fontsize=9)
+    axes[0, 1].set_title("joint velocity (limits dashed) [rad/s or m/s]", fontsize=9)
+    axes[-1, 0].set_xlabel("t [s]")
+    axes[-1, 1].set_xlabel("t [s]")
+    fig.suptitle(f"{robot.name}: joints, J = {traj.cost:.5g}", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def plot_robot_clearance(traj, show: bool = False, samples: int = 300):
+    """A robot's clearance over time: the smallest signed distance [m] between its
+    collision geometry and each obstacle, and over its enabled self-collision pairs
+    (dashed; on ``samples`` instants)."""
+    space = traj.space
+    t = _times(traj, samples)
+    obs = traj.problem.obstacles
+    fig = _figure(show, figsize=(9.5, 4.6))
+    ax = fig.add_subplot()
+    lows = []
+    if obs:
+        C = traj.clearance_profile(t)
+        from matplotlib import colormaps
+
+        colours = colormaps["tab20"].colors
+        for j, ob in enumerate(obs):
+            k = int(np.argmin(C[j]))
+            (line,) = ax.plot(t, C[j], lw=1.4, color=colours[(2 * j + j // 10) % 20],
+                              ls=("-", "-.", ":")[j // 20 % 3],
+                              label=f"obstacle {j} ({ob.kind}), min {C[j][k]:.3g} m")
+            ax.plot(t[k], C[j][k], "o", ms=3, color=line.get_color())
+            lows.append(C[j][k])
+    if space.self_collision and space.robot.self_collision_pairs:
+        S = space.self_clearance(traj.points(t))
+        ax.plot(t, S, "k--", lw=1.6, label=f"self-collision, min {S.min():.3g} m")
+        lows.append(S.min())
+    if not lows:
+        ax.text(0.5, 0.5, "no obstacles, no self-collision pairs", ha="center", va="center",
+                transform=ax.transAxes)
+    ax.axhline(0.0, color="k", lw=0.8)
+    if lows:  # the interesting range: from 0 to a few times the closest approach
+        top = max(0.25, 3 * min(lows))
+        ax.set_ylim(min(0.0, min(lows)) - 0.02 * top, top)
+    _mark_waypoints(ax, traj)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("signed distance [m]")
+    ax.set_title(f"{space.robot.name}: clearance of the collision geometry")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def _robot_figures(traj, show: bool) -> dict[str, Any]:
+    return {"joints": plot_joints(traj, show), "clearance": plot_robot_clearance(traj, show),
+            "convergence": plot_convergence(traj, show)}
+
+
+def _figure_sets() -> dict[type, Any]:
+    """Space class -> its own figures(traj, show) (others: the rigid-body figures)."""
+    from planner.joint_space import JointSpace
+
+    return {JointSpace: _robot_figures}
+
+
 # ------------------------------------------------------------------------ saving
 def figures(traj, show: bool = False) -> dict[str, Any]:
     """All figures that apply to ``traj``'s space: name -> Figure."""
     space = traj.space
+    sets = _figure_sets()
+    own = next((sets[c] for c in type(space).__mro__ if c in sets), None)
+    if own is not None:
+        return own(traj, show)
     out: dict[str, Any] = {}
     if space.position_dim == 3:
         out["path"] = plot_path_3d(traj, show)
@@ -362,4 +483,4 @@ def save_figures(traj, out_dir: str | pathlib.Path, prefix: str = "", dpi: int =
 
 
 __all__ = ["plot_path_3d", "plot_planar", "plot_attitude", "plot_clearance", "plot_profiles",
-           "plot_convergence", "figures", "save_figures"]
+           "plot_convergence", "plot_joints", "plot_robot_clearance", "figures", "save_figures"]

@@ -162,6 +162,12 @@ def _add_arrow(scene: "Scene", name: str, d: np.ndarray, length: float, color: i
                      intrinsic=R @ _translation((0, length - head / 2, 0)))
 
 
+def _box_corners(T: np.ndarray, size: ArrayLike) -> list[np.ndarray]:
+    """World corners of a box of edges ``size`` centred at the 4x4 pose ``T``."""
+    c = np.array([[i, j, k] for i in (-0.5, 0.5) for j in (-0.5, 0.5) for k in (-0.5, 0.5)])
+    return list((c * np.asarray(size, dtype=float)) @ T[:3, :3].T + T[:3, 3])
+
+
 def _rgba_to_int(rgba: Sequence[float]) -> int:
     r, g, b = (int(round(255 * min(max(float(x), 0.0), 1.0))) for x in rgba[:3])
     return (r << 16) | (g << 8) | b
@@ -407,6 +413,26 @@ class Scene:
                         _phong(color, opacity), intrinsic=_rot_y_to((0, 0, 1)))
         self.set_transform(name, _translation(c))
         self._points += [c - (radius, radius, height / 2), c + (radius, radius, height / 2)]
+
+    def add_box(self, name: str, pose: ArrayLike, size: ArrayLike, color: int = 0xCC3333,
+                opacity: float = 1.0) -> None:
+        """Draw a box of full edge lengths ``size`` [m] centred at the 4x4 ``pose`` (its
+        axes along the pose's axes)."""
+        T = _as_transform(pose)
+        s = np.asarray(size, dtype=float).reshape(3)
+        self.set_object(name, mg.Box([float(x) for x in s]), _phong(color, opacity))
+        self.set_transform(name, T)
+        self._points += _box_corners(T, s)
+
+    def add_oriented_cylinder(self, name: str, pose: ArrayLike, radius: float, length: float,
+                              color: int = 0xCC3333, opacity: float = 1.0) -> None:
+        """Draw a solid cylinder centred at the 4x4 ``pose``, its axis the pose's z axis
+        (coal's convention), of ``radius`` and full ``length`` [m]."""
+        T = _as_transform(pose)
+        self.set_object(name, mg.Cylinder(float(length), float(radius)), _phong(color, opacity),
+                        intrinsic=_rot_y_to((0, 0, 1)))
+        self.set_transform(name, T)
+        self._points += _box_corners(T, (2 * radius, 2 * radius, length))
 
     def add_arrow_or_cone(self, name: str, direction: ArrayLike = (1.0, 0.0, 0.0),
                           half_angle: float | None = 0.3, length: float = 1.0,
