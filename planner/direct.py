@@ -202,6 +202,8 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     factor = None  # (Cholesky factor of the scaled banded matrix, scaling)
     # rounding level of the summed energy (grows like √(number of quadrature points))
     slack = max(1e-14, 20 * np.finfo(float).eps * np.sqrt(mesh.num_intervals * 5.0))
+    if problem.obstacles:  # the space's own evaluation noise (a robot's GJK distances)
+        slack = max(slack, problem.space.cost_resolution)
     it = 0
     for it in range(1, max_iter + 1):
         if factor is None:
@@ -341,7 +343,7 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
     return X, moved
 
 
-def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8, sides=None):
+def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8, sides=None, **_):
     """Repair nodal data whose curve crosses an obstacle: push the offending knots out of
     the inflated obstacles, smooth the detour over its neighbours, and rebuild velocities
     from the points. Returns nodal data whose curve is clear at every quadrature point."""
@@ -372,10 +374,11 @@ def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int 
     )
 
 
-def _repair(problem: Problem, mesh: Mesh, X, V, A, sides=None):
-    """The space's own guess repair if it has one, else :func:`collision_free_guess`."""
+def _repair(problem: Problem, mesh: Mesh, X, V, A, repair_args=None):
+    """The space's own guess repair if it has one (a robot's sampling-based seed), else
+    :func:`collision_free_guess`; ``repair_args``: ``sides``, ``seed``, ``plan_time``."""
     repair = problem.space.guess_repair or collision_free_guess
-    return repair(problem, mesh, X, V, A, sides=sides)
+    return repair(problem, mesh, X, V, A, **(repair_args or {}))
 
 
 def dipping_intervals(problem: Problem, traj: Trajectory, samples_per_interval: int = 16) -> np.ndarray:
@@ -397,6 +400,8 @@ def solve_direct(
     log_segments=None,
     sides=None,
     steps=None,
+    seed: int | None = 0,
+    plan_time: float = 2.0,
 ) -> Trajectory:
     """Solve ``problem`` by the direct method (see module docstring).
 
@@ -410,6 +415,9 @@ def solve_direct(
         log_segments: initial one-parameter subgroups per segment (homotopy class).
         sides: {obstacle index: ±1}: on which side a repaired initial guess passes an
             obstacle that the obstacle-free interpolation crosses.
+        seed: random seed of a sampling-based initial guess (robots in clutter: OMPL,
+            :mod:`planner.seeding`); the same seed gives the same result.
+        plan_time: time budget [s] of each segment's sampling query.
         steps: optional number of equal knot intervals on each segment (instead of
             round(T_i/dt); the waypoint-time optimisation keeps it fixed so that J is a
             smooth function of the times).
@@ -426,7 +434,8 @@ def solve_direct(
                                                  log_segments, sides)
     first = not compiled.COMPILING
     try:
-        traj = _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides, steps)
+        repair_args = {"sides": sides, "seed": seed, "plan_time": plan_time}
+        traj = _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, repair_args, steps)
     finally:
         compiled.trim_scratch()
     if first and compiled.COMPILING:  # this solve compiled the kernels (first use)
@@ -434,7 +443,7 @@ def solve_direct(
     return traj
 
 
-def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides, steps=None):
+def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, repair_args, steps=None):
     t_start = time.perf_counter()
     if steps is None:
         mesh = Mesh.build(problem.times, dt)
@@ -445,22 +454,22 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
     if guess is not None:
         X, V, A = _from_guess(problem, mesh, guess, W)
         if problem.obstacles and not _clear(problem, mesh, X, V, A):
-            X, V, A = _repair(problem, mesh, X, V, A)
+            X, V, A = _repair(problem, mesh, X, V, A, repair_args)
     else:
         levels = _coarse_meshes(problem, dt)
         if levels:
             # coarse-to-fine: the Hermite curve is accurate to high order, so a solve on a
             # coarse mesh resampled at the next level's knots leaves little for that level
             # (levels about 10x apart, the first at ~0.1 s)
-            Xc, Vc, Ac, evc = _initial_data_evaluated(problem, levels[0], W, log_segments, max_iter, sides)
+            Xc, Vc, Ac, evc = _initial_data_evaluated(problem, levels[0], W, log_segments, max_iter, repair_args)
             for lv, coarse in enumerate(levels):
                 if lv > 0:
-                    Xc, Vc, Ac, evc = _transfer(problem, levels[lv - 1], coarse, Xc, Vc, Ac, evc, W, log_segments, max_iter, sides)
+                    Xc, Vc, Ac, evc = _transfer(problem, levels[lv - 1], coarse, Xc, Vc, Ac, evc, W, log_segments, max_iter, repair_args)
                 Xc, Vc, Ac, _, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=1e-7, max_iter=max_iter,
                                                    label="direct/coarse", ev=evc)
-            X, V, A, ev0 = _transfer(problem, levels[-1], mesh, Xc, Vc, Ac, evc, W, log_segments, max_iter, sides)
+            X, V, A, ev0 = _transfer(problem, levels[-1], mesh, Xc, Vc, Ac, evc, W, log_segments, max_iter, repair_args)
         else:
-            X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, sides)
+            X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
     X, V, A, info, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose, ev=ev0)
     traj = Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
     for _ in range(REFINEMENTS if problem.obstacles else 0):
@@ -474,7 +483,7 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
         mesh = mesh.refined(bad, parts=4)
         X, V, A = _from_guess(problem, mesh, traj, W)
         if not _clear(problem, mesh, X, V, A):
-            X, V, A = _repair(problem, mesh, X, V, A, sides=sides)
+            X, V, A = _repair(problem, mesh, X, V, A, repair_args)
         X, V, A, more, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose)
         more.iterations += info.iterations
         more.cost_history = info.cost_history + more.cost_history
@@ -489,14 +498,14 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
     return traj
 
 
-def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, max_iter, sides):
+def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, max_iter, repair_args=None):
     """Nodal data on ``mesh`` resampled from the solution on ``coarse``, with its
     evaluation (gradient and matrix: the next solve starts from it); the geodesic /
     repaired data instead if the resampled curve is not clear of the obstacles."""
     X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev), W)
     ev = _evaluate(problem, mesh, X, V, A, True, True)
     if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
-        X, V, A, ev = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, sides)
+        X, V, A, ev = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
     return X, V, A, ev
 
 
@@ -517,13 +526,13 @@ def _coarse_meshes(problem: Problem, dt: float, coarse_dt: float = 0.1, min_step
     return out
 
 
-def _initial_data(problem: Problem, mesh: Mesh, W, log_segments, max_iter: int, sides=None):
+def _initial_data(problem: Problem, mesh: Mesh, W, log_segments, max_iter: int, repair_args=None):
     """Geodesic nodal data; if it crosses an obstacle, the obstacle-free solution; if that
     crosses too, a repaired (pushed-out) version of it. Returns (X, V, A)."""
-    return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, sides)[:3]
+    return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)[:3]
 
 
-def _initial_data_evaluated(problem: Problem, mesh: Mesh, W, log_segments, max_iter: int, sides=None):
+def _initial_data_evaluated(problem: Problem, mesh: Mesh, W, log_segments, max_iter: int, repair_args=None):
     """:func:`_initial_data` as (X, V, A, ev): ev is the evaluation of the data with its
     gradient and Gauss–Newton matrix when the clearance check made it (the solve starts
     from it), else None."""
@@ -536,7 +545,7 @@ def _initial_data_evaluated(problem: Problem, mesh: Mesh, W, log_segments, max_i
         free = problem.without_obstacles()
         X, V, A, _ = gauss_newton(free, mesh, X, V, A, tol=1e-7, max_iter=max_iter, label="direct/free")
         if not _clear(problem, mesh, X, V, A):
-            X, V, A = _repair(problem, mesh, X, V, A, sides=sides)
+            X, V, A = _repair(problem, mesh, X, V, A, repair_args)
     return X, V, A, ev
 
 

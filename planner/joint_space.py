@@ -99,6 +99,7 @@ class JointSpace(Space):
     """
 
     supports_world_shapes = True
+    cost_resolution = 1e-9
     supports_certificate = False
     supports_shooting = False
     position_dim = 3
@@ -152,6 +153,7 @@ class JointSpace(Space):
         self.lower = lo
         self.upper = hi
         self.transcription = JointTranscription(self)
+        self.guess_repair = self._sampled_guess
         self._collisions = {}
 
     def __reduce__(self):
@@ -221,6 +223,15 @@ class JointSpace(Space):
         """Margins to the lower and upper limits of the bounded joints, (..., 2, k) [rad or m]."""
         qb = np.asarray(q)[..., self.limit_q]
         return np.stack([qb - self.lower[self.limit_q], self.upper[self.limit_q] - qb], axis=-2)
+
+    def _sampled_guess(self, problem, mesh, X, V, A, seed=0, plan_time=2.0, **_):
+        """A collision-free start from OMPL (RRTConnect per segment, shortcut, timed over
+        the segment: :mod:`planner.seeding`) when the geodesic and the obstacle-free
+        solution collide."""
+        from .seeding import sampled_seed, seed_nodal_data
+
+        points = sampled_seed(problem, mesh, seed=seed, plan_time=plan_time)
+        return seed_nodal_data(problem, mesh, points, verify=False)
 
     def check_waypoints(self, waypoints, obstacles):
         rc = self.collision(obstacles)

@@ -18,8 +18,10 @@ so δτ = τ_q η + τ_v δv + M δv' with τ_q, τ_v from ``pin.computeRNEADeri
     δ(½ σ vᵀMv) = σ (Mv)ᵀ δv + ½ σ vᵀ ∂_q rnea₀(q, 0, v) η.
 
 The gradient below is exactly this first variation tested against the Hermite space. The
-Gauss–Newton matrix is that of the residuals L⁻¹τ and √σ Lᵀv (M = LLᵀ) with the
-variation of L dropped, plus the potentials' PSD Hessians V'' ∇d ∇dᵀ. With the
+Gauss–Newton matrix is that of the residuals r = L⁻¹τ and √σ Lᵀv (M = LLᵀ) with their
+exact Jacobians — δr = L⁻¹δτ − (L⁻¹δL) r, L⁻¹δL = Φ(L⁻¹ δM L⁻ᵀ) (Φ: the strictly lower
+part plus half the diagonal), δM from ∂_q rnea₀(q, 0, e_j) — plus the potentials' PSD
+Hessians V'' ∇d ∇dᵀ. With the
 ``"identity"`` metric, τ = v' + ∇_v v and M = I.
 """
 
@@ -111,16 +113,20 @@ class JointTranscription:
         Aacc = np.linalg.solve(Mm, tau[..., None])[..., 0]
         out = {"tau": tau, "M": Mm, "A": Aacc, "L": L}
         if want:
+            # ∂M/∂q: dM[p, :, j, i] = ∂(M e_j)/∂q_i = ∂_q rnea₀(q, 0, e_j)[:, i]
             zero = np.zeros(n)
-            dMA = np.empty((P, n, n))
+            eye = np.eye(n)
+            dM = np.empty((P, n, n, n))
             for k in range(P):
-                dMA[k] = pin.computeRNEADerivatives(model, data, q[k], zero, Aacc[k])[0]
-            dMv = None
-            if sigma > 0:
-                dMv = np.empty((P, n, n))
-                for k in range(P):
-                    dMv[k] = pin.computeRNEADerivatives(model, data, q[k], zero, v[k])[0]
-            out.update(tq=tq, tv=tv, dMA=dMA, dMv=dMv)
+                for j in range(n):
+                    dM[k, :, j, :] = pin.computeRNEADerivatives(model, data, q[k], zero, eye[j])[0]
+            dMA = np.einsum("pajq,pj->paq", dM, Aacc)
+            dMv = np.einsum("pajq,pj->paq", dM, v) if sigma > 0 else None
+            # the factor's variation: L⁻¹ δL_i = Φ(L⁻¹ ∂_i M L⁻ᵀ), Φ = strict lower part + ½ diagonal
+            Linv = np.linalg.inv(L)
+            X = np.einsum("pab,pbci,pdc->padi", Linv, dM, Linv, optimize=True)
+            X *= (np.tril(np.ones((n, n)), -1) + 0.5 * eye)[None, :, :, None]
+            out.update(tq=tq, tv=tv, dMA=dMA, dMv=dMv, dL=X)
         return out
 
     # ---- potentials ---------------------------------------------------------------------------
@@ -229,12 +235,17 @@ class JointTranscription:
             S = np.zeros((P, rows, n, 3))
             if "L" in dyn:
                 L = dyn["L"]
-                S[:, :n, :, 0] = np.linalg.solve(L, T0)
+                # exact Jacobians of the residuals r = L⁻¹τ and r_v = √σ Lᵀv:
+                # δr = L⁻¹δτ − (L⁻¹δL) r,  δr_v = √σ (Lᵀδv + (L⁻¹δL)ᵀ Lᵀ v)
+                X = dyn["dL"]  # (P, n, n, n_dir): L⁻¹ δL along each tangent direction
+                r = np.linalg.solve(L, tau_[..., None])[..., 0]
+                S[:, :n, :, 0] = np.linalg.solve(L, T0) - np.einsum("paci,pc->pai", X, r)
                 S[:, :n, :, 1] = np.linalg.solve(L, T1)
                 S[:, :n, :, 2] = np.swapaxes(L, -1, -2)  # L⁻¹M = Lᵀ
                 if sigma > 0:
                     Lt = np.sqrt(sigma) * np.swapaxes(L, -1, -2)
-                    S[:, n:, :, 0] = Lt @ adv
+                    Ltv = (Lt @ vf[..., None])[..., 0]
+                    S[:, n:, :, 0] = Lt @ adv + np.einsum("pcai,pc->pai", X, Ltv)
                     S[:, n:, :, 1] = Lt
             else:
                 S[:, :n, :, 0] = T0

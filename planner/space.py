@@ -17,6 +17,11 @@ What a space can do beyond that is declared, not sniffed:
   Gauss–Newton blocks come from :mod:`planner.discretisation` (and the compiled kernels);
   otherwise an object with ``evaluate`` and ``clearance`` of the same signature (a robot's
   joint space, whose metric M(q) varies).
+- ``velocity_constraint``: None, or a :class:`~planner.constraint.VelocityConstraint`
+  (body-velocity components that must vanish: the unicycle's knife edge vy = 0); the direct
+  method then runs the SQP of :mod:`planner.constraint` on ``transcription`` (a
+  :class:`~planner.constraint.solve.ConstrainedHermite`), started from ``relaxed()``, the
+  same space without the constraint.
 - ``supports_world_shapes``: Box and Cylinder act on it (a robot's collision geometry).
 - ``supports_certificate`` / ``supports_shooting``: :func:`planner.certify` and
   ``method="shooting"`` / ``"paper"`` apply.
@@ -48,9 +53,14 @@ class Space:
     rotation_slice: slice | None = None
     unwrapped_heading: bool = False
     transcription = None
+    velocity_constraint = None
     supports_world_shapes: bool = False
     supports_certificate: bool = True
     supports_shooting: bool = True
+    #: relative resolution of the energy's evaluation with obstacles beyond floating-point
+    #: rounding (a robot's distances come from GJK/EPA on convex hulls, accurate to about
+    #: 1e-9 relative); the direct method's rounding-floor stop uses it
+    cost_resolution: float = 0.0
     #: closed-form batched J_r(ξ)⁻¹ of the charts, or None (the series is inverted)
     closed_form_right_jacobian_inv = None
     #: closed-form batched bound of ‖ad_ξ‖₂, or None (the Frobenius norm bounds it)
