@@ -249,6 +249,9 @@ def certify(problem: Problem, traj: Trajectory) -> Certificate:
             f"(configuration-dependent metric); check the trajectory's cost, clearance and "
             f"waypoint errors instead"
         )
+    if any(ob.moving for ob in problem.obstacles):
+        raise ProblemError("certify: the certificate does not cover moving obstacles yet (their "
+                           "potentials depend on t); check traj.clearance_profile and the cost")
     own = space.own_certificate(problem, traj)
     if own is not None:
         return own

@@ -37,6 +37,8 @@ def supports(problem) -> bool:
 
     if not supports_space(problem.space):
         return False
+    if any(ob.moving for ob in problem.obstacles):  # moving obstacles: the numpy reference
+        return False
     rot = type(problem.space).__name__ in ("SO3", "SE3")
     return all(type(ob) is Sphere or (rot and type(ob) is ForbiddenOrientation) for ob in problem.obstacles)
 

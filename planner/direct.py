@@ -284,7 +284,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     return X, V, A, info, ev
 
 
-def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarray, sides=None):
+def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarray, sides=None, t=None):
     """Move points out of (inflated) obstacles.
 
     Sphere: positions inside are moved onto the inflated sphere, sideways to the path
@@ -302,11 +302,15 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
     for j, ob in enumerate(problem.obstacles):
         if isinstance(ob, Sphere):
             rad = ob.radius * (1 + margin)
-            d = space.position(X) - ob.center
+            # the centre at each knot's time t (a moving sphere is avoided where it is then)
+            c = np.broadcast_to(ob.center_at(t), X.shape[:1] + ob.center.shape)
+            d = space.position(X) - c
             inside = np.nonzero(np.linalg.norm(d, axis=-1) < rad)[0]
             if inside.size == 0:
                 continue
-            T = np.einsum("...ij,...j->...i", space.position_jacobian(X), tangent)[inside]
+            # the path's tangent relative to the sphere (a moving one is passed around in its
+            # own frame, where the centre is fixed and the path moves with p' − c')
+            T = np.einsum("...ij,...j->...i", space.position_jacobian(X), tangent)[inside] - ob.velocity
             Tn = T / np.maximum(np.linalg.norm(T, axis=-1, keepdims=True), 1e-12)
             along = np.sum(d[inside] * Tn, axis=-1, keepdims=True)
             dperp = d[inside] - along * Tn
@@ -319,12 +323,14 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
                 ref = e - (e @ t) * t
             ref = ref / np.linalg.norm(ref)
             u = np.where(np.linalg.norm(dperp, axis=-1, keepdims=True) > 1e-6 * ob.radius, dperp, ref)
+            if ob.moving:  # one side for every knot: the relative path crosses the centre's line
+                u = np.broadcast_to(ref, dperp.shape)
             if sides.get(j, 1) < 0:
                 u = u - 2 * (u @ ref)[:, None] * ref
             u = u / np.linalg.norm(u, axis=-1, keepdims=True)
             # the point of the inflated sphere with the same along-path coordinate (an arc)
             along = np.clip(along, -0.95 * rad, 0.95 * rad)
-            newp = ob.center + along * Tn + np.sqrt(rad**2 - along**2) * u
+            newp = c[inside] + along * Tn + np.sqrt(rad**2 - along**2) * u
             X[inside] = space.with_position(X[inside], newp)
             moved[inside] = True
         elif isinstance(ob, ForbiddenOrientation):
@@ -357,7 +363,7 @@ def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int 
         if ev.feasible and np.all(clear > 0):
             return X, V, A
         # the side choice mirrors the first detour only; later rounds keep that side
-        Xp, moved = _push_out(problem, X, margin, V, sides if rounds == 0 else None)
+        Xp, moved = _push_out(problem, X, margin, V, sides if rounds == 0 else None, mesh.knots - problem.times[0])
         for k in list(np.nonzero(moved)[0]):
             if k in wk:
                 moved[k] = False

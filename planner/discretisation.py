@@ -203,13 +203,15 @@ def evaluate_curve(
     return ev
 
 
-def _sphere_terms(space, x, spheres, om, want):
+def _sphere_terms(space, x, spheres, om, want, t=None):
     """Feasibility, potential energy and (optionally) the summed body differential and PSD
-    Hessian of sphere potentials V = τ/(|p − c|² − ρ²), all spheres at once (chunked).
-    Same formulas as :class:`~planner.obstacles.Sphere`. Returns (feasible, values,
-    dV, HV)."""
+    Hessian of sphere potentials V = τ/(|p − c(t)|² − ρ²), all spheres at once (chunked).
+    Same formulas as :class:`~planner.obstacles.Sphere`; ``t`` (M, Q): the points' times
+    since T_0 (moving centres). Returns (feasible, values, dV, HV)."""
     p = space.position(x)  # (M, Q, 3)
     centers = np.array([ob.center for ob in spheres])
+    velocities = np.array([ob.velocity for ob in spheres])
+    moving = t is not None and bool(np.any(velocities))
     r2 = np.array([ob.radius**2 for ob in spheres])
     taus = np.array([ob.tau for ob in spheres])
     pd = p.shape[-1]
@@ -221,6 +223,8 @@ def _sphere_terms(space, x, spheres, om, want):
     for s0 in range(0, len(spheres), chunk):
         sl = slice(s0, s0 + chunk)
         d = p[..., None, :] - centers[sl]  # (M, Q, S, pd)
+        if moving:
+            d = d - t[..., None, None] * velocities[sl]
         f = np.einsum("...i,...i->...", d, d) - r2[sl]
         if np.any(f <= 0):
             bad = np.nonzero(np.any(f.reshape(-1, f.shape[-1]) <= 0, axis=0))[0]
@@ -277,6 +281,7 @@ def _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU
     xi, dxi, ddxi = D[:, 0], D[:, 1], D[:, 2]
     spheres = [ob for ob in problem.obstacles if isinstance(ob, Sphere)]
     others = [(j, ob) for j, ob in enumerate(problem.obstacles) if not isinstance(ob, Sphere)]
+    tq = quadrature_times(problem, mesh, tau)  # (M, Q) since T_0
     if problem.obstacles:
         x = space.compose(X[:-1][:, None], space.exp(xi))
     else:
@@ -293,22 +298,22 @@ def _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU
     dV = HV = None
     pot = {}
     if spheres:
-        feas_s, vals, dV, HV = _sphere_terms(space, x, spheres, om, want)
+        feas_s, vals, dV, HV = _sphere_terms(space, x, spheres, om, want, tq)
         feasible &= feas_s
         it = iter(vals)
         for j, ob in enumerate(problem.obstacles):
             if isinstance(ob, Sphere):
                 pot[j] = float(next(it))
     for j, ob in others:
-        f = ob.level(space, x)
+        f = ob.level(space, x, tq)
         if np.any(f <= 0):
             feasible = False
             pot[j] = np.inf
             continue
         pot[j] = 0.5 * np.sum(om * ob.tau / f)
         if want:
-            dVj = ob.differential(space, x)
-            HVj = ob.gauss_newton_hessian(space, x)
+            dVj = ob.differential(space, x, tq)
+            HVj = ob.gauss_newton_hessian(space, x, tq)
             dV = dVj if dV is None else dV + dVj
             HV = HVj if HV is None else HV + HVj
     pot_total = 0.0
@@ -437,4 +442,11 @@ def fine_clearance(
     data = np.stack([zero, V[:-1], A[:-1], xih, d1, s1], axis=-2)
     xi = B0 @ data
     x = space.compose(X[:-1][:, None], space.exp(xi))
-    return np.array([np.min(ob.clearance(space, x)) for ob in problem.obstacles])
+    t = quadrature_times(problem, mesh, tau)
+    return np.array([np.min(ob.clearance(space, x, t)) for ob in problem.obstacles])
+
+
+def quadrature_times(problem: Problem, mesh: Mesh, tau: np.ndarray) -> np.ndarray:
+    """Times t_k + τ h_k − T_0 [s] of local points τ on every interval, (M, len(τ)): the
+    time argument of the obstacles."""
+    return (mesh.knots[:-1, None] - problem.times[0]) + mesh.h[:, None] * np.asarray(tau)[None, :]

@@ -233,7 +233,13 @@ class JointSpace(Space):
         points = sampled_seed(problem, mesh, seed=seed, plan_time=plan_time)
         return seed_nodal_data(problem, mesh, points, verify=False)
 
-    def check_waypoints(self, waypoints, obstacles):
+    def check_waypoints(self, waypoints, obstacles, t=None):
+        for j, ob in enumerate(obstacles):
+            if ob.moving:
+                raise ProblemError(
+                    f"obstacles[{j}]: moving obstacles are not supported on a JointSpace yet "
+                    f"(Euclidean, SE2, SO3 and SE3 support them)"
+                )
         rc = self.collision(obstacles)
         names = rc.pair_names()
         for i, q in enumerate(waypoints):
@@ -245,7 +251,7 @@ class JointSpace(Space):
                     f"waypoints[{i}]: in collision: {a} and {b} (signed distance {d[p]:+.4g} m)"
                 )
 
-    def obstacle_clearances(self, obstacles, x):
+    def obstacle_clearances(self, obstacles, x, t=None):
         x = np.asarray(x, dtype=float)
         rc = self.collision(obstacles)
         owner = rc.pair_obstacle()

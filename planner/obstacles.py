@@ -1,4 +1,8 @@
-"""Obstacle potentials V = τ / f(x), with f > 0 outside the obstacle and f = 0 on it.
+"""Obstacle potentials V = τ / f(x, t), with f > 0 outside the obstacle and f = 0 on it.
+
+``t`` is the time since the problem's first waypoint time T_0 [s] (the obstacles that
+move — a Sphere with a ``velocity`` — depend on it; the others ignore it). Every method
+takes it as an optional argument broadcastable against the points' batch shape.
 
 Derivatives are body-frame covectors: for x → x·exp(εη), dV(x)·η = d/dε V(x·exp(εη)).
 The Riemannian gradient is 𝕀⁻¹ dV. The solver's Gauss–Newton model keeps the
@@ -24,38 +28,41 @@ class Obstacle:
     def check_space(self, space: LieGroup, name: str) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def level(self, space: LieGroup, g: np.ndarray) -> np.ndarray:  # pragma: no cover
-        """f(x), batched; > 0 outside."""
+    #: True if the obstacle moves (its level depends on t)
+    moving: bool = False
+
+    def level(self, space: LieGroup, g: np.ndarray, t=None) -> np.ndarray:  # pragma: no cover
+        """f(x, t), batched; > 0 outside."""
         raise NotImplementedError
 
-    def level_differential(self, space: LieGroup, g: np.ndarray) -> np.ndarray:  # pragma: no cover
+    def level_differential(self, space: LieGroup, g: np.ndarray, t=None) -> np.ndarray:  # pragma: no cover
         """df(x) as a body covector, shape (..., dim)."""
         raise NotImplementedError
 
-    def clearance(self, space: LieGroup, g: np.ndarray) -> np.ndarray:  # pragma: no cover
+    def clearance(self, space: LieGroup, g: np.ndarray, t=None) -> np.ndarray:  # pragma: no cover
         """Signed clearance (distance outside the obstacle) in the obstacle's unit."""
         raise NotImplementedError
 
-    def value(self, space: LieGroup, g: np.ndarray) -> np.ndarray:
+    def value(self, space: LieGroup, g: np.ndarray, t=None) -> np.ndarray:
         """V(x) = τ / f(x), batched (inf on the surface, negative inside)."""
-        f = self.level(space, g)
+        f = self.level(space, g, t)
         with np.errstate(divide="ignore"):
             return self.tau / f
 
-    def differential(self, space: LieGroup, g: np.ndarray) -> np.ndarray:
+    def differential(self, space: LieGroup, g: np.ndarray, t=None) -> np.ndarray:
         """dV(x) = −τ df / f², body covector, batched."""
-        f = self.level(space, g)
-        return -self.tau * self.level_differential(space, g) / (f**2)[..., None]
+        f = self.level(space, g, t)
+        return -self.tau * self.level_differential(space, g, t) / (f**2)[..., None]
 
-    def gauss_newton_hessian(self, space: LieGroup, g: np.ndarray) -> np.ndarray:
+    def gauss_newton_hessian(self, space: LieGroup, g: np.ndarray, t=None) -> np.ndarray:
         """PSD part of the body Hessian of V: 2τ df dfᵀ / f³, shape (..., dim, dim)."""
-        f = self.level(space, g)
-        df = self.level_differential(space, g)
+        f = self.level(space, g, t)
+        df = self.level_differential(space, g, t)
         return 2 * self.tau * df[..., :, None] * df[..., None, :] / (f**3)[..., None, None]
 
-    def gradient(self, space: LieGroup, g: np.ndarray) -> np.ndarray:
+    def gradient(self, space: LieGroup, g: np.ndarray, t=None) -> np.ndarray:
         """Riemannian gradient grad V = 𝕀⁻¹ dV in body coordinates, batched."""
-        return space.metric.sharp(self.differential(space, g))
+        return space.metric.sharp(self.differential(space, g, t))
 
 
 def _positive(value, name: str) -> float:
@@ -70,24 +77,44 @@ def _positive(value, name: str) -> float:
 
 
 class Sphere(Obstacle):
-    """A ball |p − c| < ρ for the position part p of the point (an Rⁿ point, the (x, y)
-    of SE(2) — a disk — or the translation of SE(3)), with V = τ / (|p − c|² − ρ²).
+    """A ball |p − c(t)| < ρ for the position part p of the point (an Rⁿ point, the (x, y)
+    of SE(2) — a disk — the translation of SE(3), or every collision geometry of a robot),
+    with V = τ / (|p − c(t)|² − ρ²).
 
     Args:
-        center: c [m], of the space's position dimension.
+        center: c [m] at the problem's first waypoint time T_0, of the space's position
+            dimension.
         radius: ρ [m] > 0.
         tau: τ > 0, the strength of the potential [J s⁻¹ m²] in the cost's units.
+        velocity: optional constant world velocity ċ [m/s] (same dimension as center): the
+            centre at time T_0 + t is c(t) = c + ċ t.
     """
 
     kind = "sphere"
     unit = "m"
 
-    def __init__(self, center, radius: float, tau: float):
+    def __init__(self, center, radius: float, tau: float, velocity=None):
         self.center = _as_float_array(center, "center")
         if self.center.ndim != 1:
             raise ProblemError(f"center: expected a vector, got shape {self.center.shape}")
         self.radius = _positive(radius, "radius")
         self.tau = _positive(tau, "tau")
+        if velocity is None:
+            self.velocity = np.zeros_like(self.center)
+        else:
+            self.velocity = _as_float_array(velocity, "velocity")
+            if self.velocity.shape != self.center.shape:
+                raise ProblemError(
+                    f"velocity: expected {self.center.size} components like center, got shape "
+                    f"{self.velocity.shape}"
+                )
+        self.moving = bool(np.any(self.velocity != 0))
+
+    def center_at(self, t=None) -> np.ndarray:
+        """c(t) = c + ċ t [m], shape t.shape + (dim,) (the fixed centre when t is None)."""
+        if t is None or not self.moving:
+            return self.center
+        return self.center + np.asarray(t, dtype=float)[..., None] * self.velocity
 
     def check_space(self, space, name):
         if space.position_dim == 0:
@@ -98,21 +125,22 @@ class Sphere(Obstacle):
                 f"got {self.center.shape[0]}"
             )
 
-    def level(self, space, g):
-        d = space.position(g) - self.center
+    def level(self, space, g, t=None):
+        d = space.position(g) - self.center_at(t)
         return np.sum(d * d, axis=-1) - self.radius**2
 
-    def level_differential(self, space, g):
-        d = space.position(g) - self.center
+    def level_differential(self, space, g, t=None):
+        d = space.position(g) - self.center_at(t)
         P = space.position_jacobian(g)
         return 2 * np.einsum("...i,...ij->...j", d, P)
 
-    def clearance(self, space, g):
-        d = space.position(g) - self.center
+    def clearance(self, space, g, t=None):
+        d = space.position(g) - self.center_at(t)
         return np.linalg.norm(d, axis=-1) - self.radius
 
     def __repr__(self):
-        return f"Sphere(center={self.center.tolist()}, radius={self.radius}, tau={self.tau})"
+        moving = f", velocity={self.velocity.tolist()}" if self.moving else ""
+        return f"Sphere(center={self.center.tolist()}, radius={self.radius}, tau={self.tau}{moving})"
 
 
 class ForbiddenOrientation(Obstacle):
@@ -145,15 +173,15 @@ class ForbiddenOrientation(Obstacle):
                 f"{space.name} has none"
             )
 
-    def _phi(self, space, g):
+    def _phi(self, space, g):  # static: every method below ignores t
         R = space.rotation(g)
         return so3_log(np.einsum("ji,...jk->...ik", self.Q, R))
 
-    def level(self, space, g):
+    def level(self, space, g, t=None):
         phi = self._phi(space, g)
         return np.sum(phi * phi, axis=-1) - self.radius**2
 
-    def level_differential(self, space, g):
+    def level_differential(self, space, g, t=None):
         # d/dε log(QᵀR exp(εω)) = Jr⁻¹(φ) ω and φᵀ Jr⁻¹(φ) = φᵀ, so df = 2 φ on the
         # rotation coordinates.
         phi = self._phi(space, g)
@@ -161,7 +189,7 @@ class ForbiddenOrientation(Obstacle):
         out[..., space.rotation_slice] = 2 * phi
         return out
 
-    def clearance(self, space, g):
+    def clearance(self, space, g, t=None):
         phi = self._phi(space, g)
         return np.linalg.norm(phi, axis=-1) - self.radius
 

@@ -86,7 +86,7 @@ class Problem:
         if s < 0:
             raise ProblemError(f"sigma: must be >= 0, got {s}")
         self.sigma = s
-        space.check_waypoints(self.waypoints, self.obstacles)
+        space.check_waypoints(self.waypoints, self.obstacles, self.times - self.times[0])
 
     @staticmethod
     def _checked_obstacles(space, obstacles) -> tuple:
@@ -115,6 +115,8 @@ class Problem:
         out.__dict__.update(self.__dict__)
         out.times = t
         out._derived = {}
+        if any(ob.moving for ob in self.obstacles):
+            self.space.check_waypoints(self.waypoints, self.obstacles, t - t[0])
         return out
 
     def without_obstacles(self) -> "Problem":

@@ -96,22 +96,25 @@ class Space:
         return np.linalg.norm(d, axis=-1)
 
     # ---- obstacles --------------------------------------------------------------------------
-    def check_waypoints(self, waypoints: np.ndarray, obstacles: Sequence) -> None:
-        """Raise ProblemError naming the first waypoint inside (or on) an obstacle."""
+    def check_waypoints(self, waypoints: np.ndarray, obstacles: Sequence, t=None) -> None:
+        """Raise ProblemError naming the first waypoint inside (or on) an obstacle (a moving
+        one at the waypoint's time ``t`` since T_0)."""
         for j, ob in enumerate(obstacles):
-            clr = ob.clearance(self, waypoints)
-            lvl = ob.level(self, waypoints)
+            clr = ob.clearance(self, waypoints, t)
+            lvl = ob.level(self, waypoints, t)
             for i in range(waypoints.shape[0]):
                 if lvl[i] <= 0 or clr[i] <= 0:
                     where = "on" if abs(clr[i]) < 1e-12 else "inside"
+                    when = f" at t = {t[i]:.6g} s" if ob.moving and t is not None else ""
                     raise ProblemError(
-                        f"waypoints[{i}]: {where} obstacle {j} ({ob.kind}, clearance "
+                        f"waypoints[{i}]: {where} obstacle {j}{when} ({ob.kind}, clearance "
                         f"{clr[i]:+.3g} {ob.unit})"
                     )
 
-    def obstacle_clearances(self, obstacles: Sequence, x: np.ndarray) -> np.ndarray:
-        """Signed clearance of the points x to each obstacle, shape (len(obstacles), ...)."""
-        return np.array([ob.clearance(self, x) for ob in obstacles])
+    def obstacle_clearances(self, obstacles: Sequence, x: np.ndarray, t=None) -> np.ndarray:
+        """Signed clearance of the points x (at times t since T_0 for moving obstacles) to
+        each obstacle, shape (len(obstacles), ...)."""
+        return np.array([ob.clearance(self, x, t) for ob in obstacles])
 
     def check_trajectory(self, trajectory) -> None:
         """Raise SolverError if a trajectory breaks a limit of the space itself (a robot's

@@ -172,14 +172,16 @@ class Trajectory:
         also fills :meth:`clearance` for that grid."""
         tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
         t = self.mesh.knots[:-1, None] + self.mesh.h[:, None] * tau[None, :]
-        clr = self.space.obstacle_clearances(self.problem.obstacles, self.points(t.ravel()))
+        clr = self.space.obstacle_clearances(self.problem.obstacles, self.points(t.ravel()),
+                                             t.ravel() - self.problem.times[0])
         per = clr.reshape(len(self.problem.obstacles), self.mesh.num_intervals, tau.size).min(axis=2)
         self.__dict__.setdefault("_clearance", {})[samples_per_interval] = per.min(axis=1, initial=np.inf)
         return per
 
     def clearance_profile(self, t) -> np.ndarray:
         """Signed clearance to each obstacle at times t, shape (len(obstacles), ...)."""
-        return self.space.obstacle_clearances(self.problem.obstacles, self.points(t))
+        t = np.asarray(t, dtype=float)
+        return self.space.obstacle_clearances(self.problem.obstacles, self.points(t), t - self.problem.times[0])
 
     def waypoint_errors(self) -> np.ndarray:
         """Metric distance between x(T_i) and each waypoint (as configurations: on SE(2) the
