@@ -99,6 +99,7 @@ class JointSpace(Space):
     """
 
     supports_world_shapes = True
+    sampled_homotopies = True
     cost_resolution = 1e-9
     supports_certificate = False
     supports_shooting = False

@@ -16,6 +16,7 @@ import numpy as np
 from .direct import solve_direct
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .explore import explore as _explore
+from .explore_seeds import explore_seeds
 from .paper_method import solve_paper
 from .problem import Problem
 from .shooting import solve_shooting
@@ -110,7 +111,9 @@ def solve(
         if method != "direct":
             traj = METHODS[method](traj.problem, dt=dt, guess=traj, **options)
         return check_result(traj.problem, traj, method)
-    if explore:
+    if explore and space.sampled_homotopies:  # robots: local minima from distinct seeds
+        traj = explore_seeds(problem, dt=dt, **options)
+    elif explore:
         traj = _explore(problem, method=method, dt=dt, solver=solve, **options)
     else:
         own = space.solver_for(method)

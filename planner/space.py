@@ -130,6 +130,9 @@ class Space:
         None for the shared one."""
         return None
 
+    #: explore=True solves from several sampling-based seeds (a robot in clutter) instead of
+    #: enumerating discrete homotopy choices
+    sampled_homotopies: bool = False
     #: the space's own repair of a colliding initial guess, a callable
     #: (problem, mesh, X, V, A, sides) → (X, V, A), or None for the direct method's
     #: push-out of points out of the obstacles (positions and rotations)

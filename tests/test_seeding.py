@@ -195,3 +195,14 @@ def test_bad_input():
 def test_unknown_planner(problem, mesh):
     with pytest.raises(ProblemError, match="planner"):
         seeding.sampled_seed(problem, mesh, planner="NoSuchPlanner")
+
+
+def test_explore_solves_from_several_seeds_and_keeps_the_lowest_j(problem):
+    """explore=True on a robot: the default start plus distinct OMPL seeds, each solved;
+    the lowest J returned, the others listed."""
+    best = planner.solve(problem, dt=0.1, explore=True, count=2, seed=0, tol=1e-6)
+    solved = [a for a in best.alternatives if a.trajectory is not None]
+    assert len(best.alternatives) >= 2 and solved
+    assert best.cost == min(a.cost for a in best.alternatives)
+    assert np.min(best.clearance(16)) > 0
+    assert best.homotopy_description in {a.description for a in best.alternatives}
