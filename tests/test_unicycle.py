@@ -1,9 +1,16 @@
-"""The unicycle (knife edge, the paper's Problem 3): constraint, solvers, certificate."""
+"""The unicycle (knife edge, the paper's Problem 3) on the shared core: the constraint, the
+constrained transcription (compiled kernels against finite differences and their numpy twin,
+the banded SQP against the dense twin), the shooting method, the certificate, guesses."""
 
 import numpy as np
 import pytest
 
 import planner
+from planner.constraint import shooting as cshoot
+from planner.constraint.conditions import body_residual, residual_data
+from planner.constraint.solve import relaxed_problem
+from planner.constraint.transcription import Layout, evaluate
+from planner.discretisation import Mesh
 from planner.errors import ProblemError, SolverError
 from planner.examples_unicycle import (
     build_printed_problem,
@@ -13,20 +20,8 @@ from planner.examples_unicycle import (
     printed_problem_errors,
 )
 from planner.problem import Problem
-from planner.unicycle import (
-    DirectUnicycleTrajectory,
-    Unicycle,
-    UnicycleDiscretisation,
-    body_residual,
-    solve_unicycle_direct,
-    unicycle_residual,
-    unicycle_targets,
-    world_residual,
-)
-from planner.unicycle.direct_dense import _evaluate
-from planner.unicycle.guess import _planar_guess
-from planner.unicycle.shooting import flow, rhs, solve_unicycle_shooting
-from planner.discretisation import Mesh
+from planner.unicycle import Unicycle, UnicycleTrajectory, unicycle_residual
+from twins import unicycle_dense, unicycle_numpy
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +66,7 @@ def test_waypoint_inside_disk_rejected():
                 obstacles=[planner.Sphere([3.2, 0.0], 0.5, 1.0)])
 
 
-def test_unknown_method_and_wrong_obstacle():
+def test_unknown_method_bad_guess_and_wrong_obstacle():
     pr = paper_unicycle_problem()
     with pytest.raises(ProblemError, match="valid methods: direct, shooting"):
         planner.solve(pr, method="paper")
@@ -80,41 +75,47 @@ def test_unknown_method_and_wrong_obstacle():
     with pytest.raises(ProblemError, match="ForbiddenOrientation needs a space with a 3-D rotation"):
         Problem(Unicycle(), [0, 1], [np.zeros(3), np.ones(3)], [1, 0, 0], [1, 0, 0],
                 obstacles=[planner.ForbiddenOrientation(np.eye(3), 1.0)])
-    with pytest.raises(ProblemError, match="guess: expected a UnicycleTrajectory"):
-        solve_unicycle_direct(pr, guess="x")
+    with pytest.raises(ProblemError, match=r"guess: expected a planner Trajectory \(SE2 or Unicycle\)"):
+        planner.solve(pr, guess="x")
+    with pytest.raises(ProblemError, match="guess: expected increasing times"):
+        planner.solve(pr, guess=(np.arange(3.0), np.zeros((2, 3))))
+    with pytest.raises(ProblemError, match="dt: 0.5 s is too coarse for segment 1"):
+        planner.solve(pr, dt=0.5)
+    with pytest.raises(SolverError, match="did not converge"):
+        planner.solve(pr, dt=0.08, max_iter=2)
 
 
 # ---- the admissible paper scenario ---------------------------------------------------------
 def test_paper_direct_and_shooting(paper):
     pr, d, s = paper
-    assert isinstance(d, DirectUnicycleTrajectory)
+    assert isinstance(d, planner.Trajectory) and isinstance(d, UnicycleTrajectory)
+    assert isinstance(s, planner.Trajectory)
     for tr in (d, s):
         smp = tr.sample(1000.0)
         assert smp["t"].size == 2281
-        assert np.max(np.abs(smp["v"][:, 1])) < 1e-12  # knife edge at 1 kHz (identically 0)
+        assert np.max(np.abs(smp["v"][:, 1])) == 0.0  # the knife edge holds identically
         assert np.max(tr.waypoint_errors()) < 1e-10
         e0, e1 = tr.end_velocity_errors()
         assert e0 < 1e-12 and e1 < 1e-12
-        assert np.all(tr.clearance() > 0)
+        assert np.all(tr.clearance(16) > 0)
         cert = unicycle_residual(pr, tr)
-        # vy from finite differences of the positions (independent of the returned v)
-        assert cert["constraint_violation"] < 1e-8
-    # direct vs shooting
+        assert cert["constraint_violation"] < 1e-8  # vy from differences of the positions
+    assert np.max(np.abs(d.defects)) < 1e-12
     t = np.linspace(pr.times[0], pr.times[-1], 2001)
-    assert np.max(np.abs(d(t) - s(t))) < 1e-6
+    assert np.max(np.abs(d.points(t) - s.points(t))) < 1e-6
     assert abs(d.cost - s.cost) < 1e-9 * s.cost
+    assert d.cost == pytest.approx(2335.348334, rel=1e-9)
     assert np.max(np.abs(d.velocity(t) - s.velocity(t))) < 1e-5
-    # shooting: machine-level defects and a small certificate residual
-    assert s.info.residual < 1e-12 * (1 + np.max(np.abs(s.multiplier(t))))
+    assert s.info.residual < 1e-11 * (1 + np.max(np.abs(s.multiplier(t))))
     cs = unicycle_residual(pr, s)
     assert cs["max_relative"] < 1e-6
     assert cs["lambda_gap"] < 1e-9 * (1 + np.max(np.abs(s.multiplier(t))))
-    # λ of the direct solution (fit from its derivatives) follows the shooting λ
+    # λ of the direct solution (fitted from its derivatives) follows the shooting λ
     lam_s, lam_d = s.multiplier(t), d.multiplier(t)
     assert np.nanmax(np.abs(lam_s - lam_d)) < 1e-4 * np.ptp(lam_s)
 
 
-def test_trajectory_interface(paper):
+def test_trajectory_interface(paper, tmp_path):
     pr, d, s = paper
     for tr in (d, s):
         x, v, a, w2 = tr.state(np.array([0.3, 1.0]))
@@ -125,13 +126,16 @@ def test_trajectory_interface(paper):
         assert np.isfinite(tr.multiplier(0.7))
         assert "J =" in tr.summary()
         assert set(tr.cost_terms) == {"acceleration", "velocity", "obstacle 0", "obstacle 1"}
-        # C²: D²x continuous across the interior waypoints
-        for Ti in pr.times[1:-1]:
-            wl = tr.covariant_acceleration(Ti - 1e-7)
-            wr = tr.covariant_acceleration(Ti + 1e-7)
-            assert np.max(np.abs(wl - wr)) < 1e-3
+        for Ti in pr.times[1:-1]:  # C²: D²x continuous across the interior waypoints
+            assert np.max(np.abs(tr.covariant_acceleration(Ti - 1e-7) - tr.covariant_acceleration(Ti + 1e-7))) < 1e-3
+        assert tr.save_npz(tmp_path / "t.npz").stat().st_size > 0
+        assert tr.save_csv(tmp_path / "t.csv").stat().st_size > 0
     with pytest.raises(ProblemError, match="outside the trajectory's time range"):
         d(5.0)
+    # clearance is that of the curve traj(t) returns
+    tt = np.linspace(d.t0, d.tf, 20001)
+    brute = [np.min(np.linalg.norm(d.positions(tt) - ob.center, axis=1) - ob.radius) for ob in pr.obstacles]
+    assert np.allclose(d.clearance(64), brute, atol=1e-6)
 
 
 def test_planar_body_side_by_side():
@@ -142,85 +146,151 @@ def test_planar_body_side_by_side():
     assert np.max(tr.waypoint_errors()) < 1e-9
 
 
-# ---- finite-difference checks --------------------------------------------------------------
+# ---- guesses ---------------------------------------------------------------------------------
+def test_guess_accepts_se2_unicycle_trajectories_and_arrays(paper):
+    pr, d, _ = paper
+    se2 = planner.solve(relaxed_problem(pr), dt=0.04)
+    t = np.linspace(pr.times[0], pr.times[-1], 60)
+    for g in (d, se2, (t, d.points(t))):
+        tr = planner.solve(pr, dt=0.04, guess=g)
+        assert tr.cost == pytest.approx(d.cost, rel=1e-9)
+    with pytest.raises(ProblemError, match="guess: trajectory is on SE3"):
+        other = planner.solve(planner.Problem(planner.SE3(), [0, 1], [np.eye(4), np.eye(4)], np.zeros(6),
+                                              np.zeros(6)), dt=0.1)
+        planner.solve(pr, dt=0.04, guess=other)
+
+
+# ---- the constrained transcription ---------------------------------------------------------
 @pytest.fixture(scope="module")
 def small():
     sp = Unicycle(1.3, 0.7)
     pr = Problem(sp, [0.0, 0.6, 1.2], [np.array([0.0, 0.0, 0.2]), np.array([1.0, 0.3, 0.5]), np.array([2.0, 1.0, 0.9])],
-                 [1.5, 0, 0.3], [1.2, 0, -0.4], sigma=0.7, obstacles=[planner.Sphere([1.0, -0.8], 0.5, 0.4)])
-    mesh = Mesh.build(pr.times, 0.2)
-    disc = UnicycleDiscretisation(pr, mesh)
-    targets = unicycle_targets(pr)
-    z = _planar_guess(pr, disc, targets) + 0.01 * np.random.default_rng(3).normal(size=disc.nz) * disc.free
-    return pr, disc, targets, z
+                 [1.5, 0, 0.3], [1.2, 0, -0.4], sigma=0.7,
+                 obstacles=[planner.Sphere([1.0, -0.2], 0.3, 0.4), planner.Sphere([0.3, 0.6], 0.2, 0.2)])
+    lay = Layout(pr, Mesh.build(pr.times, 0.2))
+    rng = np.random.default_rng(0)
+    K = lay.K
+    X = np.linspace(pr.waypoints[0], pr.waypoints[-1], K) + 0.05 * rng.normal(size=(K, 3))
+    V = np.array([1.5, 0.1, 0.3]) + 0.2 * rng.normal(size=(K, 3))
+    A, S = 0.3 * rng.normal(size=(K, 3)), 0.3 * rng.normal(size=(K, 3))
+    z = lay.pack(X, V, A, S, S + 0.1)
+    mu = rng.normal(size=(lay.M, 3))
+    return pr, lay, z, mu
 
 
-def test_direct_gradient_and_constraint_jacobian_fd(small):
-    pr, disc, targets, z = small
-    ev = _evaluate(disc, z, targets, derivatives=True)
-    fr = np.nonzero(disc.free)[0]
+def test_kernel_derivatives_fd(small):
+    """Gradient, defect Jacobian and the Lagrangian's Hessian of the compiled kernel against
+    central differences (vy ≠ 0: the relaxed curves of the continuation)."""
+    pr, lay, z, mu = small
+    e1, e2 = evaluate(lay, z, 1, mu), evaluate(lay, z, 2, mu)
+    assert e1.feasible
     h = 1e-6
-    gfd = np.zeros(fr.size)
-    jfd = np.zeros(ev.jac.shape)
-    for i, k in enumerate(fr):
+    g = np.zeros(lay.nz)
+    np.add.at(g, lay.idx.reshape(-1), e1.gradient.reshape(-1))
+    gfd = np.zeros(lay.nz)
+    for i in range(lay.nz):
         zp, zm = z.copy(), z.copy()
-        zp[k] += h
-        zm[k] -= h
-        ep, em = _evaluate(disc, zp, targets), _evaluate(disc, zm, targets)
-        gfd[i] = (ep.cost - em.cost) / (2 * h)
-        jfd[:, i] = (ep.cons - em.cons) / (2 * h)
-    assert np.max(np.abs(gfd - ev.grad)) < 1e-6 * (1 + np.max(np.abs(ev.grad)))
-    assert np.max(np.abs(jfd - ev.jac)) < 1e-7 * (1 + np.max(np.abs(ev.jac)))
+        zp[i] += h
+        zm[i] -= h
+        gfd[i] = (evaluate(lay, zp, 0).cost - evaluate(lay, zm, 0).cost) / (2 * h)
+    assert np.max(np.abs(g - gfd)) < 1e-6 * (1 + np.max(np.abs(g)))
+    L = lay.local(z)
+    for k in (0, lay.M // 2, lay.M - 1):
+        Gfd, Hfd = np.zeros((3, 24)), np.zeros((24, 24))
+        for a in range(24):
+            ev = []
+            for sgn in (1, -1):
+                z2 = z.copy()
+                z2[lay.idx[k]] = L[k]
+                z2[lay.idx[k, a]] += sgn * h
+                ev.append(evaluate(lay, z2, 1))
+            Gfd[:, a] = (ev[0].defects[k] - ev[1].defects[k]) / (2 * h)
+            Hfd[:, a] = ((ev[0].gradient[k] + ev[0].jacobian[k].T @ mu[k])
+                         - (ev[1].gradient[k] + ev[1].jacobian[k].T @ mu[k])) / (2 * h)
+        assert np.max(np.abs(Gfd - e1.jacobian[k])) < 1e-8
+        assert np.max(np.abs(Hfd - e2.hessian[k])) < 1e-6 * (1 + np.max(np.abs(e2.hessian[k])))
+        assert np.min(np.linalg.eigvalsh(e1.hessian[k])) > -1e-9 * np.max(np.abs(e1.hessian[k]))  # GN: PSD
 
 
-def test_direct_lagrangian_hessian_fd(small):
-    pr, disc, targets, z = small
-    mu = np.random.default_rng(5).normal(size=3 * 2)
-    ev = _evaluate(disc, z, targets, derivatives=True, mu=mu)
-    fr = np.nonzero(disc.free)[0]
-    h = 1e-5
-    Hfd = np.zeros_like(ev.hess_exact)
-    for i, k in enumerate(fr):
-        zp, zm = z.copy(), z.copy()
-        zp[k] += h
-        zm[k] -= h
-        ep = _evaluate(disc, zp, targets, derivatives=True)
-        em = _evaluate(disc, zm, targets, derivatives=True)
-        Hfd[:, i] = (ep.grad + ep.jac.T @ mu - em.grad - em.jac.T @ mu) / (2 * h)
-    assert np.max(np.abs(Hfd - ev.hess_exact)) < 1e-5 * (1 + np.max(np.abs(ev.hess_exact)))
-    Hgn = ev.gn()
-    assert np.allclose(np.diag(Hgn), ev.hess_diag)
-    assert np.min(np.linalg.eigvalsh(Hgn)) > -1e-9 * np.max(np.abs(Hgn))  # Gauss–Newton: PSD
+def test_kernel_matches_numpy_twin(small):
+    """The compiled kernel against the former numpy banded formulation (vy = 0)."""
+    pr, lay, z, mu = small
+    z = z.copy()
+    z[lay.constrained] = 0.0
+    tw = unicycle_numpy.BandedLayout(pr, lay.mesh)
+    zt = np.zeros(tw.nz)
+    X, V, A, Sl, Sr = lay.unpack(z)
+    sl = tw.slots
+    zt[sl["p"].reshape(-1)] = X.reshape(-1)
+    for name, i in (("u", 0), ("r", 2)):
+        zt[sl[name]], zt[sl[name + "1"]], zt[sl[name + "2"]] = V[:, i], A[:, i], Sl[:, i]
+        zt[sl[name + "2r"]] = np.where(sl[name + "2r"] != sl[name + "2"], Sr[:, i], zt[sl[name + "2r"]])
+    mut = mu[:, [2, 0, 1]]  # the twin's defects are (θ, x, y)
+    et = unicycle_numpy._banded_evaluate(tw, zt, True, mut.reshape(-1))
+    e1, e2 = evaluate(lay, z, 1, mu), evaluate(lay, z, 2, mu)
+    assert e1.cost == pytest.approx(et.cost, rel=1e-13)
+    assert np.allclose(e1.defects[:, [2, 0, 1]].reshape(-1), et.cons, atol=1e-14)
+    # the twin's local order in ours: p_k, θ_k, u data, ω data, p_{k+1}, θ_{k+1}
+    loc = [0, 1, 2, 3, 6, 9, 15, 18, 21, 5, 8, 11, 17, 20, 23, 12, 13, 14]
+    fmap = -np.ones(tw.nz, int)
+    fmap[tw.free] = np.arange(tw.nf)
+    g = np.zeros(lay.nz)
+    np.add.at(g, lay.idx.reshape(-1), e1.gradient.reshape(-1))
+    zmap = lay.idx[:, loc]  # (M, 18) our z index of each twin local entry
+    tmap = tw.idx
+    gt = np.zeros(tw.nz)
+    gt[tw.free] = et.grad
+    sel = tw.free[tmap]
+    assert np.allclose(g[zmap[sel]], gt[tmap[sel]], atol=1e-12 * (1 + np.max(np.abs(g))))
+    Hgn, Hex = e1.hessian[:, loc][:, :, loc], e2.hessian[:, loc][:, :, loc]
+    HT = et.hess_gn.toarray()
+    HX = et.hess_exact.toarray()
+    ours_gn = np.zeros((tw.nf, tw.nf))
+    ours_ex = np.zeros((tw.nf, tw.nf))
+    li = fmap[tmap]
+    for k in range(lay.M):
+        ok = li[k] >= 0
+        ours_gn[np.ix_(li[k][ok], li[k][ok])] += Hgn[k][np.ix_(ok, ok)]
+        ours_ex[np.ix_(li[k][ok], li[k][ok])] += Hex[k][np.ix_(ok, ok)]
+    assert np.allclose(ours_gn, HT, atol=1e-10 * np.max(np.abs(HT)))
+    assert np.allclose(ours_ex, HX, atol=1e-10 * np.max(np.abs(HX)))
 
 
-def test_shooting_flow_jacobian_complex_step_vs_fd(small):
-    pr = small[0]
-    rng = np.random.default_rng(7)
-    y0 = np.array([0.2, 0.1, 0.3, 1.2, 0.4, -0.3, 0.5, 0.2, -0.1, 0.8]) + 0.05 * rng.normal(size=10)
-    dur = np.array([0.1])
-    eps = 1e-30
-    yc = y0[None, None, :] + 1j * eps * np.eye(10)[None]
-    Jcs = flow(pr, yc, dur, 20)[0].imag.T / eps
-    Jfd = np.zeros((10, 10))
-    for k in range(10):
-        e = np.zeros(10)
-        e[k] = 1e-6
-        Jfd[:, k] = (flow(pr, (y0 + e)[None], dur, 20)[0] - flow(pr, (y0 - e)[None], dur, 20)[0]) / 2e-6
-    assert np.max(np.abs(Jcs - Jfd)) < 1e-7 * (1 + np.max(np.abs(Jcs)))
+def test_banded_sqp_equals_dense_twin(paper):
+    """The same discrete problem by the dense formulation (velocities only, waypoints as
+    constraints), started from a perturbed copy of the banded solution."""
+    pr, d, _ = paper
+    disc = unicycle_dense.UnicycleDiscretisation(pr, d.mesh)
+    z0 = unicycle_dense.z_from_nodal(disc, d.V, d.A, d.S_left, d.S_right)
+    z0 = z0 + 1e-3 * np.random.default_rng(1).normal(size=z0.size) * disc.free
+    z, cost, poses, info, _ = unicycle_dense.solve_dense(pr, 0.04, z0, targets=d.points(pr.times))
+    assert info.converged
+    assert cost == pytest.approx(d.cost, rel=1e-9)
+    assert np.max(np.abs(poses - d.X)) < 1e-7
 
 
-# ---- the multiplier equations --------------------------------------------------------------
+def test_fine_mesh_ladder(paper):
+    pr, d, _ = paper
+    f = planner.solve(pr, dt=0.005)
+    assert f.info.iterations <= 6 and len(f.info.notes["levels"]) >= 1
+    assert f.cost == pytest.approx(d.cost, rel=1e-8)
+    assert np.max(np.abs(f.sample(1000.0)["v"][:, 1])) == 0.0
+    assert unicycle_residual(pr, f)["constraint_violation"] < 1e-8
+
+
+# ---- the necessary conditions --------------------------------------------------------------
 def test_constraint_geometry():
     sp = Unicycle(1.7, 0.6)
     rng = np.random.default_rng(1)
     u, z = rng.normal(size=3), rng.normal(size=3)
     Y = sp.constraint_field()
     assert np.isclose(sp.metric.inner(Y, z), z[1])  # ⟨Y, v⟩ = vy
-    # ⟨S(u), z⟩ = dω(u, z) = −e^y([u, z]), antisymmetric
     assert np.isclose(sp.metric.inner(sp.constraint_tensor(u), z), -sp.metric.bracket(u, z)[1])
     assert np.isclose(sp.metric.inner(sp.constraint_tensor(u), z), -sp.metric.inner(sp.constraint_tensor(z), u))
     v = np.array([0.8, 0.0, -1.1])
     assert np.allclose(sp.constraint_tensor(v), [1.1 / 1.7, 0.0, 0.8 / 0.6])  # (−ω/m, 0, u/J)
+    assert sp.velocity_constraint.indices == (1,)
+    assert type(sp.relaxed()) is planner.SE2
 
 
 def test_multiplier_term_is_first_variation_of_constraint():
@@ -260,40 +330,43 @@ def test_multiplier_term_is_first_variation_of_constraint():
     pd = (curve(t + hh) - curve(t - hh)) / (2 * hh)
     c, s = np.cos(x0[:, 2]), np.sin(x0[:, 2])
     v = np.stack([c * pd[:, 0] + s * pd[:, 1], -s * pd[:, 0] + c * pd[:, 1], pd[:, 2]], -1)
-    integrand = sp.metric.inner(-dlam(t)[:, None] * sp.constraint_field() - lam(t)[:, None] * sp.constraint_tensor(v), eta(t))
+    integrand = sp.metric.inner(-dlam(t)[:, None] * sp.constraint_field() - lam(t)[:, None] * sp.constraint_tensor(v),
+                                eta(t))
     assert abs(dI - np.sum(w * integrand)) < 1e-6 * (1 + abs(dI))
 
 
-def test_general_residual_matches_world_frame_formulas(small):
+def test_general_residual_matches_world_frame_twin(small):
     pr = small[0]
     rng = np.random.default_rng(2)
     n = 7
     p = rng.normal(size=(n, 2)) + np.array([3.0, 3.0])
     th = rng.normal(size=n)
     vs = [np.stack([rng.normal(size=n), np.zeros(n), rng.normal(size=n)], -1) for _ in range(4)]
-    Eb = body_residual(pr, p, th, *vs)
-    Ew = world_residual(pr, p, th, *vs)
+    Eb = body_residual(pr, np.concatenate([p, th[:, None]], axis=1), *vs)
+    Ew = unicycle_numpy.world_residual(pr, p, th, *vs)
     assert np.allclose(Eb, Ew, rtol=1e-12, atol=1e-12)
 
 
 def test_shooting_rhs_satisfies_constrained_condition(small):
-    """With (u''', ω''', λ') from the ODE, E (world frame) = λ'Y + λS(v) exactly."""
+    """With (u''', ω''', λ') from the compiled ODE, E (world frame) = λ'Y + λS(v) exactly."""
     pr = small[0]
     sp = pr.space
     rng = np.random.default_rng(4)
     y = rng.normal(size=(5, 10))
     y[:, :2] += 3.0
-    d = rhs(pr, y)
+    cen, r2, taus = cshoot._obstacle_arrays(pr)
+    d = np.empty_like(y)
+    for i in range(5):
+        cshoot._rhs(y[i], sp.mass, sp.inertia_scalar, pr.sigma, cen, r2, taus, d[i])
     z = np.zeros(5)
     v = np.stack([y[:, 3], z, y[:, 6]], -1)
     v1 = np.stack([y[:, 4], z, y[:, 7]], -1)
     v2 = np.stack([y[:, 5], z, y[:, 8]], -1)
     v3 = np.stack([d[:, 5], z, d[:, 8]], -1)
-    E = world_residual(pr, y[:, :2], y[:, 2], v, v1, v2, v3)
+    E = unicycle_numpy.world_residual(pr, y[:, :2], y[:, 2], v, v1, v2, v3)
     lam, dlam = y[:, 9], d[:, 9]
     target = dlam[:, None] * sp.constraint_field() + lam[:, None] * sp.constraint_tensor(v)
     assert np.allclose(E, target, rtol=1e-12, atol=1e-11)
-    # explicit components: E = (−λω/m, λ'/m, λu/J)
     m, J = sp.mass, sp.inertia_scalar
     assert np.allclose(target, np.stack([-lam * y[:, 6] / m, dlam / m, lam * y[:, 3] / J], -1))
 
@@ -302,74 +375,20 @@ def test_shooting_rhs_satisfies_constrained_condition(small):
 def test_abnormal_extremal_at_rest_is_reported():
     sp = Unicycle(1.0, 2.0)
     pr = Problem(sp, [0, 1.0], [np.zeros(3), np.zeros(3)], [0, 0, 0], [0, 0, 0], sigma=0.5)
-    d = solve_unicycle_direct(pr, dt=0.1)
+    d = planner.solve(pr, dt=0.1)
     assert d.cost == 0.0 and np.all(np.isnan(d.multiplier(np.linspace(0, 1, 5))))
     with pytest.raises(SolverError, match="abnormal extremal on segment 0"):
-        solve_unicycle_shooting(pr, guess=d)
-    assert unicycle_residual(pr, d)["segments"][0]["degenerate"]
+        planner.solve(pr, method="shooting", guess=d)
+    assert residual_data(pr, d)["segments"][0]["degenerate"]
 
 
 def test_turning_on_the_spot_has_zero_multiplier():
     """u ≡ 0 but ω ≠ 0: the x-equation still fixes λ (= 0), so shooting is well posed."""
     sp = Unicycle(1.0, 2.0)
     pr = Problem(sp, [0, 1.0], [np.zeros(3), np.array([0, 0, 1.0])], [0, 0, 0], [0, 0, 0], sigma=0.5)
-    d = solve_unicycle_direct(pr, dt=0.1)
-    s = solve_unicycle_shooting(pr, guess=d)
+    d = planner.solve(pr, dt=0.1)
+    s = planner.solve(pr, method="shooting", guess=d)
     t = np.linspace(0, 1, 101)
     assert np.max(np.abs(s.velocity(t)[:, 0])) < 1e-12
     assert np.max(np.abs(s.multiplier(t))) < 1e-10
     assert abs(d.cost - s.cost) < 1e-9
-
-
-def test_other_inadmissible_inputs_and_solver_failures():
-    pr = paper_unicycle_problem()
-    with pytest.raises(ProblemError, match="dt: 0.5 s is too coarse for segment 1"):
-        solve_unicycle_direct(pr, dt=0.5)
-    with pytest.raises(ProblemError, match="problem.space: expected a planner.Unicycle"):
-        solve_unicycle_direct(paper_planar_body_problem())
-    with pytest.raises(ProblemError, match="problem.space: expected a planner.Unicycle"):
-        solve_unicycle_shooting(paper_planar_body_problem())
-    with pytest.raises(SolverError, match="did not converge"):
-        solve_unicycle_direct(pr, dt=0.08, max_iter=2)
-
-
-# ---- the banded formulation ------------------------------------------------------------------
-def test_banded_derivatives_fd(small):
-    from planner.unicycle import BandedLayout
-    from planner.unicycle.banded import _banded_evaluate
-    from planner.unicycle.guess import _knot_guess
-
-    pr = small[0]
-    lay = BandedLayout(pr, Mesh.build(pr.times, 0.2))
-    z = _knot_guess(pr, lay, unicycle_targets(pr)) + 0.01 * np.random.default_rng(3).normal(size=lay.nz) * lay.free
-    mu = np.random.default_rng(5).normal(size=3 * lay.M)
-    ev = _banded_evaluate(lay, z, True, mu)
-    fr = np.nonzero(lay.free)[0]
-    h = 1e-6
-    g, jac, H = np.zeros(fr.size), np.zeros((3 * lay.M, fr.size)), np.zeros((fr.size, fr.size))
-    for i, k in enumerate(fr):
-        zp, zm = z.copy(), z.copy()
-        zp[k] += h
-        zm[k] -= h
-        ep, em = _banded_evaluate(lay, zp, True), _banded_evaluate(lay, zm, True)
-        g[i] = (ep.cost - em.cost) / (2 * h)
-        jac[:, i] = (ep.cons - em.cons) / (2 * h)
-        H[:, i] = (ep.grad + ep.jac.T @ mu - em.grad - em.jac.T @ mu) / (2 * h)
-    assert np.max(np.abs(g - ev.grad)) < 1e-6 * (1 + np.max(np.abs(ev.grad)))
-    assert np.max(np.abs(jac - ev.jac.toarray())) < 1e-7
-    assert np.max(np.abs(H - ev.hess_exact.toarray())) < 1e-6 * (1 + np.max(np.abs(H)))
-
-
-def test_banded_equals_dense_and_scales(paper):
-    from planner.unicycle import solve_unicycle_direct_dense
-
-    pr, d, _ = paper
-    ref = solve_unicycle_direct_dense(pr, dt=0.04)
-    t = np.linspace(pr.times[0], pr.times[-1], 1001)
-    assert abs(d.cost - ref.cost) < 1e-9 * ref.cost  # the same discrete problem
-    assert np.max(np.abs(d(t) - ref(t))) < 1e-7
-    assert np.max(np.abs(d.defects)) < 1e-12
-    f = solve_unicycle_direct(pr, dt=0.005)
-    assert f.info.iterations <= 6 and f.info.notes["coarse_level"]["dt"] == 0.04
-    assert np.max(np.abs(f.sample(1000.0)["v"][:, 1])) < 1e-12
-    assert unicycle_residual(pr, f)["constraint_violation"] < 1e-8

@@ -1,0 +1,402 @@
+"""SQP on the constrained transcription: banded KKT steps, an ℓ1 merit line search.
+
+Each iteration solves the KKT system of the local model at z (unknowns d, multiplier
+change Δμ of the defects c)
+
+    [H  Gᵀ] [ d ]     [ g + Gᵀμ + H δ ]
+    [G  0 ] [Δμ ] = − [ c + G δ       ]
+
+over the free unknowns, where δ is the prescribed step of the pinned unknowns — nonzero
+only for constrained velocity components not yet at their target 0 (a start from a relaxed
+solution, see :mod:`planner.constraint.solve`): a full step reaches the constraint, a
+shortened one moves part of the way, so the line search makes the continuation from the
+relaxed curve onto the constraint. H is the Hessian of the Lagrangian J + μᵀc when it
+curves upwards along the step (Newton), else the Gauss–Newton Hessian of J. The unknowns
+are scaled by diag(H)^{-1/2} (velocity data) and the defect rows by their norms; with
+each interval's multipliers between its two knots the matrix is banded (half-bandwidths
+about two knots) and is factorised by LAPACK's banded LU with partial pivoting (dgbtrf).
+
+The line search (halving) takes the first step that keeps every Gauss node outside the
+obstacles and decreases the ℓ1 merit φ = J + ρ(Σ|c| + Σ|z_pinned − target|),
+ρ ≥ 2 max |multipliers|; a rejected full step is retried once with a second-order
+correction (the same factorisation, right-hand side the defects at the trial point: the
+Maratos effect of the ℓ1 merit near the solution). Convergence: the targets reached, a full
+step below ``tol`` and defects below 1e-11·(1 + max |x|); or, at the rounding floor, J
+and the defects stagnant over three iterations.
+
+What this shares with the Riemannian Gauss–Newton loop (:func:`planner.direct._gauss_newton`):
+the mesh and ladder, the Armijo rule with the obstacle-refusing backtracking, the
+rounding-floor stop and :class:`~planner.trajectory.SolverInfo`; not the factorisation (an
+indefinite KKT matrix is not the SPD Gauss–Newton matrix the banded Cholesky needs) nor the
+merit (the cost alone cannot rank points that violate the defects).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from scipy.linalg.lapack import dgbtrf, dgbtrs
+
+from ..errors import SolverDiagnostics, SolverError
+from ..trajectory import SolverInfo
+from .transcription import NL, Layout, evaluate
+
+_JIT = dict(cache=True, nogil=True)
+
+
+@numba.njit(**_JIT)
+def kkt_scaling(cidx, midx, kkt_pose, H, Gj, s, r):
+    """s: diag(H)^{-1/2} on the free velocity data (1 on poses and where diag(H) ≤ 0);
+    r: 1/‖row of G·S‖ on the multiplier rows (1 elsewhere)."""
+    M = cidx.shape[0]
+    N = s.shape[0]
+    for i in range(N):
+        s[i] = 0.0
+        r[i] = 1.0
+    for k in range(M):
+        for a in range(NL):
+            ca = cidx[k, a]
+            if ca >= 0:
+                s[ca] += H[k, a, a]
+    for i in range(N):
+        if kkt_pose[i] or s[i] <= 0.0:
+            s[i] = 1.0
+        else:
+            s[i] = 1.0 / np.sqrt(s[i])
+    for k in range(M):
+        for c in range(3):
+            acc = 0.0
+            for a in range(NL):
+                ca = cidx[k, a]
+                if ca >= 0:
+                    x = Gj[k, c, a] * s[ca]
+                    acc += x * x
+            r[midx[k, c]] = 1.0 / np.sqrt(acc) if acc > 0.0 else 1.0
+
+
+@numba.njit(**_JIT)
+def assemble_kkt(cidx, midx, mult_row, H, Gj, grad, cons, mu, delta, s, r, damping, reg, kl, ku, ab, rhs):
+    """The scaled KKT matrix in LAPACK's general band storage (ab[kl + ku + i − j, j]) and
+    its right-hand side (see the module docstring)."""
+    M = cidx.shape[0]
+    N = rhs.shape[0]
+    for j in range(N):
+        rhs[j] = 0.0
+        for i in range(ab.shape[0]):
+            ab[i, j] = 0.0
+    d0 = kl + ku
+    for k in range(M):
+        for a in range(NL):
+            ca = cidx[k, a]
+            if ca < 0:
+                continue
+            acc = grad[k, a]
+            for c in range(3):
+                acc += Gj[k, c, a] * mu[k, c]
+            for b in range(NL):
+                acc += H[k, a, b] * delta[k, b]
+            rhs[ca] -= s[ca] * acc
+            for b in range(NL):
+                cb = cidx[k, b]
+                if cb >= 0:
+                    ab[d0 + ca - cb, cb] += s[ca] * H[k, a, b] * s[cb]
+            for c in range(3):
+                mc = midx[k, c]
+                v = s[ca] * Gj[k, c, a] * r[mc]
+                ab[d0 + mc - ca, ca] += v
+                ab[d0 + ca - mc, mc] += v
+        for c in range(3):
+            mc = midx[k, c]
+            acc = cons[k, c]
+            for b in range(NL):
+                acc += Gj[k, c, b] * delta[k, b]
+            rhs[mc] = -r[mc] * acc
+            ab[d0, mc] -= reg
+    if damping > 0.0:
+        for j in range(N):
+            if not mult_row[j]:
+                ab[d0, j] += damping
+
+
+@numba.njit(**_JIT)
+def lagrangian_gradient(idx, H, Gj, grad, mu, dl, out):
+    """out[z] = Σ_intervals (g + Gᵀμ + H dl) scattered to the unknowns z (all, pinned too)."""
+    M = idx.shape[0]
+    for i in range(out.shape[0]):
+        out[i] = 0.0
+    for k in range(M):
+        for a in range(NL):
+            acc = grad[k, a]
+            for c in range(3):
+                acc += Gj[k, c, a] * mu[k, c]
+            for b in range(NL):
+                acc += H[k, a, b] * dl[k, b]
+            out[idx[k, a]] += acc
+
+
+@numba.njit(**_JIT)
+def local_forms(grad, H, dl):
+    """(Σ g·d, Σ dᵀHd) over the intervals' local blocks."""
+    M = grad.shape[0]
+    lin = 0.0
+    quad = 0.0
+    for k in range(M):
+        for a in range(NL):
+            da = dl[k, a]
+            if da == 0.0:
+                continue
+            lin += grad[k, a] * da
+            acc = 0.0
+            for b in range(NL):
+                acc += H[k, a, b] * dl[k, b]
+            quad += da * acc
+    return lin, quad
+
+
+class KKT:
+    """Work arrays and the last factorisation of the banded KKT matrix of one layout."""
+
+    def __init__(self, lay: Layout):
+        self.lay = lay
+        self.ab = np.zeros((2 * lay.kl + lay.ku + 1, lay.N), order="F")
+        self.rhs = np.zeros(lay.N)
+        self.s = np.ones(lay.N)
+        self.r = np.ones(lay.N)
+        self.kkt_pose = np.zeros(lay.N, dtype=np.bool_)
+        self.kkt_pose[lay.kkt_of_z[lay.free & lay.pose]] = True
+        self.mult_row = np.zeros(lay.N, dtype=np.bool_)
+        self.mult_row[lay.midx.reshape(-1)] = True
+        self.zpos = np.ascontiguousarray(lay.kkt_of_z[lay.free])
+        self.factor = None
+
+    def solve(self, ev, mu, delta_local, damping: float = 0.0):
+        """(d over z — zero on pinned unknowns —, Δμ (M, 3)), or None if the matrix is
+        singular."""
+        lay = self.lay
+        kkt_scaling(lay.cidx, lay.midx, self.kkt_pose, ev.hessian, ev.jacobian, self.s, self.r)
+        assemble_kkt(lay.cidx, lay.midx, self.mult_row, ev.hessian, ev.jacobian, ev.gradient, ev.defects, mu, delta_local,
+                     self.s, self.r, float(damping), 1e-14, lay.kl, lay.ku, self.ab, self.rhs)
+        lu, piv, info = dgbtrf(self.ab, lay.kl, lay.ku, overwrite_ab=1)
+        if info != 0:
+            self.factor = None
+            return None
+        self.factor = (lu, piv)
+        return self._back(self.rhs)
+
+    def _back(self, rhs):
+        lay = self.lay
+        lu, piv = self.factor
+        sol, info = dgbtrs(lu, lay.kl, lay.ku, rhs, piv)
+        if info != 0 or not np.all(np.isfinite(sol)):
+            return None
+        d = np.zeros(lay.nz)
+        d[lay.free] = self.s[self.zpos] * sol[self.zpos]
+        return d, (self.r * sol)[lay.midx]
+
+    def correction(self, defects):
+        """The second-order correction: the minimum-norm step (in the last matrix's metric)
+        that removes ``defects`` to first order."""
+        if self.factor is None:
+            return None
+        rhs = np.zeros(self.lay.N)
+        rhs[self.lay.midx.reshape(-1)] = -(self.r[self.lay.midx] * defects).reshape(-1)
+        out = self._back(rhs)
+        return None if out is None else out[0]
+
+
+def _violation(ev, pending: float) -> float:
+    return float(np.sum(np.abs(ev.defects))) + pending
+
+
+def _continuation_step(lay, kkt, ev, z, target, mu, beta, cmax, c_ok):
+    """One predictor step of the continuation onto the pinned targets: the pinned unknowns
+    move by β·(target − z), the free ones by the KKT step of the Gauss–Newton model at ``ev``
+    (level 1). Returns (z, Δμ, ev at the trial (level 0)) if the full step is collision-free,
+    keeps the defects below max(c_ok, current) and J finite, else None."""
+    pinned = ~lay.free
+    delta = np.where(pinned, beta * (target - z), 0.0)
+    out = kkt.solve(ev, mu, delta[lay.idx], 1e-10)
+    if out is None:
+        return None
+    d, dmu = out
+    zt = z + d + delta
+    if beta == 1.0:
+        zt[pinned] = target[pinned]
+    et = evaluate(lay, zt, 0)
+    if not et.feasible or not np.isfinite(et.cost) or et.cost > 10 * ev.cost + 1.0:
+        return None
+    if float(np.max(np.abs(et.defects))) > max(c_ok, cmax):
+        return None
+    return zt, dmu, et
+
+
+class _State:
+    """The SQP iterate and what the steps share."""
+
+    def __init__(self, lay, z, mu, ev):
+        self.lay, self.z, self.mu, self.ev = lay, z, mu, ev
+        self.rho = 1.0
+        self.full = False
+        self.newton = self.soc = 0
+        self.step = np.inf
+        self.slack = 20 * np.finfo(float).eps * np.sqrt(lay.M * 8.0)
+
+
+def _sqp_step(st: _State, kkt: KKT, notes: dict):
+    """One SQP iteration with the pinned unknowns where they are: Newton (else
+    Gauss–Newton) KKT step, ℓ1 merit line search with a second-order correction. Returns
+    (accepted, alpha, exact)."""
+    lay, z, mu = st.lay, st.z, st.mu
+    ev = st.ev
+    if ev.hessian is None or not ev.exact:
+        ev = evaluate(lay, z, 2, mu)
+    exact = False
+    for damping in (0.0, 1e-3, 1e-1):  # Newton, then damped Newton (Levenberg) on the scaled unknowns
+        out = kkt.solve(ev, mu, lay.zero_local, damping)
+        if out is not None:
+            d, dmu = out
+            if local_forms(ev.gradient, ev.hessian, d[lay.idx])[1] > 0:
+                exact = True
+                break
+    if not exact:  # Gauss–Newton model (positive semidefinite), damped
+        ev = evaluate(lay, z, 1)
+        out = kkt.solve(ev, mu, lay.zero_local, 1e-10)
+        if out is None:
+            out = kkt.solve(ev, mu, lay.zero_local, 1e-6)
+        if out is None:
+            notes["stopped"] = "singular KKT matrix"
+            return False, 0.0, exact
+        d, dmu = out
+    st.newton += exact
+    mu_new = mu + dmu
+    st.rho = max(st.rho, 2.0 * float(np.max(np.abs(mu_new))))
+    rho, slack = st.rho, st.slack
+    viol = float(np.sum(np.abs(ev.defects)))
+    phi = ev.cost + rho * viol
+    dphi = local_forms(ev.gradient, ev.hessian, d[lay.idx])[0] - rho * viol
+    bound = lambda a: phi + 1e-4 * a * min(dphi, 0.0) + slack * abs(phi)  # noqa: E731
+    alpha = 1.0
+    while alpha > 1e-10:
+        zt = z + alpha * d
+        et = evaluate(lay, zt, 2 if (alpha == 1.0 and st.full) else 0, mu_new)
+        if et.feasible:
+            if et.cost + rho * float(np.sum(np.abs(et.defects))) <= bound(alpha):
+                break
+            if alpha == 1.0:  # second-order correction of the full step
+                dc = kkt.correction(et.defects)
+                if dc is not None:
+                    ec = evaluate(lay, zt + dc, 0)
+                    if ec.feasible and ec.cost + rho * float(np.sum(np.abs(ec.defects))) <= bound(1.0):
+                        zt, et = zt + dc, ec
+                        st.soc += 1
+                        break
+        alpha *= 0.5
+    else:
+        notes["stopped"] = "line search failed"
+        return False, 0.0, exact
+    st.z = zt
+    st.mu = mu + alpha * dmu
+    st.step = float(np.max(np.abs(alpha * d[lay.free]) / (1 + np.abs(zt[lay.free]))))
+    st.ev = et if et.hessian is not None else evaluate(lay, zt, 2, st.mu)
+    st.full = alpha == 1.0
+    return True, alpha, exact
+
+
+def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = None, tol: float = 1e-9,
+        max_iter: int = 100, verbose: bool = False, label: str = "direct"):
+    """Minimise J(z) subject to the defects c(z) = 0 and the pinned unknowns at ``target``
+    (see the module docstring). Returns (z, μ, info, ev) with ev the evaluation at z
+    (level 2: the Lagrangian's Hessian).
+
+    While pinned unknowns are off their targets (a relaxed start), the iterations are a
+    predictor–corrector continuation: a predictor step moves the pinned unknowns by β of
+    their distance to the target and the others by the Gauss–Newton KKT step, taken whole if
+    it stays collision-free and keeps the defects small (then β doubles, up to 1); otherwise
+    a corrector — an SQP iteration at fixed pins — and β is quartered.
+
+    Raises:
+        SolverError: the start touches an obstacle.
+    """
+    M = lay.M
+    mu = np.zeros((M, 3)) if mu is None else np.array(mu, float).reshape(M, 3)
+    pinned = ~lay.free
+    z = np.array(z, float)
+    pending = bool(np.any(z[pinned] != target[pinned]))
+    ev = evaluate(lay, z, 1 if pending else 2, mu)
+    if not ev.feasible:
+        raise SolverError("initial guess touches an obstacle",
+                          SolverDiagnostics(method=label, message="infeasible start"))
+    kkt = KKT(lay)
+    st = _State(lay, z, mu, ev)
+    history = [ev.cost]
+    defect_hist = []
+    notes = {}
+    it = 0
+    converged = False
+    scale = 1.0 + float(np.max(np.abs(z[lay.pose])))
+    ctol = 1e-11 * scale
+    c_ok = 3e-3 * scale
+    beta = 1.0
+    continuation = 0
+    for it in range(1, max_iter + 1):
+        if pending:
+            if st.ev.hessian is None:
+                st.ev = evaluate(lay, st.z, 1, st.mu)
+            out = _continuation_step(lay, kkt, st.ev, st.z, target, st.mu, beta,
+                                     float(np.max(np.abs(st.ev.defects))), c_ok)
+            if out is not None:
+                st.z, dmu, _ = out
+                st.mu = st.mu + dmu
+                continuation += 1
+                pending = bool(np.any(st.z[pinned] != target[pinned]))
+                beta = min(1.0, 2 * beta)
+                st.ev = evaluate(lay, st.z, 1 if pending else 2, st.mu)
+                st.full = False
+                history.append(st.ev.cost)
+                if verbose:
+                    print(f"[{label}] it {it:3d}  J = {st.ev.cost:.12g}  |c| = {np.max(np.abs(st.ev.defects)):.2e}  "
+                          f"continuation, beta = {beta:g}")
+                continue
+            beta *= 0.25
+            if beta < 1e-6:
+                notes["stopped"] = "continuation onto the constraint failed"
+                break
+            if float(np.max(np.abs(st.ev.defects))) < 0.1 * c_ok and beta >= 1e-3:
+                continue  # a shorter predictor first
+        ok, alpha, exact = _sqp_step(st, kkt, notes)
+        if not ok:
+            if pending and beta >= 1e-6:
+                continue
+            break
+        cmax = float(np.max(np.abs(st.ev.defects)))
+        history.append(st.ev.cost)
+        if verbose:
+            print(f"[{label}] it {it:3d}  J = {st.ev.cost:.12g}  |c| = {cmax:.2e}  step = {st.step:.2e}  "
+                  f"alpha = {alpha:g}  {'newton' if exact else 'gauss-newton'}  rho = {st.rho:.2g}"
+                  + ("  (corrector)" if pending else ""))
+        if pending:
+            continue
+        defect_hist.append(cmax)
+        if alpha == 1.0 and st.step < tol and cmax < ctol:
+            converged = True
+            break
+        if (len(defect_hist) > 3 and max(defect_hist[-3:]) < 1e3 * ctol
+                and max(abs(c - history[-1]) for c in history[-4:]) <= st.slack * abs(history[-1])):
+            # rounding floor: J and the defects stagnant over three iterations
+            converged = True
+            notes["stopped"] = "rounding floor"
+            break
+    z, mu, ev = st.z, st.mu, st.ev
+    if ev.hessian is None or not ev.exact:
+        ev = evaluate(lay, z, 2, mu)
+    cmax = float(np.max(np.abs(ev.defects)))
+    kres = np.zeros(lay.nz)
+    lagrangian_gradient(lay.idx, ev.hessian, ev.jacobian, ev.gradient, mu, lay.zero_local, kres)
+    res = float(np.max(np.abs(kres[lay.free]), initial=0.0))
+    if not converged and not pending and st.step < 1e-7 and cmax < 10 * ctol:
+        converged = True
+    notes.update(defect=cmax, step=st.step, newton_steps=st.newton, continuation_steps=continuation,
+                 second_order_corrections=st.soc, unknowns=int(lay.nf), defects=3 * M)
+    info = SolverInfo(method=label, iterations=it, residual=res, cost_history=history, converged=converged,
+                      notes=notes)
+    return z, mu, info, ev
