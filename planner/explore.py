@@ -7,8 +7,8 @@ segment; and a path may pass an obstacle in its way on either side.
 
 Strategy (not 3^N blindly): greedy coordinate descent. Start from the default class
 (shortest rotations, the direct interpolation); a space with its own solvers
-(``space.solver_for``: the Unicycle) is solved through them, with windings 0, ±1 per
-segment and no obstacle sides (its initial guess has no side option); sweep the segments in order and, for each
+(``space.solver_for``) is solved through them, with no obstacle sides (the Unicycle is
+not one: it runs the shared direct solver, windings and sides included); sweep the segments in order and, for each
 one, solve the alternatives with every other choice kept, on a coarse mesh with a loose
 tolerance and an iteration cap (a candidate that does not converge there is dropped);
 keep any choice that lowers J. Then flip the side of each obstacle that the current
@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .constraint.solve import relaxed_problem
 from .direct import internal_waypoints, solve_direct
 from .discretisation import Mesh, fine_clearance
 from .errors import ProblemError, SolverError
@@ -122,9 +123,8 @@ def _solver_args(problem: Problem, cls: HomotopyClass) -> dict:
 
 
 def _own_solvers(problem: Problem) -> bool:
-    """Whether the space brings its own solvers (``space.solver_for``, e.g. the
-    Unicycle's constrained ones): then every solve goes through them — the Riemannian
-    ``solve_direct`` would ignore the velocity constraint."""
+    """Whether the space brings its own direct solver (``space.solver_for("direct")``): then
+    every solve goes through it."""
     return problem.space.solver_for("direct") is not None
 
 
@@ -141,10 +141,14 @@ def _solve_class(problem: Problem, method: str, dt: float, cls: HomotopyClass, *
 
 
 def _crossed_obstacles(problem: Problem, dt: float, cls: HomotopyClass) -> list[int]:
-    """Obstacles that the obstacle-free solution of this class crosses (none for spaces
-    with their own solvers: the unicycle's initial guess has no side option)."""
+    """Obstacles that the obstacle-free solution of this class crosses (on a space with a
+    velocity constraint, that of the relaxed space, whose start the sides steer; none for
+    spaces with their own solvers)."""
     if not problem.obstacles or _own_solvers(problem):
         return []
+    if problem.space.velocity_constraint is not None:
+        # the sides steer the start on the relaxed space (planner.constraint.solve): its path
+        problem = relaxed_problem(problem)
     free = problem.without_obstacles()
     try:
         traj = solve_direct(free, dt=dt, tol=1e-6, max_iter=30, **{k: v for k, v in _solver_args(problem, cls).items() if k != "sides"})
