@@ -120,6 +120,11 @@ DEMOS: dict[str, Demo] = {d.name: d for d in (
     Demo("ur5_table", "a UR5 over a table, around a post (models/ur5_table.toml; seeded through "
          "a via configuration)", _bundled("ur5_table"), dt=0.02, fast_dt=0.1,
          options={"tol": 1e-6}, guess=ur5_via_guess),
+    Demo("se3_moving_sphere", "a rigid body passing behind a sphere that crosses its path at "
+         "2.5 m/s (models/se3_moving_sphere.toml)", _bundled("se3_moving_sphere")),
+    Demo("timing", "optimal waypoint times: the hector quadrotor through four unevenly spaced "
+         "gates, J before and after (models/timing.toml)", _bundled("timing"), body="hector",
+         options={"optimize_times": True, "min_duration": 0.2}),
 )}
 DEFAULT_DEMO = "se3_two_spheres"
 
@@ -160,11 +165,49 @@ def certificate_lines(problem, traj) -> list[str]:
     ]
 
 
+def _times_text(times) -> str:
+    return "[" + ", ".join(f"{t:.4g}" for t in times) + "] s"
+
+
+def timing_lines(traj) -> list[str]:
+    """After ``solve(..., optimize_times=True)``: the given and optimised waypoint times,
+    J at both and the optimiser's counts (nothing otherwise)."""
+    notes = (getattr(traj.info, "notes", None) or {}).get("timing")
+    if not notes:
+        return []
+    j0, j1 = notes["initial_cost"], traj.cost
+    change = f" ({100 * (j1 - j0) / abs(j0):+.1f} %)" if j0 else ""
+    return [f"  waypoint times optimised: {_times_text(traj.waypoint_times)} "
+            f"(given: {_times_text(notes['initial_times'])})",
+            f"  J at the given times {j0:.6g} -> at the optimised times {j1:.6g}{change}; "
+            f"{notes['solves']} solves, {notes['iterations']} SLSQP iterations, "
+            f"{'converged' if notes['converged'] else 'NOT converged: ' + str(notes.get('message', ''))}"]
+
+
+def moving_obstacle_lines(traj, rate: float = 1000.0) -> list[str]:
+    """One line per moving obstacle: its velocity and the closest approach (checked at
+    ``rate`` [Hz] against the moving centre)."""
+    obs = traj.problem.obstacles
+    moving = [j for j, ob in enumerate(obs) if getattr(ob, "moving", False)]
+    if not moving:
+        return []
+    t = np.linspace(traj.t0, traj.tf, max(int(np.ceil((traj.tf - traj.t0) * rate)), 1) + 1)
+    C = traj.clearance_profile(t)
+    lines = []
+    for j in moving:
+        k = int(np.argmin(C[j]))
+        vel = ", ".join(f"{v:.3g}" for v in obs[j].velocity)
+        lines.append(f"  obstacle {j} moves at ({vel}) {obs[j].unit}/s: closest approach "
+                     f"{C[j][k]:.4g} {obs[j].unit} at t = {t[k]:.4g} s ({rate:g} Hz check)")
+    return lines
+
+
 def report(problem, traj, name: str, wall: float) -> str:
     """The demo report: J by term, clearance per obstacle, errors, certificate, time."""
     lines = [f"== {name} ==", f"  space: {problem.space!r}, T = {traj.tf - traj.t0:.4g} s, "
              f"sigma = {problem.sigma:g}, {len(problem.obstacles)} obstacle(s)"]
     lines += traj.summary().splitlines()
+    lines += timing_lines(traj) + moving_obstacle_lines(traj)
     lines += certificate_lines(problem, traj)
     lines.append(f"  wall time (solve): {wall:.2f} s")
     return "\n".join(lines)
@@ -236,8 +279,11 @@ def run_case(problem, out: str | pathlib.Path, name: str, body: str = "auto",
     out.mkdir(parents=True, exist_ok=True)
     opts = dict(options or {})
     if verbose:
-        opts["verbose"] = True
-        print(f"solving {name} ({method}, dt = {dt:g} s) ...", file=stream, flush=True)
+        timing = " with optimised waypoint times (one quiet inner solve per evaluation of J)" \
+            if opts.get("optimize_times") else ""
+        if not timing:  # the inner solves of the time optimisation would print hundreds of lines
+            opts["verbose"] = True
+        print(f"solving {name} ({method}, dt = {dt:g} s){timing} ...", file=stream, flush=True)
     t0 = time.perf_counter()
     traj = planner.solve(problem, method=method, dt=dt, **opts)
     wall = time.perf_counter() - t0
@@ -356,6 +402,8 @@ def scenario_settings(sc, method: str | None = None, dt: float | None = None, fa
     if dt is not None:
         step = dt
     solver.update({k: v for k, v in (options or {}).items() if v is not None})
+    if not solver.get("optimize_times"):  # e.g. --no-optimize-times on a file that sets it
+        solver.pop("min_duration", None)
     return method, step, solver
 
 
@@ -364,7 +412,8 @@ def _cmd_solve(args) -> int:
 
     sc = load_scenario(resolve_scenario(args.scenario))
     method, dt, solver = scenario_settings(sc, args.method, args.dt, args.fast,
-                                           {k: getattr(args, k) for k in ("tol", "max_iter")})
+                                           {k: getattr(args, k) for k in ("tol", "max_iter",
+                                                                          "optimize_times")})
     out = args.out if args.out is not None else pathlib.Path("out") / sc.name
     if sc.description:
         print(f"{sc.name}: {sc.description}")
@@ -574,13 +623,17 @@ examples:
   python -m planner demo unicycle --fast          # coarse knots, quick
   python -m planner solve models/se3_two_spheres.toml --out out/mine
   python -m planner solve so3_forbidden --dt 0.02 # a bundled scenario by name
+  python -m planner solve se3_moving_sphere       # a sphere moving across the path
+  python -m planner solve timing                  # [solver] optimize_times = true
+  python -m planner solve se3_two_spheres --optimize-times   # the paper's example, times optimised
   python -m planner batch models/se3_*.toml so3_forbidden --out out/batch   # in parallel (Dask)
   python -m planner list
 
 outputs (in --out DIR): animation.html (self-contained meshcat page, open it from disk),
 plot_path.png / plot_attitude.png, plot_clearance.png, plot_profiles.png,
-plot_convergence.png (robots: plot_joints.png, plot_clearance.png, plot_convergence.png;
-the animation draws the robot's visual meshes), trajectory.npz, trajectory.csv (t, q in Pinocchio layout, body
+plot_convergence.png, plot_timing.png (with optimised times: J against the times)
+(robots: plot_joints.png, plot_clearance.png, plot_convergence.png; the animation
+draws the robot's visual meshes; moving spheres move in it), trajectory.npz, trajectory.csv (t, q in Pinocchio layout, body
 velocity, covariant acceleration at 100 Hz), report.txt.
 
 exit codes: 0 ok, 2 bad input (scenario file, problem, command line), 3 solver failed,
@@ -617,6 +670,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--tol", type=float, default=None, help="override [solver].tol")
     s.add_argument("--max-iter", dest="max_iter", type=int, default=None, help="override [solver].max_iter")
     s.add_argument("--body", default=None, help="override [view].body: auto, box, hector, wheel or a .urdf")
+    s.add_argument("--optimize-times", dest="optimize_times", action=argparse.BooleanOptionalAction,
+                   default=None, help="override [solver].optimize_times: choose the interior "
+                                      "waypoint times that minimise J")
     s.add_argument("--fast", action="store_true", help="coarse knots (dt >= 0.05 s) for a quick check")
     _output_options(s)
     s.set_defaults(func=_cmd_solve)

@@ -43,6 +43,9 @@ Format (lengths in m, angles in rad, times in s)::
     center = [0, 0, 0]
     radius = 1.0
     tau = 1.7
+    # velocity = [0, 2.5, 0]            # optional: a moving sphere, constant world velocity
+    #                                   #   [m/s]; its centre at time t is center +
+    #                                   #   velocity (t - t of the first waypoint)
     # forbidden_orientation: a rotation as for waypoints, tau, radius (cone, default 0)
 
     [solver]                            # all optional
@@ -50,6 +53,10 @@ Format (lengths in m, angles in rad, times in s)::
     dt = 0.01                           # knot spacing [s]
     tol = 1e-8
     max_iter = 100
+    optimize_times = false              # true: choose the interior waypoint times that
+                                        #   minimise J (first and last kept; the t of the
+                                        #   interior [[waypoints]] are the initial guess)
+    # min_duration = 0.1                # with optimize_times: shortest segment [s]
     # any other key is passed to the method as a keyword (e.g. windings = [0, 1])
 
     [view]                              # optional, for the animation
@@ -110,7 +117,7 @@ import numpy as np
 from .errors import ProblemError
 
 SPACES = ("SE3", "SO3", "SE2", "Unicycle", "Euclidean")
-SOLVER_KEYS = ("method", "dt", "tol", "max_iter")
+SOLVER_KEYS = ("method", "dt", "tol", "max_iter", "optimize_times", "min_duration")
 
 
 class ScenarioError(ProblemError):
@@ -437,13 +444,19 @@ def _obstacle(r: _Reader, space, o: Any, name: str):
     if kind in OBSTACLE_READERS:
         return OBSTACLE_READERS[kind](r, o, name, tau)
     if kind in ("sphere", "disk"):
-        r.unknown(o, ("type", "center", "radius", "tau"), name)
+        r.unknown(o, ("type", "center", "radius", "tau", "velocity"), name)
         if "center" not in o:
             r.fail(f"{name}.center", "missing (expected a list of numbers)", has_got=False)
         n = space.position_dim or None
         c = r.vector(o["center"], f"{name}.center", n)
         rad = r.number(o, "radius", f"{name}.radius", positive=True)
-        return _wrap(r, lambda: Sphere(c, rad, tau))
+        vel = None
+        if "velocity" in o:
+            vel = r.vector(o["velocity"], f"{name}.velocity", c.size)
+        try:
+            return Sphere(c, rad, tau, velocity=vel)
+        except ProblemError as exc:
+            raise ScenarioError(f"{r.path}: {name}: {exc}") from None
     r.unknown(o, ("type", "rotation", "rpy", "axis_angle", "rotation_vector", "radius", "tau"), name)
     Q = r.rotation(o, name, required=True)
     rad = r.number(o, "radius", f"{name}.radius", default=0.0, nonneg=True)
@@ -690,6 +703,7 @@ def parse_scenario(data: dict, path: str | pathlib.Path = "<scenario>") -> Scena
         m = solver["max_iter"]
         if isinstance(m, bool) or not isinstance(m, int) or m < 1:
             r.fail("[solver].max_iter", "expected a positive integer", m)
+    _timing_options(r, solver, times)
     view = dict(r.table(data, "view", "[view]"))
     r.unknown(view, ("body", "fps"), "[view]")
     if "body" in view:
@@ -702,6 +716,28 @@ def parse_scenario(data: dict, path: str | pathlib.Path = "<scenario>") -> Scena
         r.number(view, "fps", "[view].fps", positive=True)
     return Scenario(name=name, description=desc, problem=problem, solver=solver, view=view, path=path,
                     queries=queries, query_poses=query_poses)
+
+
+def _timing_options(r: _Reader, solver: dict, times: list) -> None:
+    """``[solver] optimize_times`` (true/false) and ``min_duration`` (> 0 [s], only with
+    optimize_times = true; room for every segment in the fixed total duration)."""
+    opt = solver.get("optimize_times", False)
+    if not isinstance(opt, bool):
+        r.fail("[solver].optimize_times", "expected true or false", opt)
+    if not opt:
+        if "min_duration" in solver:
+            r.fail("[solver].min_duration", "only with optimize_times = true", has_got=False)
+        return
+    segments = len(times) - 1
+    if segments < 2:
+        r.fail("[solver].optimize_times", "needs an interior waypoint to time (at least 3 "
+               f"[[waypoints]]; this file has {len(times)})", has_got=False)
+    if "min_duration" in solver:
+        d = r.number(solver, "min_duration", "[solver].min_duration", positive=True)
+        total = times[-1] - times[0]
+        if d * segments >= total:
+            r.fail("[solver].min_duration", f"expected less than {total:g} s / {segments} segments "
+                   f"= {total / segments:g} s", solver["min_duration"])
 
 
 def load_scenario(path: str | pathlib.Path) -> Scenario:

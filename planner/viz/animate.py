@@ -14,7 +14,9 @@ What is drawn, by space (meshcat world frame, z up, lengths in m):
   edges aᵢ = √(6 (Iⱼ + Iₖ − Iᵢ) / m)), centred on the centre of mass along the principal
   axes; when that box would be large compared with the scene it is scaled down uniformly
   (the scale is in ``scene.body_info``). Body axes (x red, y green, z blue) ride along.
-  Sphere obstacles: translucent red spheres. Forbidden orientations of SE(3): like SO(3),
+  Sphere obstacles: translucent red spheres; a moving sphere (``velocity``) moves on the
+  body's timeline (keyframed at the same instants, centre ``center_at(t − T_0)``) along a
+  thin red line, the track of its centre. Forbidden orientations of SE(3): like SO(3),
   at the waypoint ``x_0``'s position.
 * **SO(3)**: the attitude R(t) as a box from the rotational inertia J (as above with
   m = 1 and edges scaled to 1 m), with its axes, at the origin. The path is the trace of
@@ -27,7 +29,7 @@ What is drawn, by space (meshcat world frame, z up, lengths in m):
 * **SE(2)** (and :class:`planner.Unicycle`, a subclass of SE(2)) on the plane z = 0: a
   unicycle is a wheel (a thin cylinder rolling along the body x axis, axle along body y),
   a free planar body a flat box; both carry a heading arrow along body x. Disk obstacles
-  are translucent red cylinders standing on the plane.
+  are translucent red cylinders standing on the plane (moving ones move, as in SE(3)).
 * **Rⁿ** (n = 2, 3): a small sphere (2-D points on the plane z = 0).
 * **Robots** (:class:`planner.JointSpace`): drawn by :func:`planner.viz.robot.animate_robot`
   — the visual meshes moved by forward kinematics, Box/Cylinder/Sphere obstacles, the
@@ -52,6 +54,7 @@ OBSTACLE_COLOR = 0xCC3333
 BODY_COLOR = 0x3366CC
 PATH_COLOR = 0x222222
 WAYPOINT_SCALE = 0.15
+DISK_HEIGHT = 0.3  # [m], the height of the cylinders that draw SE(2)/R² disks
 
 
 # ------------------------------------------------------------------ geometry helpers
@@ -225,11 +228,42 @@ def animate(traj, scene: Scene | None = None, body: str | pathlib.Path = "auto",
     info = _draw_body(scene, traj, body, body_scale, extent, planar, axis_length)
     scene.body_info = info
 
-    # animation keyframes (times from 0)
+    # animation keyframes (times from 0), the moving obstacles on the same timeline
     tk = _sample_times(traj, fps)
     Tk = _poses(space, traj.points(tk), z)
     scene.set_animation("body", tk - tk[0], Tk, fps=fps, loop=loop)
+    _animate_moving_obstacles(scene, traj, tk, planar, fps, loop)
     return scene
+
+
+def moving_obstacle_keyframes(traj, times: np.ndarray, planar: bool = False) -> dict[int, np.ndarray]:
+    """Obstacle index -> (M, 4, 4) world poses of each moving sphere at trajectory times
+    ``times`` [s] (a translation to ``center_at(t − T_0)``; a disk of SE(2)/R² is lifted to
+    the height it is drawn at)."""
+    from planner.obstacles import Sphere
+
+    out = {}
+    t_rel = np.asarray(times, dtype=float) - traj.problem.times[0]
+    for j, ob in enumerate(traj.problem.obstacles):
+        if isinstance(ob, Sphere) and ob.moving:
+            T = np.tile(np.eye(4), (t_rel.size, 1, 1))
+            c = ob.center_at(t_rel)
+            T[:, : c.shape[1], 3] = c
+            if planar:
+                T[:, 2, 3] = DISK_HEIGHT / 2
+            out[j] = T
+    return out
+
+
+def _animate_moving_obstacles(scene: Scene, traj, tk: np.ndarray, planar: bool, fps: float,
+                              loop: bool) -> None:
+    """Moving spheres: keyframed at the body's keyframe times (one meshcat timeline), and
+    the track of their centre as a thin red line."""
+    for j, T in moving_obstacle_keyframes(traj, tk, planar).items():
+        node = f"obstacles/{j}"
+        scene.set_animation(node, tk - tk[0], T, fps=fps, loop=loop)
+        lift = np.array([0.0, 0.0, 0.005 - DISK_HEIGHT / 2 if planar else 0.0])
+        scene.add_line(f"{node}_track", T[[0, -1], :3, 3] + lift, color=OBSTACLE_COLOR, linewidth=1.0)
 
 
 def _extent(points: np.ndarray) -> float:
@@ -238,14 +272,17 @@ def _extent(points: np.ndarray) -> float:
 
 
 def _obstacle_points(problem) -> list[np.ndarray]:
+    """Corners of each sphere's bounding box (a moving one: at T_0 and T_N)."""
     from planner.obstacles import Sphere
 
     out = []
+    span = problem.times[-1] - problem.times[0]
     for ob in problem.obstacles:
         if isinstance(ob, Sphere):
-            c = np.zeros(3)
-            c[: ob.center.size] = ob.center
-            out.append(np.array([c - ob.radius, c + ob.radius]))
+            for t in ((0.0, span) if ob.moving else (0.0,)):
+                c = np.zeros(3)
+                c[: ob.center.size] = ob.center_at(t)
+                out.append(np.array([c - ob.radius, c + ob.radius]))
     return out
 
 
@@ -256,9 +293,10 @@ def _draw_obstacles(scene: Scene, traj, planar: bool, extent: float, axis_length
     for j, ob in enumerate(traj.problem.obstacles):
         node = f"obstacles/{j}"
         if isinstance(ob, Sphere):
-            if planar:
-                scene.add_cylinder(node, center=(ob.center[0], ob.center[1], 0.15), radius=ob.radius,
-                                   height=0.3, color=OBSTACLE_COLOR, opacity=0.4)
+            if planar:  # (a moving one is keyframed by _animate_moving_obstacles)
+                scene.add_cylinder(node, center=(ob.center[0], ob.center[1], DISK_HEIGHT / 2),
+                                   radius=ob.radius, height=DISK_HEIGHT, color=OBSTACLE_COLOR,
+                                   opacity=0.4)
             else:
                 scene.add_sphere(node, center=ob.center, radius=ob.radius, color=OBSTACLE_COLOR,
                                  opacity=0.35)
@@ -411,4 +449,4 @@ def show_live(traj, open_browser: bool = False, **kw: Any):
 
 
 __all__ = ["animate", "write_animation_html", "show_live", "equivalent_box", "inertia_parts",
-           "drawer_for"]
+           "drawer_for", "moving_obstacle_keyframes"]

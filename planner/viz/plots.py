@@ -11,13 +11,22 @@ object-oriented API (``Figure`` + the Agg canvas), so nothing needs a display an
 * :func:`plot_attitude` — SO(3): the trace of the body x axis R(t)·e_x on the unit
   sphere, the forbidden directions Q·e_x with their cones, and the angle to each
   forbidden orientation over time.
-* :func:`plot_clearance` — clearance to each obstacle over time [m or rad].
+* :func:`plot_clearance` — clearance to each obstacle over time [m or rad] (moving spheres
+  against their centre at each time; optionally other trajectories against the same
+  obstacles, e.g. a plan that ignored their motion).
+* :func:`plot_timing` — after ``solve(..., optimize_times=True)``: J against the waypoint
+  times, along the line from the given times to the optimised ones and over each interior
+  time alone (:func:`timing_sweep`, a few warm-started solves), both marked.
 * :func:`plot_profiles` — speed and covariant-acceleration norm over time.
 * :func:`plot_convergence` — the solver's cost history (``traj.info.cost_history``) and
   its notes.
 * :func:`plot_joints` — a robot's joint positions and velocities against their limits.
 * :func:`plot_robot_clearance` — a robot's distance to each obstacle and its
   self-collision distance over time [m].
+Moving spheres are drawn in the path figures at their closest approach to the body
+(with the body's position then), faintly at the start and the end, and the track of
+their centre.
+
 * :func:`save_figures` — all figures that apply, as PNG files (a robot: joints,
   clearance, convergence).
 """
@@ -72,6 +81,21 @@ def _sphere_mesh(center, radius, n: int = 24):
             center[2] + radius * np.cos(v))
 
 
+def _speed_text(ob) -> str:
+    return f"ċ = ({', '.join(f'{v:.3g}' for v in ob.velocity)}) m/s"
+
+
+def _moving_sphere_marks(traj, j: int, t: np.ndarray):
+    """A moving sphere j against the body at times t: ((index of the closest approach, the
+    centre then), the centres at the first and last time (2, n): its straight track)."""
+    ob = traj.problem.obstacles[j]
+    C = traj.clearance_profile(t)[j]
+    k = int(np.argmin(C))
+    t_rel = t - traj.problem.times[0]
+    ends = ob.center_at(np.array([t_rel[0], t_rel[-1]]))
+    return (k, ob.center_at(t_rel[k])), ends
+
+
 # ------------------------------------------------------------------------- paths
 def plot_path_3d(traj, show: bool = False, frames: int = 12):
     """SE(3) or R³: the path in 3-D among the spheres, with body axes at ``frames`` instants."""
@@ -89,10 +113,24 @@ def plot_path_3d(traj, show: bool = False, frames: int = 12):
     pts = [p]
     for j, ob in enumerate(traj.problem.obstacles):
         if isinstance(ob, Sphere):
-            X, Y, Z = _sphere_mesh(ob.center, ob.radius)
+            label = f"obstacle {j}: ρ = {ob.radius:.3g} m, τ = {ob.tau:.3g}"
+            if not ob.moving:
+                X, Y, Z = _sphere_mesh(ob.center, ob.radius)
+                ax.plot_wireframe(X, Y, Z, color=_OBST, lw=0.5, alpha=0.6, label=label)
+                pts.append(np.array([ob.center - ob.radius, ob.center + ob.radius]))
+                continue
+            (k, c), track = _moving_sphere_marks(traj, j, t)
+            X, Y, Z = _sphere_mesh(c, ob.radius)
             ax.plot_wireframe(X, Y, Z, color=_OBST, lw=0.5, alpha=0.6,
-                              label=f"obstacle {j}: ρ = {ob.radius:.3g} m, τ = {ob.tau:.3g}")
-            pts.append(np.array([ob.center - ob.radius, ob.center + ob.radius]))
+                              label=f"{label}, moving: at t = {t[k]:.3g} s (closest)")
+            for ce in track:
+                X, Y, Z = _sphere_mesh(ce, ob.radius, 16)
+                ax.plot_wireframe(X, Y, Z, color=_OBST, lw=0.3, alpha=0.15)
+            ax.plot(track[:, 0], track[:, 1], track[:, 2], color=_OBST, ls="--", lw=1,
+                    label=f"its centre, {_speed_text(ob)}")
+            ax.scatter(*p[k], color=_PATH, s=30, depthshade=False, label=f"body at t = {t[k]:.3g} s")
+            ax.plot(*np.array([p[k], c]).T, color=_OBST, lw=0.8, ls=":")
+            pts += [np.array([ce - ob.radius, ce + ob.radius]) for ce in track]
     wp = space.position(traj.problem.waypoints)
     ax.scatter(wp[:, 0], wp[:, 1], wp[:, 2], color="k", s=40, depthshade=False, label="waypoints")
     for i, (q, T) in enumerate(zip(wp, traj.problem.times)):
@@ -132,8 +170,20 @@ def plot_planar(traj, show: bool = False, headings: int = 16):
         if isinstance(ob, Sphere):
             from matplotlib.patches import Circle
 
-            ax.add_patch(Circle(ob.center, ob.radius, color=_OBST, alpha=0.3,
-                                label=f"obstacle {j}: ρ = {ob.radius:.3g} m, τ = {ob.tau:.3g}"))
+            label = f"obstacle {j}: ρ = {ob.radius:.3g} m, τ = {ob.tau:.3g}"
+            if not ob.moving:
+                ax.add_patch(Circle(ob.center, ob.radius, color=_OBST, alpha=0.3, label=label))
+                continue
+            (k, c), track = _moving_sphere_marks(traj, j, t)
+            ax.add_patch(Circle(c, ob.radius, color=_OBST, alpha=0.3,
+                                label=f"{label}, moving: at t = {t[k]:.3g} s (closest)"))
+            for ce in track:
+                ax.add_patch(Circle(ce, ob.radius, fill=False, color=_OBST, alpha=0.35, ls=":"))
+            ax.plot(track[:, 0], track[:, 1], color=_OBST, ls="--", lw=1,
+                    label=f"its centre, {_speed_text(ob)}")
+            ax.plot(*x[k, :2], "o", color=_PATH, ms=6, label=f"body at t = {t[k]:.3g} s")
+            ax.plot(*np.array([x[k, :2], c]).T, color=_OBST, lw=0.8, ls=":")
+            ax.update_datalim(np.concatenate([track - ob.radius, track + ob.radius]))
     W = traj.problem.waypoints
     ax.plot(W[:, 0], W[:, 1], "ko", label="waypoints")
     for i, T in enumerate(traj.problem.times):
@@ -228,8 +278,15 @@ def plot_attitude(traj, show: bool = False):
 
 
 # ------------------------------------------------------------------- diagnostics
-def plot_clearance(traj, show: bool = False):
-    """Signed clearance to each obstacle over time (minimum marked)."""
+def plot_clearance(traj, show: bool = False, compare: dict | None = None):
+    """Signed clearance to each obstacle over time (minimum marked); a moving sphere's
+    against its centre at each time (``traj.clearance_profile``).
+
+    Args:
+        compare: optional {label: trajectory}: other trajectories over the same times
+            (e.g. one planned as if the spheres stood still), drawn dashed against
+            ``traj``'s obstacles, moving as they move here.
+    """
     fig = _figure(show, figsize=(7, 4))
     ax = fig.add_subplot()
     t = _times(traj, 1500)
@@ -238,8 +295,16 @@ def plot_clearance(traj, show: bool = False):
         C = traj.clearance_profile(t)
         for j, ob in enumerate(obs):
             k = int(np.argmin(C[j]))
-            (line,) = ax.plot(t, C[j], lw=2, label=f"obstacle {j} ({ob.kind}), min {C[j][k]:.3g} {ob.unit}")
+            what = f"moving {ob.kind}, {_speed_text(ob)}" if getattr(ob, "moving", False) else ob.kind
+            (line,) = ax.plot(t, C[j], lw=2, label=f"obstacle {j} ({what}), min {C[j][k]:.3g} {ob.unit}")
             ax.plot(t[k], C[j][k], "o", color=line.get_color())
+            for label, other in (compare or {}).items():
+                tc = np.clip(t, other.t0, other.tf)
+                Co = traj.space.obstacle_clearances([ob], other.points(tc), tc - traj.problem.times[0])[0]
+                ko = int(np.argmin(Co))
+                ax.plot(t, Co, lw=1.3, ls="--", color=line.get_color(),
+                        label=f"{label}: obstacle {j}, min {Co[ko]:.3g} {ob.unit}")
+                ax.plot(t[ko], Co[ko], "x", color=line.get_color())
         ax.axhline(0.0, color="k", lw=0.8)
         units = sorted({ob.unit for ob in obs})
         ax.set_ylabel(f"clearance [{', '.join(units)}]")
@@ -321,6 +386,121 @@ def plot_convergence(traj, show: bool = False):
         ax.text(0.02, 0.02, txt, transform=ax.transAxes, fontsize=7, va="bottom",
                 family="monospace", bbox=dict(fc="white", alpha=0.8, ec="0.7"))
     ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def timing_sweep(traj, line=(-0.25, 0.0, 0.25, 0.5, 0.75, 1.0, 1.25), points: int = 5,
+                 window: float = 0.4, tol: float = 1e-10) -> dict[str, Any]:
+    """J at waypoint times around those of a trajectory solved with ``optimize_times=True``.
+
+    * along the line T(s) = T⁰ + s (T* − T⁰) from the given times T⁰ (s = 0) to the
+      optimised ones T* (s = 1), at the ``line`` values of s;
+    * over each interior time T_i alone (the others at T*), at ``points`` times within
+      ± ``window`` × the shorter of its two segments around T*_i.
+
+    Each J is a direct solve with ``traj``'s number of knot intervals per segment (as the
+    optimiser counts them), warm-started from the nearest solution retimed
+    (:func:`planner.timing.retimed_guess`); times whose solve fails, or that leave a
+    segment shorter than a quarter of its shortest given/optimised duration, give NaN.
+    Cost: len(line) + (N − 1) · points solves.
+
+    Returns:
+        {"initial_times", "times" (T*), "initial_cost", "cost", "line": (s, J),
+        "per_time": [(T_i values, J), ...] for i = 1 … N−1, "solves"}.
+    """
+    from planner.direct import solve_direct
+    from planner.errors import ProblemError, SolverError
+    from planner.timing import retimed_guess
+
+    notes = (getattr(traj.info, "notes", None) or {}).get("timing")
+    if not notes:
+        raise ValueError("timing_sweep: the trajectory was not solved with optimize_times=True")
+    T0 = np.asarray(notes["initial_times"], dtype=float)
+    T1 = np.asarray(traj.waypoint_times, dtype=float)
+    steps = np.diff(traj.mesh.waypoint_knots)
+    shortest = 0.25 * min(np.diff(T0).min(), np.diff(T1).min())
+    solved = [traj]
+    count = [0]
+
+    def J(times: np.ndarray) -> float:
+        if np.any(np.diff(times) < shortest):
+            return float("nan")
+        try:
+            pb = traj.problem.with_times(times)
+            near = min(solved, key=lambda tr: float(np.sum((tr.problem.times - times) ** 2)))
+            out = solve_direct(pb, steps=steps, guess=retimed_guess(near, pb, steps), tol=tol)
+        except (SolverError, ProblemError):
+            return float("nan")
+        count[0] += 1
+        solved.append(out)
+        return float(out.cost)
+
+    def outward(values, centre, make):  # solve from the centre outwards (close warm starts)
+        values = np.asarray(values, dtype=float)
+        out = np.full(values.size, np.nan)
+        for i in np.argsort(np.abs(values - centre), kind="stable"):
+            times = make(values[i])
+            out[i] = traj.cost if times is None else J(times)
+        return out
+
+    s = np.asarray(line, dtype=float)
+    Js = outward(s, 1.0, lambda v: None if v == 1.0 else T0 + v * (T1 - T0))
+    per_time = []
+    for i in range(1, T1.size - 1):
+        half = window * min(T1[i] - T1[i - 1], T1[i + 1] - T1[i])
+        Ti = np.linspace(T1[i] - half, T1[i] + half, points)
+        if points % 2 == 0:
+            Ti = np.sort(np.append(Ti, T1[i]))
+
+        def make(v, i=i):
+            if v == T1[i]:
+                return None
+            T = T1.copy()
+            T[i] = v
+            return T
+        per_time.append((Ti, outward(Ti, T1[i], make)))
+    return {"initial_times": T0, "times": T1, "initial_cost": float(notes["initial_cost"]),
+            "cost": float(traj.cost), "line": (s, Js), "per_time": per_time, "solves": count[0]}
+
+
+def plot_timing(traj, show: bool = False, sweep: dict | None = None, **kw):
+    """J against the waypoint times after ``solve(..., optimize_times=True)``: left, J along
+    the line from the given times (s = 0) to the optimised ones (s = 1); right, J over each
+    interior time T_i alone around its optimum (given T⁰_i dotted, optimum T*_i marked).
+
+    Args:
+        sweep: the result of :func:`timing_sweep` (default: computed here, ``**kw`` passed).
+    """
+    sw = sweep if sweep is not None else timing_sweep(traj, **kw)
+    fig = _figure(show, figsize=(11, 4.3))
+    ax = fig.add_subplot(1, 2, 1)
+    s, Js = sw["line"]
+    ax.plot(s, Js, "-", color=_PATH, lw=1.8, marker=".", label="J(T⁰ + s (T* − T⁰))")
+    ax.plot([0.0], [sw["initial_cost"]], "o", color=_OBST, ms=8,
+            label=f"given times: J = {sw['initial_cost']:.5g}")
+    ax.plot([1.0], [sw["cost"]], "*", color="k", ms=13, label=f"optimised: J = {sw['cost']:.5g}")
+    ax.set_xlabel("s  (T(s) = T⁰ + s (T* − T⁰))")
+    ax.set_ylabel("J")
+    ax.set_title("J from the given to the optimised times")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax2 = fig.add_subplot(1, 2, 2)
+    T0, T1 = sw["initial_times"], sw["times"]
+    for i, (Ti, Ji) in enumerate(sw["per_time"], start=1):
+        (ln,) = ax2.plot(Ti, Ji, "-", marker=".", lw=1.8, label=f"T_{i} alone (others at T*)")
+        ax2.plot([T1[i]], [sw["cost"]], "*", color=ln.get_color(), ms=12,
+                 label=f"T*_{i} = {T1[i]:.4g} s (given {T0[i]:.4g} s)")
+        ax2.axvline(T0[i], color=ln.get_color(), ls=":", lw=1)
+    for T in (T1[0], T1[-1]):
+        ax2.axvline(T, color="0.5", lw=0.8)
+    ax2.set_xlabel("waypoint time [s] (given times dotted; first and last fixed)")
+    ax2.set_ylabel("J")
+    ax2.set_title("J over each interior time around the optimum")
+    ax2.legend(fontsize=8)
+    ax2.grid(alpha=0.3)
+    fig.suptitle(f"waypoint times: J {sw['initial_cost']:.5g} -> {sw['cost']:.5g} "
+                 f"({sw['solves']} solves for these curves)", fontsize=10)
     fig.tight_layout()
     return fig
 
@@ -445,7 +625,8 @@ def _figure_sets() -> dict[type, Any]:
 
 # ------------------------------------------------------------------------ saving
 def figures(traj, show: bool = False) -> dict[str, Any]:
-    """All figures that apply to ``traj``'s space: name -> Figure."""
+    """All figures that apply to ``traj``'s space: name -> Figure (with optimised waypoint
+    times also "timing", :func:`plot_timing`, which solves the problem a few more times)."""
     space = traj.space
     sets = _figure_sets()
     own = next((sets[c] for c in type(space).__mro__ if c in sets), None)
@@ -461,6 +642,8 @@ def figures(traj, show: bool = False) -> dict[str, Any]:
     out["clearance"] = plot_clearance(traj, show)
     out["profiles"] = plot_profiles(traj, show)
     out["convergence"] = plot_convergence(traj, show)
+    if (getattr(traj.info, "notes", None) or {}).get("timing"):
+        out["timing"] = plot_timing(traj, show)
     return out
 
 
@@ -483,4 +666,5 @@ def save_figures(traj, out_dir: str | pathlib.Path, prefix: str = "", dpi: int =
 
 
 __all__ = ["plot_path_3d", "plot_planar", "plot_attitude", "plot_clearance", "plot_profiles",
-           "plot_convergence", "plot_joints", "plot_robot_clearance", "figures", "save_figures"]
+           "plot_convergence", "plot_joints", "plot_robot_clearance", "plot_timing", "timing_sweep",
+           "figures", "save_figures"]
