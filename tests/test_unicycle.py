@@ -392,3 +392,14 @@ def test_turning_on_the_spot_has_zero_multiplier():
     assert np.max(np.abs(s.velocity(t)[:, 0])) < 1e-12
     assert np.max(np.abs(s.multiplier(t))) < 1e-10
     assert abs(d.cost - s.cost) < 1e-9
+
+
+def test_compiled_curve_matches_reference(paper):
+    from planner.constraint.transcription import curve, curve_reference
+
+    pr, d, _ = paper
+    t = np.linspace(pr.times[0], pr.times[-1], 3001)
+    a = curve(d.mesh, d.X, d.V, d.A, d.S_left, d.S_right, t, 3)
+    b = curve_reference(d.mesh, d.X, d.V, d.A, d.S_left, d.S_right, t, 3)
+    for x, y in zip(a, b):
+        assert np.max(np.abs(x - y)) < 1e-12 * (1 + np.max(np.abs(y))) / np.min(d.mesh.h) ** 3

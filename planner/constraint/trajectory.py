@@ -54,11 +54,14 @@ class ConstrainedTrajectory(Trajectory):
         """(X, V, A, S_left, S_right) of this curve at ``knots`` (inside its time range):
         poses, v, v', and v'' as limits from the left and from the right."""
         t = np.clip(np.asarray(knots, float), self.t0, self.tf)
-        eps = 1e-12 * max(1.0, abs(self.tf))
         x, v, a, s = curve(self.mesh, self.X, self.V, self.A, self.S_left, self.S_right, t, 2)
-        sl = curve(self.mesh, self.X, self.V, self.A, self.S_left, self.S_right, np.clip(t - eps, self.t0, self.tf), 2)[3]
-        sr = curve(self.mesh, self.X, self.V, self.A, self.S_left, self.S_right, np.clip(t + eps, self.t0, self.tf), 2)[3]
-        return x, v, a, sl, sr
+        # v'' is continuous but at the interior waypoints (knots of both meshes): the left limit
+        sl = s.copy()
+        wk = self.mesh.waypoint_knots
+        on = np.isin(t, self.mesh.knots[wk[1:-1]])
+        if np.any(on):
+            sl[on] = self.S_left[wk[1:-1]][np.searchsorted(self.mesh.knots[wk[1:-1]], t[on])]
+        return x, v, a, sl, s
 
     def multiplier(self, t):
         """λ(t), the multiplier of the velocity constraint in E = Y λ' + S(v) λ

@@ -559,11 +559,108 @@ def evaluate(layout: Layout, z: np.ndarray, level: int = 0, mu: np.ndarray | Non
 
 
 # ---- the curve at any t --------------------------------------------------------------------
+@lru_cache(maxsize=None)
+def _curve_coeffs():
+    from ..interpolation import _hermite_derivative_coeffs
+
+    Cd = np.ascontiguousarray(np.stack([_hermite_derivative_coeffs(d) for d in range(4)]))  # (4, 6, 6)
+    CI = np.ascontiguousarray(_hermite_monomial_coeffs() / (np.arange(6) + 1.0)[:, None])  # ∫ τᵐ → τᵐ⁺¹/(m+1)
+    return Cd, CI
+
+
+@numba.njit(**_JIT)
+def _basis(tau, h, C, d, out):
+    """Σ_m τᵐ C[m, j] · scale_j / hᵈ (the d-th t-derivative of the basis), into out (6)."""
+    for j in range(6):
+        acc = 0.0
+        p = 1.0
+        for m in range(6):
+            acc += p * C[m, j]
+            p *= tau
+        sc = 1.0 if j % 3 == 0 else (h if j % 3 == 1 else h * h)
+        out[j] = acc * sc / h**d
+
+
+@numba.njit(**_JIT)
+def _ibasis(tau, h, CI, out):
+    """∫_0^{τh} B0 dt (6)."""
+    for j in range(6):
+        acc = 0.0
+        p = tau
+        for m in range(6):
+            acc += p * CI[m, j]
+            p *= tau
+        sc = 1.0 if j % 3 == 0 else (h if j % 3 == 1 else h * h)
+        out[j] = acc * sc * h
+
+
+@numba.njit(**_JIT)
+def curve_kernel(knots, hh, X, V, A, Sl, Sr, t, Cd, CI, gt, gw, nder, xo, do):
+    """The curve at times t: poses xo (T, 3), v and its derivatives do (T, nder+1, 3)."""
+    M = hh.shape[0]
+    G = gt.shape[0]
+    b = np.empty(6)
+    D = np.empty((3, 6))
+    for n in range(t.shape[0]):
+        k = np.searchsorted(knots, t[n], side="right") - 1
+        k = min(max(k, 0), M - 1)
+        h = hh[k]
+        tau = min(max((t[n] - knots[k]) / h, 0.0), 1.0)
+        for i in range(3):
+            D[i, 0], D[i, 1], D[i, 2] = V[k, i], A[k, i], Sr[k, i]
+            D[i, 3], D[i, 4], D[i, 5] = V[k + 1, i], A[k + 1, i], Sl[k + 1, i]
+        for d in range(nder + 1):
+            _basis(tau, h, Cd[d], d, b)
+            for i in range(3):
+                acc = 0.0
+                for j in range(6):
+                    acc += b[j] * D[i, j]
+                do[n, d, i] = acc
+        _ibasis(tau, h, CI, b)
+        th = X[k, 2]
+        for j in range(6):
+            th += b[j] * D[2, j]
+        px = X[k, 0]
+        py = X[k, 1]
+        for g in range(G):
+            ts = tau * gt[g]
+            _ibasis(ts, h, CI, b)
+            ths = X[k, 2]
+            for j in range(6):
+                ths += b[j] * D[2, j]
+            _basis(ts, h, Cd[0], 0, b)
+            vx = 0.0
+            vy = 0.0
+            for j in range(6):
+                vx += b[j] * D[0, j]
+                vy += b[j] * D[1, j]
+            w = tau * h * gw[g]
+            c = np.cos(ths)
+            s = np.sin(ths)
+            px += w * (c * vx - s * vy)
+            py += w * (s * vx + c * vy)
+        xo[n, 0], xo[n, 1], xo[n, 2] = px, py, th
+
+
 def curve(mesh: Mesh, X, V, A, S_left, S_right, t, derivatives: int = 1):
     """The transcription's curve at times t (any shape, inside the mesh): (x, v, v', …) up
     to the ``derivatives``-th derivative of v (≤ 3), each (..., 3). On the interval of t the
     velocity is the quintic Hermite interpolant, θ = θ_k + ∫ω exactly and
-    p = p_k + ∫ R(θ)(vx, vy) by the 8-point Gauss rule on [t_k, t]."""
+    p = p_k + ∫ R(θ)(vx, vy) by the 8-point Gauss rule on [t_k, t] (compiled)."""
+    t = np.asarray(t, float)
+    shape = t.shape
+    tf = np.ascontiguousarray(t.reshape(-1))
+    Cd, CI = _curve_coeffs()
+    xo = np.empty((tf.size, 3))
+    do = np.empty((tf.size, derivatives + 1, 3))
+    c = np.ascontiguousarray
+    curve_kernel(mesh.knots, mesh.h, c(X, dtype=float), c(V, dtype=float), c(A, dtype=float), c(S_left, dtype=float),
+                 c(S_right, dtype=float), tf, Cd, CI, GTAU, GW, int(derivatives), xo, do)
+    return (xo.reshape(shape + (3,)),) + tuple(do[:, d].reshape(shape + (3,)) for d in range(derivatives + 1))
+
+
+def curve_reference(mesh: Mesh, X, V, A, S_left, S_right, t, derivatives: int = 1):
+    """The numpy reference of :func:`curve`."""
     t = np.asarray(t, float)
     shape = t.shape
     tf = t.reshape(-1)
@@ -582,8 +679,7 @@ def curve(mesh: Mesh, X, V, A, S_left, S_right, t, derivatives: int = 1):
     px = X[k, 0] + np.sum(wts * (c * vs[..., 0] - s * vs[..., 1]), axis=-1)
     py = X[k, 1] + np.sum(wts * (s * vs[..., 0] + c * vs[..., 1]), axis=-1)
     x = np.stack([px, py, th], axis=-1)
-    out = [x.reshape(shape + (3,))] + [d.reshape(shape + (3,)) for d in ders]
-    return tuple(out)
+    return (x.reshape(shape + (3,)),) + tuple(d.reshape(shape + (3,)) for d in ders)
 
 
 def second_derivatives_from(mesh: Mesh, A) -> tuple[np.ndarray, np.ndarray]:
