@@ -395,8 +395,9 @@ def test_turning_on_the_spot_has_zero_multiplier():
 
 
 def test_compiled_curve_matches_reference(paper):
-    from planner.constraint.transcription import curve, curve_reference
+    from planner.constraint.transcription import curve
 
+    curve_reference = unicycle_numpy.curve_reference
     pr, d, _ = paper
     t = np.linspace(pr.times[0], pr.times[-1], 3001)
     a = curve(d.mesh, d.X, d.V, d.A, d.S_left, d.S_right, t, 3)

@@ -11,6 +11,23 @@ the multiple shooting on its normal extremals.
 
 The same declaration serves any nonholonomic body whose constraint is a set of body-velocity
 coordinates (a differential-drive base under an arm: its planar joint's vy).
+
+Why the knife edge is eliminated (v = B w: the constrained components' nodal data are pinned
+at 0) rather than imposed at collocation points: the velocity is the interpolant and the
+curve its flow, so the constraint holds at every t of the returned curve (a polynomial in
+exponential coordinates cannot be tangent to a non-integrable distribution); the flow makes
+the poses unknowns with one defect per knot interval, and the problem an SQP.
+
+Shared with the Riemannian direct method: the mesh and the coarse-to-fine ladder, waypoint
+unwrapping and windings, the whole relaxed start (geodesic, obstacle-free solve, push-out
+repair with ``sides``, Gauss–Newton, refinement), the nodal data (X, V, A) and the
+:class:`~planner.trajectory.Trajectory` type (sampling, clearance, errors, summary, export),
+:class:`~planner.trajectory.SolverInfo`, the result guard of :func:`planner.solve`, explore's
+windings and sides, the Hermite basis. Not shared, and why: the transcription's kernel (other
+unknowns — poses and velocity data — and defects), the linear algebra (an indefinite KKT
+matrix needs a banded LU; the Riemannian solver's banded Cholesky needs the SPD Gauss–Newton
+matrix), the SQP loop's merit (the cost alone cannot rank points that violate the defects),
+and the shooting method (the multiplier λ is part of its state).
 """
 
 from __future__ import annotations

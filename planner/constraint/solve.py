@@ -12,9 +12,11 @@ Riemannian pipeline for the start:
   start (geodesic; obstacle-free solve; push-out repair with the ``sides`` of
   :mod:`planner.explore`). Its nodal data (X, V, A; v'' from differences of v') start the SQP
   of :mod:`planner.constraint.sqp`, whose pinned targets drive the constrained components
-  of v, v', v'' to 0: a continuation from the relaxed curve onto the constraint, each step
-  kept clear of the obstacles by the line search. A relaxed start that the repair cannot
-  make collision-free is retried with the other side of each obstacle.
+  of v, v', v'' to 0: a predictor–corrector continuation from the relaxed curve onto the
+  constraint, each step kept clear of the obstacles. If that fails, the knife-edge curve
+  along the relaxed path (:func:`tangent_start`); and if that fails too, the next relaxed
+  start of :func:`relaxed_starts` (other sides of the disks in the way, a grid path among the
+  disks, the disks grown from below), each tried the same two ways.
 * **Ladder**: the solution on each mesh, resampled at the next mesh's knots (poses, v, v',
   v'' of the curve; the defect multipliers — costates, independent of the mesh — of the
   interval holding each new interval's midpoint), starts the next SQP, down to ``dt``.
@@ -146,11 +148,12 @@ def _side_choices(relaxed: Problem, mesh: Mesh, windings, log_segments, max_iter
     return out, free
 
 
-def _relaxed_start(problem: Problem, mesh: Mesh, W, windings, log_segments, max_iter: int, sides):
-    """Nodal data (X, V, A, S_left, S_right) on ``mesh`` from the relaxed problem's solution
-    by the shared direct method (see the module docstring); if its collision-free start
-    fails, with the other side of one, two, … of the disks in the way, then from a grid path
-    among the disks (:func:`planner.constraint.planar_seed.planar_seed`), then with the disks
+def relaxed_starts(problem: Problem, mesh: Mesh, W, windings, log_segments, max_iter: int, sides):
+    """Relaxed solutions on ``mesh`` (trajectories of the space without its constraint), each
+    computed only when the previous one did not lead to a solution: the shared direct method's
+    (see the module docstring); then, where its collision-free start fails or the solve from
+    it does, the same with the other side of one, two, … of the disks in the way; from a grid
+    path among the disks (:func:`planner.constraint.planar_seed.planar_seed`); with the disks
     grown from below."""
     relaxed = relaxed_problem(problem)
     steps = np.diff(mesh.waypoint_knots)
@@ -163,32 +166,47 @@ def _relaxed_start(problem: Problem, mesh: Mesh, W, windings, log_segments, max_
             return None
 
     tr = attempt(sides)
-    if tr is None and problem.obstacles:
-        choices, free = _side_choices(relaxed, mesh, windings, log_segments, max_iter, sides)
-        for sd in choices:
-            tr = attempt(sd)
-            if tr is not None:
-                break
-        if tr is None:
-            tr = _planar_start(relaxed, mesh, W, max_iter)
-        if tr is None:
-            tr = _grown_start(relaxed, mesh, free, max_iter)
-    if tr is None:
-        raise SolverError("no collision-free start for the relaxed problem",
-                          SolverDiagnostics(method="direct/relaxed", message="no collision-free start"))
-    return nodal_from_guess(problem, mesh, tr, W), tr
+    if tr is not None:
+        yield tr
+    if not problem.obstacles:
+        return
+    choices, free = _side_choices(relaxed, mesh, windings, log_segments, max_iter, sides)
+    for sd in choices:
+        tr = attempt(sd)
+        if tr is not None:
+            yield tr
+    tr = _planar_start(relaxed, mesh, W, max_iter)
+    if tr is not None:
+        yield tr
+    try:
+        yield _grown_start(relaxed, mesh, free, max_iter)
+    except SolverError:
+        return
 
 
-def _paths(problem: Problem, mesh: Mesh, relaxed, W):
-    """Paths for :func:`tangent_start`: the relaxed solution's, then the grid path among the
-    disks (:func:`planner.constraint.planar_seed.planar_seed`)."""
-    yield relaxed
-    if problem.obstacles:
-        try:
-            X, V, A = planar_seed(problem, mesh, W)
-        except SolverError:
-            return
-        yield Trajectory(relaxed_problem(problem), mesh, X, V, A)
+def _solve_from_relaxed(problem: Problem, mesh: Mesh, W, windings, log_segments, sides, tol, max_iter, verbose,
+                        label, notes):
+    """The first level of a solve without a guess: from each relaxed start in turn, the
+    continuation onto the constraint, else the knife-edge curve along its path
+    (:func:`tangent_start`); the first converged solve."""
+    out = None
+    for n, rel in enumerate(relaxed_starts(problem, mesh, W, windings, log_segments, max_iter, sides)):
+        for kind in ("continuation", "tangent"):
+            data = nodal_from_guess(problem, mesh, rel, W) if kind == "continuation" else tangent_start(
+                problem, mesh, rel, W)
+            try:
+                res = _solve_level(problem, mesh, data, None, tol, max_iter, verbose, label)
+            except SolverError:  # the start touches an obstacle
+                continue
+            out = out or res
+            if res[3].converged:
+                if n or kind != "continuation":
+                    notes["start"] = f"relaxed start {n}, {kind}"
+                return res
+    if out is None:
+        raise SolverError("no collision-free start on the constraint",
+                          SolverDiagnostics(label, message="no collision-free start"))
+    return out
 
 
 def tangent_start(problem: Problem, mesh: Mesh, traj, W):
@@ -308,41 +326,36 @@ def solve_constrained(problem: Problem, dt: float = 0.01, guess=None, tol: float
         levels = [mesh]
         data = nodal_from_guess(problem, mesh, guess, W)
     else:
-        levels = _coarse_meshes(problem, dt) + [mesh]
-        data, relaxed = _relaxed_start(problem, levels[0], W, windings, log_segments, max_iter, sides)
+        levels = _coarse_meshes(problem, dt)
+        if not levels:  # the continuation is worth a coarse level even at half the knots
+            coarse = Mesh.from_steps(problem.times, np.maximum(np.round(np.diff(problem.times) / 0.1), 4).astype(int))
+            if coarse.num_intervals < mesh.num_intervals:
+                levels = [coarse]
+        levels = levels + [mesh]
     mu = None
     lay = z = info = ev = None
     for lv, m_ in enumerate(levels):
-        if lv > 0:
-            prev = ConstrainedTrajectory(problem, lay, z, None, ev)
-            data = prev.knot_data(m_.knots)
-            mu = _transfer_multipliers(lay.mesh, m_, mu)
-            notes.setdefault("levels", []).append({"intervals": lay.M, "iterations": info.iterations})
         last = lv == len(levels) - 1
         lab = label if last else "direct/coarse"
-        try:
-            lay, z, mu, info, ev = _solve_level(problem, m_, data, mu, tol if last else 1e-7, max_iter, verbose, lab)
-        except SolverError:  # the start touches an obstacle
-            if lv > 0 or guess is not None:
-                raise
-            info = None
-        if lv == 0 and guess is None and (info is None or not info.converged):
-            # the continuation from the relaxed solution failed: start on the knife edge along
-            # the relaxed path instead
-            why = "infeasible start" if info is None else info.notes.get("stopped", "not converged")
-            notes["start"] = f"tangent curve (continuation: {why})"
-            for path in _paths(problem, m_, relaxed, W):
-                try:
-                    out = _solve_level(problem, m_, tangent_start(problem, m_, path, W), None,
-                                       tol if last else 1e-7, max_iter, verbose, lab)
-                except SolverError:
-                    continue
-                if out[3].converged:
-                    lay, z, mu, info, ev = out
-                    break
-        if info is None:
-            raise SolverError("no collision-free start on the constraint",
-                              SolverDiagnostics(label, message="no collision-free start"))
+        lvl_tol = tol if last else 1e-7
+        if lv == 0 and guess is None:
+            lay, z, mu, info, ev = _solve_from_relaxed(problem, m_, W, windings, log_segments, sides, lvl_tol,
+                                                       max_iter, verbose, lab, notes)
+        else:
+            if lv > 0:
+                prev = ConstrainedTrajectory(problem, lay, z, None, ev)
+                data = prev.knot_data(m_.knots)
+                mu = _transfer_multipliers(lay.mesh, m_, mu)
+                notes.setdefault("levels", []).append({"intervals": lay.M, "iterations": info.iterations})
+            try:
+                lay, z, mu, info, ev = _solve_level(problem, m_, data, mu, lvl_tol, max_iter, verbose, lab)
+            except SolverError:
+                if guess is not None:
+                    raise
+                # the coarser curve dips into a disk between its Gauss nodes: start this level afresh
+                notes["restarted level"] = lv
+                lay, z, mu, info, ev = _solve_from_relaxed(problem, m_, W, windings, log_segments, sides, lvl_tol,
+                                                           max_iter, verbose, lab, notes)
         if not info.converged and not last:
             break
     info.solve_time = time.perf_counter() - t_start

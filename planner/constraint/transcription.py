@@ -659,29 +659,6 @@ def curve(mesh: Mesh, X, V, A, S_left, S_right, t, derivatives: int = 1):
     return (xo.reshape(shape + (3,)),) + tuple(do[:, d].reshape(shape + (3,)) for d in range(derivatives + 1))
 
 
-def curve_reference(mesh: Mesh, X, V, A, S_left, S_right, t, derivatives: int = 1):
-    """The numpy reference of :func:`curve`."""
-    t = np.asarray(t, float)
-    shape = t.shape
-    tf = t.reshape(-1)
-    k, tau = mesh.locate(tf)
-    h = mesh.h[k]
-    D = np.stack([V[k], A[k], S_right[k], V[k + 1], A[k + 1], S_left[k + 1]], axis=-1)  # (T, 3, 6)
-    B = hermite_basis(tau, h, order=max(derivatives, 1))
-    ders = [np.einsum("tj,tij->ti", B[d], D) for d in range(derivatives + 1)]
-    th = X[k, 2] + np.einsum("tj,tj->t", integrated_basis(tau, h), D[:, 2])
-    sub = tau[:, None] * GTAU[None, :]  # Gauss nodes of [t_k, t], local τ
-    Bs = hermite_basis(sub, h[:, None], order=0)[0]  # (T, G, 6)
-    vs = np.einsum("tgj,tij->tgi", Bs, D[:, :2])
-    ths = X[k, 2][:, None] + np.einsum("tgj,tj->tg", integrated_basis(sub, h[:, None]), D[:, 2])
-    c, s = np.cos(ths), np.sin(ths)
-    wts = (tau * h)[:, None] * GW[None, :]
-    px = X[k, 0] + np.sum(wts * (c * vs[..., 0] - s * vs[..., 1]), axis=-1)
-    py = X[k, 1] + np.sum(wts * (s * vs[..., 0] + c * vs[..., 1]), axis=-1)
-    x = np.stack([px, py, th], axis=-1)
-    return (x.reshape(shape + (3,)),) + tuple(d.reshape(shape + (3,)) for d in ders)
-
-
 def second_derivatives_from(mesh: Mesh, A) -> tuple[np.ndarray, np.ndarray]:
     """v'' at the knots (left and right limits) estimated from v' at the knots (second-order
     differences inside each segment; one-sided at the segment ends)."""
