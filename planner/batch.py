@@ -21,6 +21,9 @@ any Dask cluster through a :class:`~distributed.Client` (``dask scheduler`` +
   is set, and a worker with several threads runs its solves one after another).
 * Each worker loads (or compiles, on a cold cache) the kernels once, with a tiny solve
   when it joins (:class:`WarmUp`, a worker plugin), not in its first task.
+* Small items travel in chunks (one task solves several, ``CHUNK_SECONDS`` of work each),
+  and about two tasks per worker thread are in flight at a time (a long batch does not
+  flood the scheduler).
 * Scenario files are read on the workers: give paths the workers can read (the embedded
   cluster shares this machine's files; relative paths are made absolute here).
 
@@ -30,11 +33,11 @@ which yields the results as they arrive.
 
 from __future__ import annotations
 
+import collections
 import io
 import logging
 import os
 import pathlib
-import pickle
 import sys
 import threading
 import time
@@ -45,6 +48,13 @@ from typing import Any, Iterable, Iterator
 RETRIES = 2
 #: Seconds a worker that is closing waits for its running tasks, and the client for the scheduler
 CLOSE_TIMEOUT = 20
+#: Items are sent in chunks of about this many seconds of work (sized from the items done so
+#: far; single items until the first result): Dask's cost per task (~1-3 ms of scheduler,
+#: client and transfer time) would otherwise eat a 10 ms solve's gain
+CHUNK_SECONDS = 0.25
+#: at most this many items per task, and never more than 1/(2 x threads) of those left, so
+#: that the last tasks end together
+MAX_CHUNK = 64
 
 _SOLVE_LOCK = threading.Lock()  # one solve at a time per worker process (numba's workqueue layer)
 
@@ -187,6 +197,16 @@ def run_item(index: int, item: Any, settings: Settings) -> tuple[BatchResult, di
     return BatchResult(True, traj, None, seconds, name, worker), files
 
 
+def run_chunk(indices: list[int], items: list, settings: Settings) -> list[tuple]:
+    """Solve several items in one task: ``[(index, result, files, seconds in the task)]``."""
+    out = []
+    for i, item in zip(indices, items):
+        t0 = time.perf_counter()
+        res, files = run_item(i, item, settings)
+        out.append((i, res, files, time.perf_counter() - t0))
+    return out
+
+
 def warm_up() -> float:
     """Load (or compile) the direct method's kernels in this process with a tiny solve;
     returns its time [s]."""
@@ -309,6 +329,14 @@ def _absolute(item):
     return item
 
 
+def _threads(client, default: int = 1) -> int:
+    """The cluster's worker threads (``default`` if the scheduler does not answer)."""
+    try:
+        return max(1, sum(client.nthreads().values()))
+    except Exception:
+        return default
+
+
 def iter_results(items: Iterable, settings: Settings | None = None, client=None,
                  n_workers: int | None = None, progress: bool | None = False,
                  warm: bool = True) -> Iterator[tuple[int, BatchResult, dict | None]]:
@@ -327,6 +355,7 @@ def iter_results(items: Iterable, settings: Settings | None = None, client=None,
     are cancelled.
     """
     from distributed import Client, as_completed
+    from distributed.protocol import pickle as dask_pickle
 
     settings = settings or Settings()
     items = [_absolute(it) for it in items]
@@ -343,42 +372,59 @@ def iter_results(items: Iterable, settings: Settings | None = None, client=None,
         if warm:
             plugin = sys.modules[__name__].WarmUp()
             client.register_plugin(plugin, name=plugin.name)
-        index: dict[str, int] = {}
-        early: list[tuple[int, BatchResult]] = []
-        for i, item in enumerate(items):
-            try:
-                fut = client.submit(run_item, i, item, settings, pure=False, retries=RETRIES)
-            except Exception as exc:  # e.g. an item that cannot be pickled
-                try:  # the plain reason (Dask's message names its own task graph)
-                    pickle.dumps(item)
-                except Exception as why:
-                    exc = why
-                early.append((i, BatchResult(False, None, f"cannot send to the workers: {_message(exc)}",
-                                             float("nan"), item_name(i, item))))
-                continue
-            futures[fut.key] = fut
-            index[fut.key] = i
+        threads, asked = _threads(client), time.monotonic()
+        pending = collections.deque()
         bar = _Progress(len(items), progress, client)
-        for i, res in early:
-            bar.update(res)
-            yield i, res, None
-        for fut in as_completed(list(futures.values()), loop=client.loop):
-            i = index[fut.key]
+        for i, item in enumerate(items):
+            try:  # what cannot travel fails here, alone (Dask's message names its own graph)
+                dask_pickle.dumps(item)
+            except Exception as exc:
+                res = BatchResult(False, None, f"cannot send to the workers: {_message(exc)}",
+                                  float("nan"), item_name(i, item))
+                bar.update(res)
+                yield i, res, None
+                continue
+            pending.append(i)
+        done, busy = 0, 0.0  # items finished and their seconds in the tasks (chunk sizing)
+        ac = as_completed(loop=client.loop)
+
+        def submit() -> None:
+            mean = busy / done if done else None
+            size = 1 if mean is None else int(CHUNK_SECONDS / max(mean, 1e-4))
+            size = max(1, min(size, MAX_CHUNK, -(-len(pending) // (2 * threads))))
+            idx = [pending.popleft() for _ in range(min(size, len(pending)))]
+            fut = client.submit(run_chunk, idx, [items[i] for i in idx], settings, pure=False,
+                                retries=RETRIES)
+            futures[fut.key] = (fut, idx)
+            ac.add(fut)
+
+        while pending and len(futures) < 2 * threads:
+            submit()
+        for fut in ac:
+            _, idx = futures.pop(fut.key)
             try:
-                res, files = fut.result()
+                rows = fut.result()
             except Exception as exc:  # KilledWorker (lost too often), an escaped exception
-                res, files = BatchResult(False, None, _message(exc), float("nan"),
-                                         item_name(i, items[i])), None
-            del futures[fut.key]
+                rows = [(i, BatchResult(False, None, _message(exc), float("nan"),
+                                        item_name(i, items[i])), None, 0.0) for i in idx]
             fut.release()
-            bar.update(res)
-            yield i, res, files
+            for i, res, files, sec in rows:
+                done += 1
+                busy += sec
+            if pending:
+                if time.monotonic() - asked > 2.0:  # workers may join or leave
+                    threads, asked = _threads(client, threads), time.monotonic()
+                while pending and len(futures) < 2 * threads:
+                    submit()
+            for i, res, files, _ in rows:
+                bar.update(res)
+                yield i, res, files
     finally:
         if bar is not None:
             bar.close()
         if futures and client is not None:
             try:
-                client.cancel(list(futures.values()))
+                client.cancel([f for f, _ in futures.values()])
             except Exception:
                 pass
         if own:
@@ -415,5 +461,5 @@ def solve_many(items: Iterable, method: str | None = "direct", dt: float | None 
     return out  # type: ignore[return-value]
 
 
-__all__ = ["BatchResult", "Settings", "solve_many", "iter_results", "run_item", "local_cluster",
+__all__ = ["BatchResult", "Settings", "solve_many", "iter_results", "run_item", "run_chunk", "local_cluster",
            "warm_up", "WarmUp", "item_name", "echo", "RETRIES"]

@@ -159,9 +159,11 @@ def dask_cluster(tmp_path):
         _stop(procs)
 
 
-def test_scheduler_worker_killed_mid_run(dask_cluster):
+def test_scheduler_worker_killed_mid_run(dask_cluster, monkeypatch):
+    from planner import batch
     from planner.batch import Settings, iter_results
 
+    monkeypatch.setattr(batch, "CHUNK_SECONDS", 0.0)  # one item per task: each result is one task
     client, workers = dask_cluster
     problems = perturbed_se3(10)
     dt = 0.002  # ~0.2 s per solve on one thread: the kill lands mid-task
