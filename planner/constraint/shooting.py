@@ -11,7 +11,7 @@ e = (cos θ, sin θ), e⊥ = (−sin θ, cos θ), ∇V = Σ_r ∇_p V_r):
     ω'''  = λu/J + σω'
 
 plus p' = u e(θ), θ' = ω: an explicit ODE, integrated by classical RK4 with fixed substeps
-(compiled, all shooting intervals at once; flow Jacobians by central differences). Newton
+(compiled, all shooting intervals in one call; flow Jacobians by central differences). Newton
 on the defects (sparse LU):
 
 * start: pose = x_0, u = u0, ω = ω0;
@@ -106,13 +106,13 @@ def _rk4(y, h, steps, m, Jz, sig, cen, r2, taus, grid):
             grid[n + 1] = y
 
 
-@numba.njit(parallel=True, **_JIT)
+@numba.njit(**_JIT)
 def flows(Y0, durations, steps, m, Jz, sig, cen, r2, taus, jac, eps, Phi, dPhi):
     """Φ_j(Y0[j]) over durations[j] (``steps`` RK4 steps each) and, with ``jac``, the
     Jacobians dPhi[j] (10×10) by central differences of step eps·(1 + |y_i|)."""
     J = Y0.shape[0]
     none = np.empty((0, NSTATE))
-    for j in numba.prange(J):
+    for j in range(J):  # serial: safe under concurrent callers (solve_many's threads)
         h = durations[j] / steps
         y = Y0[j].copy()
         _rk4(y, h, steps, m, Jz, sig, cen, r2, taus, none)

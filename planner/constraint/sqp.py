@@ -24,11 +24,12 @@ Maratos effect of the ℓ1 merit near the solution). Convergence: the targets re
 step below ``tol`` and defects below 1e-11·(1 + max |x|); or, at the rounding floor, J
 and the defects stagnant over three iterations.
 
-What this shares with the Riemannian Gauss–Newton loop (:func:`planner.direct._gauss_newton`):
-the mesh and ladder, the Armijo rule with the obstacle-refusing backtracking, the
-rounding-floor stop and :class:`~planner.trajectory.SolverInfo`; not the factorisation (an
-indefinite KKT matrix is not the SPD Gauss–Newton matrix the banded Cholesky needs) nor the
-merit (the cost alone cannot rank points that violate the defects).
+Relation to the Riemannian Gauss–Newton loop (:func:`planner.direct._gauss_newton`): the
+same rules — Armijo backtracking that refuses any step putting a quadrature point inside an
+obstacle, the rounding-floor stop, :class:`~planner.trajectory.SolverInfo` — in a loop of its
+own, because the step is another linear system (an indefinite KKT matrix, banded LU; the
+Riemannian loop's banded Cholesky needs its SPD Gauss–Newton matrix) and acceptance needs a
+merit function (the cost alone cannot rank points that violate the defects).
 """
 
 from __future__ import annotations
