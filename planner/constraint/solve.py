@@ -337,7 +337,7 @@ def solve_constrained(problem: Problem, dt: float = 0.01, guess=None, tol: float
     for lv, m_ in enumerate(levels):
         last = lv == len(levels) - 1
         lab = label if last else "direct/coarse"
-        lvl_tol = tol if last else 1e-7
+        lvl_tol = tol if last else 1e-6
         if lv == 0 and guess is None:
             lay, z, mu, info, ev = _solve_from_relaxed(problem, m_, W, windings, log_segments, sides, lvl_tol,
                                                        max_iter, verbose, lab, notes)

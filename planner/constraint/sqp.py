@@ -20,9 +20,10 @@ The line search (halving) takes the first step that keeps every Gauss node outsi
 obstacles and decreases the ℓ1 merit φ = J + ρ(Σ|c| + Σ|z_pinned − target|),
 ρ ≥ 2 max |multipliers|; a rejected full step is retried once with a second-order
 correction (the same factorisation, right-hand side the defects at the trial point: the
-Maratos effect of the ℓ1 merit near the solution). Convergence: the targets reached, a full
-step below ``tol`` and defects below 1e-11·(1 + max |x|); or, at the rounding floor, J
-and the defects stagnant over three iterations.
+Maratos effect of the ℓ1 merit near the solution). Convergence: the targets reached, defects
+below 1e-11·(1 + max |x|) and a full step — or the distance to the solution that the
+contraction of the full steps predicts — below ``tol``; or, at the rounding floor, J and the
+defects stagnant over three iterations.
 
 Relation to the Riemannian Gauss–Newton loop (:func:`planner.direct._gauss_newton`): the
 same rules — Armijo backtracking that refuses any step putting a quadrature point inside an
@@ -339,6 +340,7 @@ def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = 
     c_ok = 3e-3 * scale
     beta = 1.0
     continuation = 0
+    prev_step, prev_full = np.inf, False
     for it in range(1, max_iter + 1):
         if pending:
             if st.ev.hessian is None:
@@ -378,7 +380,11 @@ def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = 
         if pending:
             continue
         defect_hist.append(cmax)
-        if alpha == 1.0 and st.step < tol and cmax < ctol:
+        rate = st.step / prev_step if alpha == 1.0 and prev_full else 1.0
+        prev_step, prev_full = st.step, alpha == 1.0
+        if alpha == 1.0 and cmax < ctol and (st.step < tol or (rate < 0.5 and rate / (1 - rate) * st.step < 0.1 * tol)):
+            # the step, or the distance to the solution that the contraction rate θ of the full
+            # steps predicts, θ/(1 − θ)·|step|, is below the tolerance (as in the Riemannian loop)
             converged = True
             break
         if (len(defect_hist) > 3 and max(defect_hist[-3:]) < 1e3 * ctol
