@@ -272,7 +272,8 @@ def report(rows, meta) -> str:
              f"load average before/after: {meta['load_before']} / {meta['load_after']}; "
              f"{meta['repeat']} repeats per method and query (time = median).")
     L.append("")
-    L.append("Versions: " + ", ".join(f"{k} {v}" for k, v in meta["versions"].items()))
+    L.append("Versions: " + ", ".join(f"{k} {v}" for k, v in meta["versions"].items())
+             + f"; planner code: {meta.get('git', 'unknown')}")
     L.append("")
     L.append("Every scene × its 3 goals (goal 0 = the file's final waypoint, goals 1-2 its [[queries]]), "
              "start = MBM ready state, T = 3 s, zero end velocities. J = ∫ ½ τᵀM⁻¹τ dt (common evaluator, "
@@ -448,6 +449,20 @@ def _versions():
     return out
 
 
+def _git_state() -> str:
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "planner"], cwd=ROOT,
+                               capture_output=True, text=True, check=True).stdout.split("\n")
+        dirty = [line[3:] for line in dirty if line.strip()]
+    except Exception:
+        return "unknown"
+    return head + (f" + uncommitted edits in {', '.join(dirty)}" if dirty else "")
+
+
 def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
@@ -482,6 +497,7 @@ def main(argv=None):
             print(f"drake skipped: {why}")
             methods = [m for m in methods if not m.startswith("drake")]
     load_before = _load()
+    git_state = _git_state()
     qs = [q for q in queries(args.scenes) if args.goals is None or q[2] in args.goals]
     if "planner" in methods:  # compile / load the numba kernels outside the timings
         t0 = time.perf_counter()
@@ -530,7 +546,7 @@ def main(argv=None):
     summary = summarise(rows, methods)
     meta = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": f"{platform.machine()}, {os.cpu_count()} cores "
             f"(shared with other jobs)", "repeat": args.repeat, "methods": methods, "versions": _versions(),
-            "load_before": load_before, "summary": summary, "checks": checks,
+            "load_before": load_before, "summary": summary, "git": git_state, "checks": checks,
             "drake_options": {"cost": args.drake_cost, **DRAKE_VARIANTS}}
     if "planner" in methods and not args.no_profile:
         # the slowest successful planner query
