@@ -256,7 +256,16 @@ def _markdown(rows, seeds: int, dt: float) -> str:
                   f"(of the bests: median {np.median(best):.1f}x, min {np.min(best):.1f}x); "
                   f"planner median {np.median([r['planner_s'] for r in ok]) * 1e3:.1f} ms, IPOPT median "
                   f"{np.median([r['ipopt_s'] for r in ok]) * 1e3:.0f} ms; max relative J difference {np.max(rel):.1e}."]
+    lines += ["", BEFORE]
     return "\n".join(lines) + "\n"
+
+
+#: the former planner/unicycle/ stack (c63946f), measured on the same machine under similar load
+BEFORE = ("Before (the former `planner/unicycle/` stack at c63946f, same machine): the paper's unicycle in "
+          "127 ms (dt = 0.05), 309 ms (0.02), 227 ms (0.01), median of 5, same J; on the random set "
+          "(seeds 0-49, dt = 0.02) 14 of 50 solved, 36 stopped with \"could not build a collision-free initial "
+          "guess\". After: 50 of 50 in tests/test_unicycle_random.py, 300 of 300 (seeds 0-299, dt = 0.05) and "
+          "100 of 100 (seeds 300-399, dt = 0.02) in the development sweeps.")
 
 
 def main(argv=None) -> int:

@@ -28,9 +28,6 @@ from .constraint.trajectory import ConstrainedTrajectory
 from .errors import ProblemError
 from .groups import SE2
 
-#: velocity tolerance below which a boundary vy is taken as 0 (and set to exactly 0)
-VY_TOL = 1e-12
-
 #: the unicycle's trajectories are the constrained transcription's (one Trajectory type)
 UnicycleTrajectory = ConstrainedTrajectory
 
