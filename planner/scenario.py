@@ -338,15 +338,7 @@ def _space(r: _Reader, d: dict):
             J = r.number(sp, "inertia", "[space].inertia", default=1.0, positive=True)
         if kind == "SE2":
             return planner.SE2(m, J)
-        cls = getattr(planner, "Unicycle", None)
-        if cls is None:
-            try:
-                from .unicycle import Unicycle as cls
-            except ImportError:
-                cls = None
-        if cls is None:
-            r.fail("[space].type", "Unicycle is not available in this planner version", kind)
-        return _wrap(r, lambda: cls(m, J))
+        return _wrap(r, lambda: planner.Unicycle(m, J))
     r.unknown(sp, ("type", "dim"), "[space]")
     n = sp.get("dim", 3)
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
