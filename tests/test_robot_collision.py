@@ -403,3 +403,302 @@ def test_robot_collision_pickles(rc, rng):
     rc2 = pickle.loads(pickle.dumps(rc))
     assert rc2 is not rc and rc2.pair_names() == rc.pair_names()
     assert np.allclose(rc2.distances(q), rc.distances(q), atol=1e-12)
+
+
+# ---- batched queries --------------------------------------------------------------------------
+
+
+def _cluttered_world(rng, n_boxes=24, n_spheres=6):
+    """Boxes and spheres (polytopes and balls: coal is exact on them, so the batched
+    minima must equal the brute force to rounding) around the Panda."""
+    out = []
+    while len(out) < n_boxes:
+        c = rng.uniform([-0.9, -0.9, 0.0], [0.9, 0.9, 1.1])
+        if np.hypot(c[0], c[1]) < 0.25:
+            continue  # keep the base free
+        R = pin.rpy.rpyToMatrix(*rng.uniform(-np.pi, np.pi, 3))
+        out.append(Box(pin.SE3(R, c), rng.uniform(0.04, 0.25, 3), float(rng.uniform(0.5, 2.0))))
+    for _ in range(n_spheres):
+        c = rng.uniform([-0.8, -0.8, 0.1], [0.8, 0.8, 1.0])
+        out.append(Sphere(c, float(rng.uniform(0.03, 0.1)), 1.0))
+    return out
+
+
+def _panda_pairs():
+    return planner.Robot.from_example("panda").self_collision_pairs
+
+
+def _trajectory(model, rng, n=400, knots=4, scale=0.6):
+    """A smooth joint path through random waypoints near the reference posture."""
+    q0 = 0.5 * (model.lowerPositionLimit + model.upperPositionLimit)
+    W = q0 + scale * rng.uniform(-1, 1, size=(knots, model.nq)) * (model.upperPositionLimit - q0)
+    s = np.linspace(0, knots - 1, n)
+    i = np.minimum(s.astype(int), knots - 2)
+    f = (s - i)[:, None]
+    f = f * f * (3 - 2 * f)
+    return W[i] + f * (W[i + 1] - W[i])
+
+
+def _brute(rc, Q):
+    """Every pair's exact distance at every configuration, and their minima per column."""
+    D = np.array([rc.distances(q) for q in Q]).reshape(len(Q), rc.num_pairs)
+    col = np.where(rc.pair_obstacle() < 0, len(rc.obstacles), rc.pair_obstacle())
+    mins = np.full((len(Q), len(rc.obstacles) + 1), np.inf)
+    for j in range(len(rc.obstacles) + 1):
+        if np.any(col == j):
+            mins[:, j] = D[:, col == j].min(axis=1)
+    return D, mins
+
+
+@pytest.fixture(scope="module")
+def cluttered(panda):
+    model, cmodel = panda
+    world = _cluttered_world(np.random.default_rng(7))
+    return RobotCollision(model, cmodel, world, self_pairs=_panda_pairs(), influence=0.1)
+
+
+@pytest.fixture(scope="module")
+def cluttered_data(cluttered):
+    rng = np.random.default_rng(8)
+    model = cluttered.model
+    Q = np.vstack([rng.uniform(model.lowerPositionLimit, model.upperPositionLimit, size=(150, model.nq)),
+                   _trajectory(model, rng, 250)])
+    return Q, _brute(cluttered, Q)
+
+
+def test_batched_kinematics_every_joint_kind():
+    """The numpy forward kinematics of every joint kind it handles against Pinocchio's;
+    an unhandled joint falls back to Pinocchio point by point."""
+    from planner.robot_collision import _Kinematics
+
+    rng = np.random.default_rng(0)
+    m = pin.Model()
+    parent = 0
+    for name, joint in [
+        ("ff", pin.JointModelFreeFlyer()), ("pl", pin.JointModelPlanar()), ("sph", pin.JointModelSpherical()),
+        ("rub", pin.JointModelRUBY()), ("pu", pin.JointModelPrismaticUnaligned(np.array([1.0, 1.0, 0.0]) / np.sqrt(2))),
+        ("tr", pin.JointModelTranslation()), ("ru", pin.JointModelRevoluteUnaligned(np.array([0.0, 0.6, 0.8]))),
+        ("px", pin.JointModelPX()), ("rx", pin.JointModelRX()), ("rz", pin.JointModelRZ()),
+    ]:
+        M = pin.SE3(pin.rpy.rpyToMatrix(*rng.uniform(-1, 1, 3)), rng.uniform(-0.3, 0.3, 3))
+        parent = m.addJoint(parent, joint, M, name)
+    kin = _Kinematics(m)
+    assert kin.vectorised
+    Q = np.array([pin.integrate(m, pin.neutral(m), rng.normal(size=m.nv)) for _ in range(40)])
+    R, t = kin.placements(Q)
+    R0, t0 = kin._pinocchio(Q)
+    assert np.abs(R - R0).max() < 1e-12 and np.abs(t - t0).max() < 1e-12
+    m2 = pin.Model()
+    m2.addJoint(0, pin.JointModelSphericalZYX(), pin.SE3.Identity(), "zyx")
+    kin2 = _Kinematics(m2)
+    assert not kin2.vectorised
+    Q2 = rng.normal(size=(5, 3))
+    data = m2.createData()
+    for q, Rq in zip(Q2, kin2.placements(Q2)[0][1]):
+        pin.forwardKinematics(m2, data, q)
+        assert np.allclose(Rq, data.oMi[1].rotation, atol=1e-14)
+
+
+def test_panda_kinematics_is_vectorised(cluttered):
+    assert cluttered._kin.vectorised
+
+
+def test_broad_phase_bounds_are_bounds(cluttered, cluttered_data):
+    """Every lower bound the batched queries use is ≤ the exact distance (sphere, centre
+    direction supports, Lipschitz in q, rigid displacement, separation along another
+    configuration's normal), penetrations included."""
+    rc = cluttered
+    Q, (D, mins) = cluttered_data
+    P, O = len(Q), len(rc.obstacles)
+    R, t, c = rc._frames(Q)
+    p, k = np.indices((P, rc.num_pairs)).reshape(2, -1)
+    d = D[p, k]
+    lw, ls = rc._sphere_bounds(c)
+    assert np.all(rc._pair_table(lw, ls)[p, k] <= d)
+    assert np.all(rc._tight_lb(R, t, c, p, k, np.full(len(p), np.inf)) <= d)
+    assert np.all(rc._tight_lb(R, t, c, p, k, np.full(len(p), -1.0)) <= d)  # coarse
+    assert np.all(rc._lower_bounds() <= rc.distances(Q[-1]) + 1e-12)  # the per-point one
+    # bounds carried from other configurations: queries at every 10th point
+    rec = []
+    for pp in range(0, P, 10):
+        pin.forwardKinematics(rc.model, rc._data, Q[pp])
+        pin.updateGeometryPlacements(rc.model, rc._data, rc._gmodel, rc._gdata)
+        for kk in range(rc.num_pairs):
+            res = pin.computeDistance(rc._gmodel, rc._gdata, kk)
+            rec.append((kk, pp, res.normal.copy(), res.min_distance - rc.margin))
+    hints = rc._make_hints(rec, R, t)
+    hb = rc._hint_lb(Q, p, k, hints, np.full(len(p), np.inf), R, t)
+    assert np.all(hb <= d + 1e-12)
+    on = (p % 10) == 0
+    assert np.allclose(hb[on], d[on], atol=1e-9)  # tight where the pair was queried
+    lip = rc._lip[k] @ np.ones(rc.model.nq)
+    assert np.all(rc._lip_ok) and np.all(lip > 0)
+
+
+def test_lipschitz_constants(panda):
+    model, cmodel = panda
+    rc = RobotCollision(model, cmodel, _world(), self_pairs=_panda_pairs())
+    rng = np.random.default_rng(3)
+    for _ in range(60):
+        q = rng.uniform(model.lowerPositionLimit, model.upperPositionLimit)
+        q2 = q + rng.normal(size=model.nq) * rng.choice([0.01, 0.1, 0.5])
+        d1, d2 = rc.distances(q), rc.distances(q2)
+        ok = (d1 > 0) & (d2 > 0)  # coal's EPA on cylinders is not reliable in depth
+        assert np.all(np.abs(d1 - d2)[ok] <= rc._lip[ok] @ np.abs(q - q2) + 1e-12)
+
+
+def _per_point(rc, Q):
+    out = [rc.potential(q, want=True) for q in Q]
+    V = np.array([o[0] for o in out])
+    nv = rc.model.nv
+    dV = np.array([o[1] if o[1] is not None else np.zeros(nv) for o in out])
+    H = np.array([o[2] if o[2] is not None else np.zeros((nv, nv)) for o in out])
+    return V, dV, H
+
+
+def _check_potentials(rc, Q, rtol):
+    out = rc.potentials(Q, want=True)
+    V, dV, H = _per_point(rc, Q)
+    inf = ~np.isfinite(V)
+    assert np.array_equal(out["colliding"], inf) and out["feasible"] == (not inf.any())
+    assert np.all(np.isinf(out["V"][inf]))
+    ok = ~inf
+    scale = np.maximum(1.0, np.abs(V[ok]))
+    assert np.all(np.abs(out["V"][ok] - V[ok]) <= rtol * scale)
+    assert np.all(np.abs(out["dV"][ok] - dV[ok]) <= rtol * np.maximum(1.0, np.abs(dV[ok]).max()))
+    assert np.all(np.abs(out["H"][ok] - H[ok]) <= rtol * np.maximum(1.0, np.abs(H[ok]).max()))
+    assert np.all(out["dV"][inf] == 0) and np.all(out["H"][inf] == 0)
+    # the terms: per obstacle and self, from the exact distances
+    D, _ = _brute(rc, Q)
+    tau = rc.pair_tau()
+    col = np.where(rc.pair_obstacle() < 0, len(rc.obstacles), rc.pair_obstacle())
+    b = tau * barrier(np.where(D > 0, D, 1.0), rc.influence)[0]
+    terms = np.stack([b[:, col == j].sum(axis=1) for j in range(len(rc.obstacles) + 1)], axis=1)
+    assert np.allclose(out["terms"][ok], terms[ok], rtol=rtol, atol=0)
+    assert np.allclose(out["terms"][ok].sum(axis=1), out["V"][ok], rtol=1e-13, atol=0)
+    # without derivatives: the same V
+    out0 = rc.potentials(Q, want=False)
+    assert "dV" not in out0 and np.array_equal(out0["colliding"], out["colliding"])
+    assert np.allclose(out0["V"][ok], out["V"][ok], rtol=1e-14, atol=0)
+    return out
+
+
+def test_potentials_match_the_per_point_potential(cluttered, cluttered_data):
+    """V, the terms, dV and H of the batched potentials equal the per-point potential to
+    1e-12 on random configurations (many in collision) and along a trajectory (the
+    anchors' Lipschitz bounds prune the pairs there)."""
+    Q, _ = cluttered_data
+    out = _check_potentials(cluttered, Q, 1e-12)
+    assert not out["feasible"] and out["colliding"].sum() > 10 and (~out["colliding"]).sum() > 10
+    assert np.any(out["V"][~out["colliding"]] > 0)
+
+
+def test_potentials_self_pairs_and_cylinders(panda, rng):
+    """The Panda's own self pairs and the three kinds of shape, on collision-free
+    configurations: on a cylinder GJK stops at its tolerance and its witness points
+    depend on coal's call history, so V agrees to ~1e-10 and dV, H to ~1e-6 there."""
+    model, cmodel = panda
+    rc = RobotCollision(model, cmodel, _world(), self_pairs=_panda_pairs(), influence=0.2)
+    Q = np.array(_clear_configurations(rc, rng, 40, need_near=False))
+    out = rc.potentials(Q)
+    V, dV, H = _per_point(rc, Q)
+    assert out["feasible"] and np.all(V > 0)
+    assert np.allclose(out["V"], V, rtol=1e-9, atol=0)
+    assert np.allclose(out["dV"], dV, rtol=0, atol=1e-5 * np.abs(dV).max())
+    assert np.allclose(out["H"], H, rtol=0, atol=1e-5 * np.abs(H).max())
+
+
+def test_potentials_stop_at_collision(cluttered, cluttered_data):
+    rc = cluttered
+    Q, (D, mins) = cluttered_data
+    first = int(np.flatnonzero(D.min(axis=1) <= 0)[0])
+    out = rc.potentials(Q, want=False, stop_at_collision=True)
+    assert not out["feasible"] and out["colliding"][first] and not out["colliding"][:first].any()
+    full = rc.potentials(Q, want=False)
+    assert np.array_equal(out["V"][:first], full["V"][:first])
+    assert np.isnan(out["V"][first + 1 :]).any()
+
+
+def test_clearances_branch_and_bound_equals_brute_force(cluttered, cluttered_data):
+    """Per configuration and obstacle (and self), the branch and bound's minimum is the
+    brute-force minimum over all the pairs, to 1e-12; the same for the minima over all
+    the configurations, whose index attains them."""
+    rc = cluttered
+    Q, (D, mins) = cluttered_data
+    assert np.abs(rc.clearances(Q) - mins).max() <= 1e-12
+    best, arg = rc.min_clearances(Q)
+    assert np.abs(best - mins.min(axis=0)).max() <= 1e-12
+    assert np.abs(mins[arg, np.arange(len(best))] - best).max() <= 1e-12
+    bw, aw = rc.min_clearances(Q, "world")
+    assert np.abs(bw[:-1] - best[:-1]).max() <= 1e-12 and bw[-1] == np.inf and aw[-1] == -1
+    bs, _ = rc.min_clearances(Q, "self")
+    assert np.all(np.isinf(bs[:-1])) and abs(bs[-1] - best[-1]) <= 1e-12
+    # along the trajectory alone (the hints from neighbouring configurations)
+    T = Q[150:]
+    assert np.abs(rc.clearances(T) - mins[150:]).max() <= 1e-12
+    assert np.abs(rc.min_clearances(T)[0] - mins[150:].min(axis=0)).max() <= 1e-12
+
+
+def test_clearances_with_cylinders_and_margin(panda, rng):
+    model, cmodel = panda
+    for margin in (0.0, 0.02):
+        rc = RobotCollision(model, cmodel, _world(), self_pairs=_panda_pairs(), margin=margin)
+        Q = np.vstack([_clear_configurations(rc, rng, 30, need_near=False), _trajectory(model, rng, 100, scale=0.3)])
+        D, mins = _brute(rc, Q)
+        ok = D.min(axis=1) > 0  # coal's EPA on cylinders is not reliable in depth
+        tol = 1e-10  # GJK on a curved surface: d to its tolerance, history dependent
+        assert np.abs(rc.clearances(Q[ok]) - mins[ok]).max() <= tol
+        assert np.abs(rc.min_clearances(Q[ok])[0] - mins[ok].min(axis=0)).max() <= tol
+
+
+def test_colliding_and_all_clear(cluttered, cluttered_data):
+    rc = cluttered
+    Q, (D, mins) = cluttered_data
+    for margin in (0.0, 0.03, -0.01):
+        hit = mins <= margin
+        assert np.array_equal(rc.colliding(Q, margin), hit)
+        assert np.array_equal(rc.colliding(Q, margin, pairs="world")[:, :-1], hit[:, :-1])
+        assert not rc.colliding(Q, margin, pairs="world")[:, -1].any()
+        assert np.array_equal(rc.colliding(Q, margin, pairs="self")[:, -1], hit[:, -1])
+        rows = np.flatnonzero(hit.any(axis=1))
+        assert rc.all_clear(Q, margin) == ((False, int(rows[0])) if rows.size else (True, -1))
+        rows = np.flatnonzero(hit[:, -1])
+        assert rc.all_clear(Q, margin, pairs="self") == ((False, int(rows[0])) if rows.size else (True, -1))
+    clear = Q[mins.min(axis=1) > 0]
+    assert rc.all_clear(clear) == (True, -1)
+    least = float(mins[mins.min(axis=1) > 0].min())  # (coal's last bits depend on its warm starts)
+    assert rc.all_clear(clear, margin=least + 1e-12)[0] is False
+    assert rc.all_clear(clear, margin=least - 1e-12) == (True, -1)
+
+
+def test_batched_edge_cases(panda, rng):
+    model, cmodel = panda
+    q = _random_q(model, rng)
+    empty = RobotCollision(model, cmodel, [])
+    out = empty.potentials(q[None])
+    assert out["feasible"] and out["V"].tolist() == [0.0] and out["terms"].shape == (1, 1)
+    assert out["dV"].shape == (1, 7) and out["H"].shape == (1, 7, 7)
+    assert empty.clearances(np.array([q, q])).tolist() == [[np.inf], [np.inf]]
+    assert empty.min_clearances(q[None]) == (np.array([np.inf]), np.array([-1]))
+    assert empty.all_clear(q[None]) == (True, -1) and empty.colliding(q[None]).shape == (1, 1)
+    self_only = RobotCollision(model, cmodel, [], self_pairs=_panda_pairs())
+    Q = np.array([_random_q(model, rng) for _ in range(37)])  # not a multiple of the anchor step
+    D, mins = _brute(self_only, Q)
+    assert np.abs(self_only.clearances(Q) - mins).max() <= 1e-12
+    _check_potentials(self_only, Q, 1e-12)
+    world_only = RobotCollision(model, cmodel, _world()[:2])
+    D, mins = _brute(world_only, Q)
+    got = world_only.clearances(Q)
+    assert np.all(np.isinf(got[:, -1])) and np.abs(got[:, :-1] - mins[:, :-1]).max() <= 1e-12
+    _check_potentials(world_only, Q, 1e-12)
+    zero = world_only.potentials(np.zeros((0, 7)))
+    assert zero["V"].shape == (0,) and zero["feasible"]
+    assert world_only.clearances(np.zeros((0, 7))).shape == (0, 3)
+    with pytest.raises(ProblemError, match=r"Q: expected shape \(P, 7\)"):
+        world_only.potentials(q)
+    with pytest.raises(ProblemError, match=r"Q: expected shape"):
+        world_only.clearances(np.zeros((3, 6)))
+    with pytest.raises(ProblemError, match=r"pairs: expected 'all', 'world' or 'self'"):
+        world_only.all_clear(Q, pairs="both")
+    rc2 = pickle.loads(pickle.dumps(world_only))
+    assert np.array_equal(rc2.clearances(Q), world_only.clearances(Q))
