@@ -254,29 +254,19 @@ class JointSpace(Space):
 
     def obstacle_clearances(self, obstacles, x, t=None):
         x = np.asarray(x, dtype=float)
-        rc = self.collision(obstacles)
-        owner = rc.pair_obstacle()
         flat = x.reshape(-1, self.nq)
-        out = np.full((len(obstacles), flat.shape[0]), np.inf)
-        for k, q in enumerate(flat):
-            d = rc.distances(q)
-            for j in range(len(obstacles)):
-                sel = owner == j
-                if np.any(sel):
-                    out[j, k] = np.min(d[sel])
-        return out.reshape((len(obstacles),) + x.shape[:-1])
+        clr = self.collision(obstacles).clearances(flat)[:, : len(obstacles)]
+        return clr.T.reshape((len(obstacles),) + x.shape[:-1])
 
     def self_clearance(self, x) -> np.ndarray:
         """Smallest signed distance over the enabled self-collision pairs at each point [m]
         (inf without pairs)."""
         x = np.asarray(x, dtype=float)
-        rc = self.collision(())
         flat = x.reshape(-1, self.nq)
-        out = np.full(flat.shape[0], np.inf)
-        if rc.num_pairs:
-            for k, q in enumerate(flat):
-                out[k] = np.min(rc.distances(q))
-        return out.reshape(x.shape[:-1])
+        rc = self.collision(())
+        if not rc.num_pairs:
+            return np.full(flat.shape[0], np.inf).reshape(x.shape[:-1])
+        return rc.clearances(flat)[:, -1].reshape(x.shape[:-1])
 
     def check_states(self, x: np.ndarray, what: str = "trajectory", self_collision_stride: int = 1) -> None:
         """SolverError if any configuration leaves the joint limits or (every
@@ -292,17 +282,18 @@ class JointSpace(Space):
                     f"its limit by {-m[k, side, i]:.3g}"
                 )
         if self.self_collision:
-            s = self.self_clearance(x[::self_collision_stride])
-            if s.size and np.min(s) <= 0:
-                raise SolverError(f"{what} self-collides (signed distance {np.min(s):.3g} m)")
+            rc = self.collision(())
+            xs = x[::self_collision_stride]
+            ok, i = rc.all_clear(xs) if rc.num_pairs else (True, -1)
+            if not ok:
+                raise SolverError(f"{what} self-collides (signed distance {np.min(rc.distances(xs[i])):.3g} m)")
 
     def check_trajectory(self, trajectory) -> None:
         """Joint limits on a grid 16 times finer than the knots, self-collision on a grid 4
         times finer (SolverError otherwise)."""
-        mesh = trajectory.mesh
-        t = (mesh.knots[:-1, None] + mesh.h[:, None] * np.linspace(0, 1, 17)[None, :-1]).ravel()
-        x = trajectory.points(np.append(t, mesh.knots[-1]))
-        self.check_states(x, "trajectory", self_collision_stride=4)
+        tau = np.linspace(0.0, 1.0, 17)
+        x = self.transcription.points(trajectory.mesh, trajectory.X, trajectory.V, trajectory.A, tau)
+        self.check_states(x.reshape(-1, self.nq), "trajectory", self_collision_stride=4)
 
     # ---- user types --------------------------------------------------------------------------
     def parse_point(self, p, name):

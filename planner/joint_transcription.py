@@ -132,8 +132,6 @@ class JointTranscription:
     # ---- potentials ---------------------------------------------------------------------------
     def _potentials(self, problem, q, om_flat, want: bool):
         """Feasibility, energy by term, and (if ``want``) dV (P, n), PSD HV (P, n, n)."""
-        from .robot_collision import barrier
-
         space = self.space
         P = q.shape[0]
         n = space.nv
@@ -160,22 +158,14 @@ class JointTranscription:
         nob = len(problem.obstacles)
         pot = np.zeros(nob + 1)  # per obstacle, then self collision
         if rc.num_pairs:
-            owner = rc.pair_obstacle()
-            slot = np.where(owner < 0, nob, owner)
-            taus = rc.pair_tau()
-            for k in range(P):
+            res = rc.potentials(q, want=want, stop_at_collision=True)
+            if not res["feasible"]:
+                feasible = False
+            else:
+                pot = om_flat @ res["terms"]
                 if want:
-                    V, dVk, Hk, d = rc.potential(q[k], want=True)
-                else:
-                    d = rc.distances(q[k])
-                if np.any(d <= 0):
-                    feasible = False
-                    break
-                vals = taus * barrier(d, rc.influence)[0]
-                pot += om_flat[k] * np.bincount(slot, weights=vals, minlength=nob + 1)
-                if want:
-                    dV[k] += dVk
-                    HV[k] += Hk
+                    dV += res["dV"]
+                    HV += res["H"]
         for j in range(nob):
             terms[f"obstacle {j}"] = 0.5 * pot[j] if feasible else np.inf
         if rc.num_pairs and np.any(rc.pair_obstacle() < 0):
@@ -264,12 +254,16 @@ class JointTranscription:
             ev.hessian = build()
         return ev
 
+    def points(self, mesh, X, V, A, tau: np.ndarray, chart=None) -> np.ndarray:
+        """Configurations of the curve at local points τ of every interval, (M, len(τ), nq)."""
+        return self._curve(mesh, X, V, A, tau, order=0, chart=chart)[1]
+
     def clearance(self, problem, mesh, X, V, A, samples_per_interval: int = 8, chart=None) -> np.ndarray:
         """Minimum signed distance [m] to each obstacle on a grid ``samples_per_interval``
         times finer than the knots."""
         if not problem.obstacles:
             return np.zeros(0)
         tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
-        _, x, _, _ = self._curve(mesh, X, V, A, tau, order=0, chart=chart)
-        clr = self.space.obstacle_clearances(problem.obstacles, x.reshape(-1, self.space.nq))
-        return np.min(clr, axis=1)
+        x = self.points(mesh, X, V, A, tau, chart)
+        rc = self.space.collision(problem.obstacles)
+        return rc.min_clearances(x.reshape(-1, self.space.nq), pairs="world")[0][: len(problem.obstacles)]

@@ -137,7 +137,8 @@ class Trajectory:
         return self.space.to_user_velocity(w) if np.ndim(t) == 0 else w
 
     def points(self, t) -> np.ndarray:
-        """Internal point arrays at t (4x4 on SE3, 3x3 on SO3, (x, y, θ) on SE2)."""
+        """Internal point arrays at t (4x4 on SE3, 3x3 on SO3, (x, y, θ) on SE2, q on a
+        JointSpace)."""
         return self.state(t)[0]
 
     def configurations(self, t) -> np.ndarray:
