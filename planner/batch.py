@@ -87,7 +87,7 @@ class Settings:
     ``method``/``dt`` None: the scenario file's ``[solver]`` value (``"direct"``/0.01 for a
     Problem); ``fast``: dt >= 0.05 s before the ``dt`` override (as ``planner solve --fast``);
     ``options``: keywords of :func:`planner.solve` (over the file's); ``render``: None, or the
-    output switches of :func:`planner.cli.write_outputs` (``html``, ``plots``, ``body``) to
+    output switches of :func:`planner.app.write_outputs` (``html``, ``plots``, ``body``) to
     render each solved item's output folder on the worker and return its files' bytes.
     """
 
@@ -143,7 +143,7 @@ def _prepare(index: int, item: Any, s: Settings):
         return (item, s.method or "direct", 0.01 if s.dt is None else s.dt, dict(s.options),
                 item_name(index, item), {})
     if isinstance(item, (str, os.PathLike)):
-        from .cli import scenario_settings
+        from .app import scenario_settings
         from .scenario import load_scenario
 
         sc = load_scenario(item)
@@ -156,11 +156,11 @@ def _prepare(index: int, item: Any, s: Settings):
 
 
 def _render(problem, traj, name: str, seconds: float, view: dict, render: dict) -> dict[str, bytes]:
-    """The output folder of ``planner solve`` (:func:`planner.cli.write_outputs`), rendered in
+    """The output folder of ``planner solve`` (:func:`planner.app.write_outputs`), rendered in
     a temporary folder here and returned as {file name: bytes}."""
     import tempfile
 
-    from .cli import write_outputs
+    from .app import write_outputs
 
     body = render.get("body") or view.get("body", "auto")
     with tempfile.TemporaryDirectory(prefix="planner-batch-") as tmp:

@@ -62,7 +62,6 @@ class JointTranscription:
     # ---- the curve at sample points ----------------------------------------------------------
     def _curve(self, mesh, X, V, A, tau, order=2, chart=None):
         space = self.space
-        n = space.nv
         if chart is None:
             chart = chart_end_data(space, X[:-1], X[1:], V[1:], A[1:])
         xih, d1, s1 = chart

@@ -33,7 +33,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .errors import ProblemError, SolverError
+from .errors import ProblemError
 
 
 class Space:

@@ -36,6 +36,19 @@ def _drain(stream: IO[bytes], out: "queue.Queue[str | None]") -> None:
     out.put(None)
 
 
+
+class RawCommand:
+    """An already-lowered meshcat command, sendable by ``ViewerWindow.send``."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data: dict[str, Any]) -> None:
+        self.data = data
+
+    def lower(self) -> dict[str, Any]:
+        """Return the command as the dict meshcat msgpack-packs on the wire."""
+        return self.data
+
 class LiveViewer:
     """A running meshcat server (our own subprocess) and a client connected to it.
 
@@ -83,8 +96,6 @@ class LiveViewer:
 
     def send(self, commands: list[dict[str, Any]]) -> None:
         """Send lowered meshcat commands (see ``Scene.commands``) in order."""
-        from planner.viz.scene import RawCommand
-
         for command in commands:
             self.visualizer.window.send(RawCommand(command))
 

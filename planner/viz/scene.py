@@ -80,19 +80,6 @@ def hector_urdf_path() -> pathlib.Path:
     return path
 
 
-class RawCommand:
-    """An already-lowered meshcat command, sendable by ``ViewerWindow.send``."""
-
-    __slots__ = ("data",)
-
-    def __init__(self, data: dict[str, Any]) -> None:
-        self.data = data
-
-    def lower(self) -> dict[str, Any]:
-        """Return the command as the dict meshcat msgpack-packs on the wire."""
-        return self.data
-
-
 def _node(name: str) -> str:
     parts = [p for p in str(name).split("/") if p]
     if not parts:
