@@ -266,6 +266,14 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             # Wanner's criterion for simplified Newton iterations), is below a tenth of it
             met = True
             break
+        resolution = problem.space.cost_resolution if problem.obstacles else 0.0
+        if (alpha == 1.0 and resolution > 0 and -0.5 * slope < 0.1 * resolution * abs(ev.cost)
+                and step_norm < 1e3 * stop):
+            # the full step's model decrease −½ gᵀc is below a tenth of the resolution of J
+            # itself (a robot's GJK distances): further iterations cannot be told apart
+            met = True
+            notes["stopped"] = "model decrease below the cost resolution"
+            break
         gnorms.append(gnorm)
         if (len(gnorms) > 3 and gnorms[-1] > 0.9 * gnorms[-4]
                 and max(abs(c - history[-1]) for c in history[-4:]) <= slack * abs(history[-1])):
@@ -399,7 +407,7 @@ def solve_direct(
     problem: Problem,
     dt: float = 0.01,
     guess: Trajectory | None = None,
-    tol: float = 1e-8,
+    tol: float | None = None,
     max_iter: int = 100,
     verbose: bool = False,
     windings=None,
@@ -414,7 +422,9 @@ def solve_direct(
     Args:
         dt: target knot spacing [s]; each segment gets round(T_i/dt) ≥ 2 equal steps.
         guess: optional initial trajectory (any Trajectory on the same space; resampled).
-        tol: step tolerance (relative) for convergence.
+        tol: step tolerance (relative) for convergence (default: the space's
+            ``default_tol``, 1e-8; 1e-6 on a robot's joint space, whose distances limit the
+            attainable accuracy).
         max_iter: Gauss–Newton iteration limit.
         verbose: print one line per iteration.
         windings: SE(2) only: extra 2π turns of the heading per segment.
@@ -435,6 +445,8 @@ def solve_direct(
     solved by its constrained transcription's SQP (:mod:`planner.constraint.solve`), which
     starts from this method's solution of the relaxed problem and shares its mesh and ladder.
     """
+    if tol is None:
+        tol = problem.space.default_tol
     if problem.space.velocity_constraint is not None:
         return problem.space.transcription.solve(problem, dt, guess, tol, max_iter, verbose, windings,
                                                  log_segments, sides)

@@ -101,6 +101,7 @@ class JointSpace(Space):
     supports_world_shapes = True
     sampled_homotopies = True
     cost_resolution = 1e-9
+    default_tol = 1e-6
     supports_certificate = False
     supports_shooting = False
     position_dim = 3

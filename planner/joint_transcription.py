@@ -112,21 +112,34 @@ class JointTranscription:
         Aacc = np.linalg.solve(Mm, tau[..., None])[..., 0]
         out = {"tau": tau, "M": Mm, "A": Aacc, "L": L}
         if want:
-            # ∂M/∂q: dM[p, :, j, i] = ∂(M e_j)/∂q_i = ∂_q rnea₀(q, 0, e_j)[:, i]
             zero = np.zeros(n)
-            eye = np.eye(n)
-            dM = np.empty((P, n, n, n))
+            dMA = np.empty((P, n, n))
             for k in range(P):
-                for j in range(n):
-                    dM[k, :, j, :] = pin.computeRNEADerivatives(model, data, q[k], zero, eye[j])[0]
-            dMA = np.einsum("pajq,pj->paq", dM, Aacc)
-            dMv = np.einsum("pajq,pj->paq", dM, v) if sigma > 0 else None
-            # the factor's variation: L⁻¹ δL_i = Φ(L⁻¹ ∂_i M L⁻ᵀ), Φ = strict lower part + ½ diagonal
-            Linv = np.linalg.inv(L)
-            X = np.einsum("pab,pbci,pdc->padi", Linv, dM, Linv, optimize=True)
-            X *= (np.tril(np.ones((n, n)), -1) + 0.5 * eye)[None, :, :, None]
-            out.update(tq=tq, tv=tv, dMA=dMA, dMv=dMv, dL=X)
+                dMA[k] = pin.computeRNEADerivatives(model, data, q[k], zero, Aacc[k])[0]
+            dMv = None
+            if sigma > 0:
+                dMv = np.empty((P, n, n))
+                for k in range(P):
+                    dMv[k] = pin.computeRNEADerivatives(model, data, q[k], zero, v[k])[0]
+            out.update(tq=tq, tv=tv, dMA=dMA, dMv=dMv)
         return out
+
+    def _factor_variation(self, q: np.ndarray, L: np.ndarray) -> np.ndarray:
+        """L⁻¹ δL along each tangent direction, (P, n, n, n): Φ(L⁻¹ ∂_i M L⁻ᵀ) with ∂_i M
+        from ∂_q rnea₀(q, 0, e_j) (only the Gauss–Newton matrix needs it)."""
+        model = self.space.model
+        data = model.createData()
+        P, n = q.shape[0], self.space.nv
+        zero = np.zeros(n)
+        eye = np.eye(n)
+        dM = np.empty((P, n, n, n))  # dM[p, :, j, i] = ∂(M e_j)/∂q_i
+        for k in range(P):
+            for j in range(n):
+                dM[k, :, j, :] = pin.computeRNEADerivatives(model, data, q[k], zero, eye[j])[0]
+        Linv = np.linalg.inv(L)
+        X = np.einsum("pab,pbci,pdc->padi", Linv, dM, Linv, optimize=True)
+        X *= (np.tril(np.ones((n, n)), -1) + 0.5 * eye)[None, :, :, None]
+        return X
 
     # ---- potentials ---------------------------------------------------------------------------
     def _potentials(self, problem, q, om_flat, want: bool):
@@ -226,7 +239,7 @@ class JointTranscription:
                 L = dyn["L"]
                 # exact Jacobians of the residuals r = L⁻¹τ and r_v = √σ Lᵀv:
                 # δr = L⁻¹δτ − (L⁻¹δL) r,  δr_v = √σ (Lᵀδv + (L⁻¹δL)ᵀ Lᵀ v)
-                X = dyn["dL"]  # (P, n, n, n_dir): L⁻¹ δL along each tangent direction
+                X = self._factor_variation(qf, L)  # (P, n, n, n_dir): L⁻¹ δL per direction
                 r = np.linalg.solve(L, tau_[..., None])[..., 0]
                 S[:, :n, :, 0] = np.linalg.solve(L, T0) - np.einsum("paci,pc->pai", X, r)
                 S[:, :n, :, 1] = np.linalg.solve(L, T1)

@@ -61,6 +61,8 @@ class Space:
     #: rounding (a robot's distances come from GJK/EPA on convex hulls, accurate to about
     #: 1e-9 relative); the direct method's rounding-floor stop uses it
     cost_resolution: float = 0.0
+    #: the direct method's default relative step tolerance
+    default_tol: float = 1e-8
     #: closed-form batched J_r(ξ)⁻¹ of the charts, or None (the series is inverted)
     closed_form_right_jacobian_inv = None
     #: closed-form batched bound of ‖ad_ξ‖₂, or None (the Frobenius norm bounds it)
