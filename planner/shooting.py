@@ -51,6 +51,8 @@ class ShootingTrajectory(Trajectory):
             discrete flow, so the curve arriving at a node meets it to the defect level).
     """
 
+    nodal_curve = False
+
     def __init__(self, problem, mesh, X, Z, substeps: int, info=None):
         self.Z = np.asarray(Z, dtype=float)
         self.substeps = int(substeps)

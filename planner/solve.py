@@ -40,8 +40,8 @@ def check_result(problem: Problem, traj: Trajectory, method: str = "") -> Trajec
     diag = SolverDiagnostics(method or traj.info.method, traj.info.iterations, traj.info.residual,
                              list(traj.info.cost_history))
     scale = 1.0 + float(np.max(np.abs(problem.space.configuration(problem.waypoints))))
-    err = traj.waypoint_errors()
-    if np.max(err) > WAYPOINT_TOL * scale:
+    if traj.max_waypoint_error() > WAYPOINT_TOL * scale:
+        err = traj.waypoint_errors()
         i = int(np.argmax(err))
         diag.message = "waypoint missed"
         raise SolverError(f"trajectory misses waypoints[{i}] by {err[i]:.3g}", diag)

@@ -184,6 +184,20 @@ class Trajectory:
         t = np.asarray(t, dtype=float)
         return self.space.obstacle_clearances(self.problem.obstacles, self.points(t), t - self.problem.times[0])
 
+    #: the curve passes through its nodal points X at the knots exactly (the Hermite chart
+    #: curve does: x(t_k) = X_k·Exp(0)); subclasses with another curve set False
+    nodal_curve: bool = True
+
+    def max_waypoint_error(self) -> float:
+        """The largest waypoint error: on a nodal curve the pinned knots against the
+        waypoints (exact by construction, checked in O(N)); else :meth:`waypoint_errors`."""
+        if self.nodal_curve:
+            pinned = self.X[self.mesh.waypoint_knots]
+            scale = np.max(np.abs(pinned), initial=1.0)
+            if np.max(np.abs(pinned - self.problem.waypoints)) <= 1e-14 * scale:
+                return 0.0
+        return float(np.max(self.waypoint_errors()))
+
     def waypoint_errors(self) -> np.ndarray:
         """Metric distance between x(T_i) and each waypoint (as configurations: on SE(2) the
         heading modulo 2π)."""

@@ -223,6 +223,8 @@ class ShootingTrajectory(Trajectory):
     states (u, ω and their derivatives are those of an extremal, vy ≡ 0); λ(t) from the
     state. J and the clearance are those of this curve."""
 
+    nodal_curve = False
+
     def __init__(self, problem, layout: _Layout, Y, steps: int, info: SolverInfo):
         self.problem = problem
         self.space = problem.space

@@ -28,6 +28,8 @@ class ConstrainedTrajectory(Trajectory):
         defects: the interval defects (M, 3) of the nodal data (round-off after a solve).
     """
 
+    nodal_curve = False
+
     def __init__(self, problem, layout: Layout, z, info: SolverInfo | None, ev, multipliers=None):
         X, V, A, Sl, Sr = layout.unpack(np.asarray(z, float))
         ev.chart = (Sl, Sr)
