@@ -39,38 +39,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from planner.seeding import collision_geometry  # the optimiser's geometry and pairs
+
 __all__ = ["OmplResult", "collision_geometry", "solve_ompl"]
-
-
-def collision_geometry(problem):
-    """pin.GeometryModel with RobotCollision's geometry and pairs (see the module doc)."""
-    import coal
-
-    from planner.robot_collision import convex_hull
-    from planner.shapes import coal_shape
-
-    space = problem.space
-    robot = space.robot
-    gm = pin.GeometryModel()
-    moving = []
-    for gid, go in enumerate(robot.collision_model.geometryObjects):
-        g = go.copy()
-        if isinstance(g.geometry, coal.BVHModelBase):
-            g.geometry = convex_hull(np.array(g.geometry.vertices(), dtype=float))
-        gm.addGeometryObject(g)
-        if int(g.parentJoint) != 0:
-            moving.append(gid)
-    obs = []
-    for j, ob in enumerate(problem.obstacles):
-        shape, M = coal_shape(ob, f"obstacles[{j}]")
-        obs.append(gm.addGeometryObject(pin.GeometryObject(f"obstacle {j}", 0, 0, M, shape)))
-    for g in moving:
-        for o in obs:
-            gm.addCollisionPair(pin.CollisionPair(int(g), int(o)))
-    if getattr(space, "self_collision", True):
-        for a, b in robot.self_collision_pairs:
-            gm.addCollisionPair(pin.CollisionPair(int(a), int(b)))
-    return gm
 
 
 class _Checker:

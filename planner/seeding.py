@@ -128,43 +128,44 @@ def _ompl_seed(seed, segment: int) -> int:
 
 
 # --------------------------------------------------------------------------- validity
+def collision_geometry(problem) -> pin.GeometryModel:
+    """pin.GeometryModel of the robot's collision geometry against the problem's obstacles,
+    with the same pairs and geometry as the optimiser's RobotCollision (meshes replaced by
+    their convex hulls, moving geometries × obstacles, the enabled self pairs), for
+    pin.computeCollisions with a security margin: one C++ call per state, ~6x faster than
+    RobotCollision's Python broad phase (the benchmarks' OMPL peer uses it too)."""
+    import coal
+
+    from .robot_collision import convex_hull
+    from .shapes import coal_shape
+
+    space = problem.space
+    robot = space.robot
+    gm = pin.GeometryModel()
+    moving = []
+    for gid, go in enumerate(robot.collision_model.geometryObjects):
+        g = go.copy()
+        if isinstance(g.geometry, coal.BVHModelBase):
+            g.geometry = convex_hull(np.array(g.geometry.vertices(), dtype=float))
+        gm.addGeometryObject(g)
+        if int(g.parentJoint) != 0:
+            moving.append(gid)
+    obs = []
+    for j, ob in enumerate(problem.obstacles):
+        shape, M = coal_shape(ob, f"obstacles[{j}]")
+        obs.append(gm.addGeometryObject(pin.GeometryObject(f"obstacle {j}", 0, 0, M, shape)))
+    for g in moving:
+        for o in obs:
+            gm.addCollisionPair(pin.CollisionPair(int(g), int(o)))
+    if space.self_collision:
+        for a, b in robot.self_collision_pairs:
+            gm.addCollisionPair(pin.CollisionPair(int(a), int(b)))
+    return gm
+
+
 def _collision_model(problem):
-    """(GeometryModel, GeometryData) of the robot's collision geometry against the
-    problem's obstacles with the same pairs and geometry as the optimiser's RobotCollision
-    (meshes replaced by their convex hulls, moving geometries × obstacles, the enabled self
-    pairs), for pin.computeCollisions with a security margin: one C++ call per state,
-    ~6x faster than RobotCollision's Python broad phase. Cached on the problem."""
-
-    def build(problem):
-        import coal
-
-        from .robot_collision import convex_hull
-        from .shapes import coal_shape
-
-        space = problem.space
-        robot = space.robot
-        gm = pin.GeometryModel()
-        moving = []
-        for gid, go in enumerate(robot.collision_model.geometryObjects):
-            g = go.copy()
-            if isinstance(g.geometry, coal.BVHModelBase):
-                g.geometry = convex_hull(np.array(g.geometry.vertices(), dtype=float))
-            gm.addGeometryObject(g)
-            if int(g.parentJoint) != 0:
-                moving.append(gid)
-        obs = []
-        for j, ob in enumerate(problem.obstacles):
-            shape, M = coal_shape(ob, f"obstacles[{j}]")
-            obs.append(gm.addGeometryObject(pin.GeometryObject(f"obstacle {j}", 0, 0, M, shape)))
-        for g in moving:
-            for o in obs:
-                gm.addCollisionPair(pin.CollisionPair(int(g), int(o)))
-        if space.self_collision:
-            for a, b in robot.self_collision_pairs:
-                gm.addCollisionPair(pin.CollisionPair(int(a), int(b)))
-        return gm
-
-    gm = problem.derived("seeding.collision_model", build)
+    """(GeometryModel, GeometryData) of :func:`collision_geometry`, cached on the problem."""
+    gm = problem.derived("seeding.collision_model", collision_geometry)
     return gm, pin.GeometryData(gm)
 
 
