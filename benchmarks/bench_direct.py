@@ -2,7 +2,10 @@
 (187 to 18,700 knot intervals): median wall time of several solves, peak memory
 (tracemalloc, numpy allocations included), iterations, and time per knot.
 
-    python benchmarks/bench_direct.py [--repeat N] [--dts 0.01 0.001 0.0001]
+    python benchmarks/bench_direct.py [--repeat N] [--dts 0.01 0.001 0.0001] [--threads 1|2|auto]
+
+``--threads`` fixes the kernels' threads (planner.kernels.use_threads); the default is
+their automatic choice (benchmarks/bench_threads.py compares them).
 
 Cost per knot must stay about constant: the Gauss–Newton matrix is block-banded.
 """
@@ -18,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import planner
+from planner import kernels
 from planner.examples import paper_se3_problem
 
 
@@ -48,7 +52,13 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--dts", type=float, nargs="+", default=[0.01, 0.001, 0.0001])
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
+    ap.add_argument("--threads", default="auto", help="kernel threads: a number, or auto (default)")
     args = ap.parse_args(argv)
+    with kernels.use_threads(None if args.threads == "auto" else int(args.threads)):
+        return _run(args)
+
+
+def _run(args) -> int:
     planner.solve(paper_se3_problem(), dt=0.05)  # warm-up (imports, caches)
     rows = []
     print(f"{'dt':>8} {'intervals':>9} {'median [s]':>11} {'per interval [us]':>18} {'peak [MiB]':>11} {'its':>4} {'J':>14}")

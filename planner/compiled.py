@@ -1,23 +1,29 @@
 """Dispatch of the direct method's hot paths to the compiled kernels of
 :mod:`planner.kernels`.
 
-The compiled path covers the four built-in groups (Rⁿ, SO(3), SE(2), SE(3)) with any
-inertia, Sphere and ForbiddenOrientation obstacles; other obstacle types use the numpy reference
-of :mod:`planner.discretisation` (the tests run both and compare). Setting the
-environment variable ``PLANNER_KERNELS=numpy`` forces the reference everywhere.
+The compiled path covers the spaces that declare a ``kernel_id`` (the four built-in
+groups Rⁿ, SO(3), SE(2), SE(3) with any inertia, and their subclasses such as the
+Unicycle) and the obstacles that declare a ``kernel_kind`` ("sphere", and "orientation"
+on a space with rotations), static ones only; the rest uses the numpy reference of
+:mod:`planner.discretisation` (the tests run both and compare). Setting the environment
+variable ``PLANNER_KERNELS=numpy`` forces the reference everywhere.
+
+The kernels are compiled on first use (numba caches them on disk: later processes load
+them in a fraction of a second), one signature each; :func:`prepare` says so on stderr
+and on the ``planner.kernels`` logger while it compiles. Each call picks its threads
+from its size and the idle cores (:func:`planner.kernels.thread_count`).
 """
 
 from __future__ import annotations
 
 import os
+import threading
+from collections.abc import MutableMapping
 
-import numba
 import numpy as np
 
 from . import kernels
 from .interpolation import hermite_basis
-
-_GROUP_IDS = {"Euclidean": kernels.EUCLIDEAN, "SO3": kernels.SO3, "SE2": kernels.SE2, "SE3": kernels.SE3}
 
 
 def enabled() -> bool:
@@ -25,22 +31,29 @@ def enabled() -> bool:
     return os.environ.get("PLANNER_KERNELS", "").lower() != "numpy"
 
 
+def kernel_id(space):
+    """The space's declared kernel id (``planner.kernels.EUCLIDEAN`` … ``SE3``), or None.
+    Spaces declare it as the class attribute ``kernel_id``; subclasses inherit it."""
+    return getattr(space, "kernel_id", None)
+
+
 def supports_space(space) -> bool:
     """True if the space's group operations have compiled kernels."""
-    return enabled() and type(space).__name__ in _GROUP_IDS
+    return enabled() and kernel_id(space) is not None
 
 
 def supports(problem) -> bool:
-    """True if the problem's space and obstacles have compiled kernels (Sphere, and
-    ForbiddenOrientation on SO(3)/SE(3))."""
-    from .obstacles import ForbiddenOrientation, Sphere
-
+    """True if the problem's space and obstacles have compiled kernels: static obstacles
+    that declare ``kernel_kind`` "sphere" (on a space with a position), or "orientation"
+    on a space with rotations (SO(3), SE(3))."""
     if not supports_space(problem.space):
         return False
-    if any(ob.moving for ob in problem.obstacles):  # moving obstacles: the numpy reference
-        return False
-    rot = type(problem.space).__name__ in ("SO3", "SE3")
-    return all(type(ob) is Sphere or (rot and type(ob) is ForbiddenOrientation) for ob in problem.obstacles)
+    rot = kernel_id(problem.space) in (kernels.SO3, kernels.SE3)
+    for ob in problem.obstacles:
+        kind = getattr(ob, "kernel_kind", None)
+        if ob.moving or not (kind == "sphere" or (kind == "orientation" and rot)):
+            return False
+    return True
 
 
 def _coo(T: np.ndarray, tol: float = 0.0):
@@ -49,16 +62,25 @@ def _coo(T: np.ndarray, tol: float = 0.0):
     return np.ascontiguousarray(idx.astype(np.int64)), np.ascontiguousarray(T[tuple(idx.T)])
 
 
+def _arr(a, dtype=float) -> np.ndarray:
+    """``a`` as the kernels take it: C-contiguous, of ``dtype``, writeable (a copy only if
+    needed), so every call matches the kernel's one compiled signature."""
+    a = np.ascontiguousarray(a, dtype=dtype)
+    return a if a.flags.writeable else a.copy()
+
+
 class SpaceConstants:
     """Per-space arrays the kernels read (built once and cached on the space)."""
 
     def __init__(self, space):
         m = space.metric
-        self.gid = _GROUP_IDS[type(space).__name__]
+        self.gid = int(kernel_id(space))
+        #: the group markers the kernels take (planner.kernels.group_markers)
+        self.marks = kernels.group_markers(self.gid)
         self.gi, self.gv = _coo(m.gamma)
         self.ri, self.rv = _coo(m.curvature_tensor)
-        self.inertia = np.ascontiguousarray(m.inertia)
-        self.cholT = np.ascontiguousarray(m.chol.T)
+        self.inertia = _arr(m.inertia)
+        self.cholT = _arr(m.chol.T)
 
 
 def space_constants(space) -> SpaceConstants:
@@ -71,14 +93,12 @@ def space_constants(space) -> SpaceConstants:
 class ObstacleArrays:
     """The problem's obstacles as the kernels read them: spheres (centers, ρ², ρ, τ and
     their index in ``problem.obstacles``) and forbidden orientations (Q flat, ρ², ρ, τ,
-    index)."""
+    index), sorted by their declared ``kernel_kind``."""
 
     def __init__(self, problem):
-        from .obstacles import Sphere
-
         obs = problem.obstacles
-        sph = [(j, ob) for j, ob in enumerate(obs) if type(ob) is Sphere]
-        ori = [(j, ob) for j, ob in enumerate(obs) if type(ob) is not Sphere]
+        sph = [(j, ob) for j, ob in enumerate(obs) if getattr(ob, "kernel_kind", None) == "sphere"]
+        ori = [(j, ob) for j, ob in enumerate(obs) if getattr(ob, "kernel_kind", None) == "orientation"]
         pd = problem.space.position_dim if sph else 0
         self.count = len(obs)
         self.centers = np.array([ob.center for _, ob in sph], dtype=float).reshape(len(sph), pd)
@@ -98,18 +118,49 @@ def obstacle_arrays(problem) -> ObstacleArrays:
     return problem.derived("kernel obstacles", ObstacleArrays)
 
 
-_SCRATCH: dict = {}
+class _ThreadScratch(MutableMapping):
+    """The reused work arrays, one dict per Python thread (solves running at once in
+    several threads never share a buffer)."""
+
+    def __init__(self):
+        self._local = threading.local()
+
+    def _d(self) -> dict:
+        d = getattr(self._local, "d", None)
+        if d is None:
+            d = self._local.d = {}
+        return d
+
+    def __getitem__(self, key):
+        return self._d()[key]
+
+    def __setitem__(self, key, value):
+        self._d()[key] = value
+
+    def __delitem__(self, key):
+        del self._d()[key]
+
+    def __iter__(self):
+        return iter(self._d())
+
+    def __len__(self):
+        return len(self._d())
+
+
+_SCRATCH = _ThreadScratch()
 _SCRATCH_MAX_BYTES = 64 * 2**20
 
 
 def trim_scratch(max_bytes: int = _SCRATCH_MAX_BYTES, max_total: int = 4 * _SCRATCH_MAX_BYTES) -> None:
-    """Drop the reused work arrays larger than ``max_bytes``, and all of them if together
-    they exceed ``max_total`` (the direct solver calls this when it returns: the arrays of
-    meshes up to ~6,000 intervals stay for the next solve, larger ones are released)."""
-    for key in [k for k, a in _SCRATCH.items() if a.nbytes > max_bytes]:
-        del _SCRATCH[key]
-    if sum(a.nbytes for a in _SCRATCH.values()) > max_total:
-        _SCRATCH.clear()
+    """Drop this thread's reused work arrays larger than ``max_bytes``, and all of them if
+    together they exceed ``max_total`` (the direct solver calls this when it returns: the
+    arrays of meshes up to ~6,000 intervals stay for the next solve, larger ones are
+    released)."""
+    d = _SCRATCH._d()
+    for key in [k for k, a in d.items() if a.nbytes > max_bytes]:
+        del d[key]
+    if sum(a.nbytes for a in d.values()) > max_total:
+        d.clear()
 
 
 def scratch(name: str, shape: tuple, order: str = "C") -> np.ndarray:
@@ -119,11 +170,13 @@ def scratch(name: str, shape: tuple, order: str = "C") -> np.ndarray:
     (the allocator returns such blocks to the system), which on a virtual machine took
     about a third of a 0.01 s-step solve. One array per (name, shape): the levels of a
     ladder keep theirs. Contents are valid until the next call with the same name and
-    shape; :func:`trim_scratch` releases the large ones."""
+    shape in the same thread (each thread has its own); :func:`trim_scratch` releases the
+    large ones."""
+    d = _SCRATCH._d()
     key = (name, shape, order)
-    a = _SCRATCH.get(key)
+    a = d.get(key)
     if a is None:
-        a = _SCRATCH[key] = np.empty(shape, order=order)
+        a = d[key] = np.empty(shape, order=order)
     return a
 
 
@@ -137,75 +190,99 @@ def _unit_basis(tau: np.ndarray, order: int) -> np.ndarray:
     if B is None:
         if len(_BASIS_CACHE) > 64:
             _BASIS_CACHE.clear()
-        B = _BASIS_CACHE[key] = np.ascontiguousarray(hermite_basis(tau, 1.0, order=order))
+        B = _BASIS_CACHE[key] = _arr(hermite_basis(tau, 1.0, order=order))
     return B
 
 
 def flat_points(X: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(X.reshape(X.shape[0], -1), dtype=float)
+    return _arr(X.reshape(X.shape[0], -1))
 
 
-_ANNOUNCED = False
-#: True once this process found the kernels missing from numba's cache (its first solve
-#: then includes their compilation; the solver notes it in SolverInfo.notes)
+#: True once this process compiled the kernels (its first solve then includes their
+#: compilation; the solver notes it in SolverInfo.notes)
 COMPILING = False
+_READY: set = set()  # groups whose kernels this process has ready
+_PENDING: set = set()
+_LOCK = threading.Lock()
+_PREPARING = threading.RLock()
+_GROUP_NAMES = {kernels.EUCLIDEAN: "Rn", kernels.SO3: "SO(3)", kernels.SE2: "SE(2)", kernels.SE3: "SE(3)"}
+
+
+def _use(k: SpaceConstants) -> None:
+    """Before a kernel call on the space of constants ``k``: its group's kernels ready."""
+    if k.gid not in _READY:
+        with _LOCK:
+            _PENDING.add(k.gid)
+    _announce_compilation()
 
 
 def _announce_compilation() -> None:
-    """Say so on stderr, once per process, when the kernels are not in numba's disk cache
-    yet (first use after installing or upgrading: compiling takes about 30 s)."""
-    global _ANNOUNCED
-    if _ANNOUNCED:
+    """Make the direct method's kernels ready for the groups in use
+    (:func:`planner.kernels.prepare`: loaded from numba's disk cache, or compiled on first
+    use with a line on stderr and progress on the ``planner.kernels`` logger), noting in
+    :data:`COMPILING` that this process compiled them. One thread prepares, the others
+    wait for it."""
+    global COMPILING
+    if not _PENDING:
         return
-    _ANNOUNCED = True
-    try:  # numba's cache index (private API: only used for this message)
-        cached = bool(kernels.evaluate._cache._cache_file._load_index())
-    except Exception:
-        return
-    if not cached:
-        import sys
-
-        global COMPILING
-        COMPILING = True
-        print("planner: compiling the direct method's kernels (first use only, about 30 s; "
-              "cached afterwards)", file=sys.stderr, flush=True)
+    with _PREPARING:
+        while _PENDING:
+            gid = min(_PENDING)
+            name = f"the direct method's kernels for {_GROUP_NAMES[gid]}"
+            if kernels.prepare(kernels.DIRECT_KERNELS, gid, name):
+                COMPILING = True
+            _READY.add(gid)
+            _PENDING.discard(gid)
 
 
 def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights):
     """The compiled :func:`planner.discretisation._evaluate` (same CurveEvaluation)."""
     from .evaluation import CurveEvaluation
 
-    _announce_compilation()
-
     space = problem.space
     k = space_constants(space)
+    _use(k)
     n = space.dim
     M = mesh.num_intervals
     Q = tau.size
+    O = len(problem.obstacles)
     ob = obstacle_arrays(problem)
     Xf = flat_points(X)
-    V = np.ascontiguousarray(V, dtype=float)
-    A = np.ascontiguousarray(A, dtype=float)
+    V = _arr(V)
+    A = _arr(A)
+    h = _arr(mesh.h)
     chart = np.empty((M, 3, n))
     want = gradient or hessian
     grad = np.empty((M, 6 * n)) if want else np.empty((0, 0))
     hess = scratch("hessian", (M, 6 * n, 6 * n)) if hessian else np.empty((0, 0, 0))
     vq = np.empty((M, Q, n))
     w2q = np.empty((M, Q, n))
-    pots = np.empty(len(problem.obstacles))
-    args = (k.gid, Xf, V, A, mesh.h, _unit_basis(tau, 2), weights, k.gi, k.gv, k.ri, k.rv,
+    nchunk = kernels.chunk_count(M, 16)
+    acc_c = np.empty(nchunk)
+    vel_c = np.empty(nchunk)
+    feas_c = np.empty(nchunk, dtype=np.bool_)
+    pots_c = np.empty((nchunk, O))
+    threads = kernels.thread_count(M * kernels.COST_US["chart"])
+    kernels.run_chunks(kernels.chart_data, nchunk, (*k.marks, Xf, V, A, chart), threads)
+    cost_us = M * kernels.COST_US["hessian" if hessian else ("gradient" if want else "energy")]
+    args = (*k.marks, Xf, V, A, h, _unit_basis(tau, 2), _arr(weights), k.gi, k.gv, k.ri, k.rv,
             k.inertia, k.cholT, float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx,
-            ob.Qs, ob.rho2, ob.otaus, ob.oidx, want, hessian, chart, grad, hess, vq, w2q, pots)
-    acc, vel, feasible = kernels.evaluate(*args, numba.get_num_threads())
+            ob.Qs, ob.rho2, ob.otaus, ob.oidx, bool(want), bool(hessian), chart, grad, hess, vq, w2q,
+            acc_c, vel_c, feas_c, pots_c)
+    kernels.run_chunks(kernels.evaluate, nchunk, args, kernels.thread_count(cost_us))
+    acc = float(np.sum(acc_c))
+    vel = float(np.sum(vel_c))
+    feasible = bool(np.all(feas_c))
+    pots = np.sum(pots_c, axis=0)
     terms = {"acceleration": acc, "velocity": vel}
     pot_total = 0.0
-    for j in range(len(problem.obstacles)):
+    for j in range(O):
         terms[f"obstacle {j}"] = float(pots[j])
         if np.isfinite(pots[j]):
             pot_total += float(pots[j])
     cost = acc + vel + pot_total if feasible else np.inf
     chart_t = (chart[:, 0], chart[:, 1], chart[:, 2])
-    ev = CurveEvaluation(cost, terms, bool(feasible), None, vq, w2q, chart=chart_t)
+    ev = CurveEvaluation(cost, terms, feasible, None, vq, w2q, chart=chart_t)
     if want and feasible:
         ev.gradient = grad
         ev.matrix_builder = lambda: evaluate(problem, mesh, X, V, A, True, True, tau, weights).hessian
@@ -215,52 +292,67 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
 
 
 def clearance(problem, mesh, X, V, A, samples_per_interval: int, chart) -> np.ndarray:
-    """Compiled :func:`planner.discretisation.fine_clearance` (Sphere obstacles)."""
-    space = problem.space
-    k = space_constants(space)
+    """Compiled :func:`planner.discretisation.fine_clearance`."""
+    k = space_constants(problem.space)
+    _use(k)
     ob = obstacle_arrays(problem)
     tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
     B0 = _unit_basis(tau, 0)[0]
-    ch = np.ascontiguousarray(np.stack(chart, axis=1))
-    return kernels.clearance_grid(k.gid, flat_points(X), np.ascontiguousarray(V, float),
-                                  np.ascontiguousarray(A, float), mesh.h, ch, B0, ob.centers, ob.radii,
-                                  ob.sidx, ob.Qs, ob.rhos, ob.oidx, ob.count, numba.get_num_threads())
+    M = mesh.num_intervals
+    nchunk = kernels.chunk_count(M, 16)
+    mins = np.empty((nchunk, ob.count))
+    args = (*k.marks, flat_points(X), _arr(V), _arr(A), _arr(mesh.h), _arr(np.stack(chart, axis=1)), B0,
+            ob.centers, ob.radii, ob.sidx, ob.Qs, ob.rhos, ob.oidx, mins)
+    cost_us = M * tau.size * max(1, ob.count) * kernels.COST_US["clearance sample"]
+    kernels.run_chunks(kernels.clearance_grid, nchunk, args, kernels.thread_count(cost_us))
+    return np.min(mins, axis=0)
 
 
 def retract(space, X, V, A, c, alpha: float):
     """Compiled :func:`planner.direct._retract`."""
     k = space_constants(space)
+    _use(k)
     Xf = flat_points(X)
-    Xn = np.empty_like(Xf)
-    Vn = np.empty_like(V)
-    An = np.empty_like(A)
-    kernels.retract(k.gid, Xf, np.ascontiguousarray(V, float), np.ascontiguousarray(A, float),
-                    np.ascontiguousarray(c, float), float(alpha), Xn, Vn, An)
+    V = _arr(V)
+    Xn = np.empty(Xf.shape)
+    Vn = np.empty(V.shape)
+    An = np.empty(V.shape)
+    kernels.retract(*k.marks, Xf, V, _arr(A), _arr(c), float(alpha), Xn, Vn, An)
     return Xn.reshape(X.shape), Vn, An
 
 
 def curve_states(space, mesh, X, V, A, chart, t: np.ndarray):
     """Compiled ``Trajectory.state``: (x, v, v', D²x) at the times t (any shape)."""
     k_const = space_constants(space)
+    _use(k_const)
     shape = t.shape
     k, tau = mesh.locate(t.reshape(-1))
-    Bt = np.ascontiguousarray(hermite_basis(tau, 1.0, order=2))
+    Bt = _arr(hermite_basis(tau, 1.0, order=2))
     T = k.size
     n = space.dim
     xo = np.empty((T, int(np.prod(space.point_shape))))
     vo = np.empty((T, n))
     ao = np.empty((T, n))
     w2o = np.empty((T, n))
-    ch = np.ascontiguousarray(np.stack(chart, axis=1))
-    kernels.curve_states(k_const.gid, flat_points(X), np.ascontiguousarray(V, float), np.ascontiguousarray(A, float),
-                         mesh.h, ch, k.astype(np.int64), Bt, k_const.gi, k_const.gv, xo, vo, ao, w2o)
+    args = (*k_const.marks, flat_points(X), _arr(V), _arr(A), _arr(mesh.h), _arr(np.stack(chart, axis=1)),
+            _arr(k, np.int64), Bt, k_const.gi, k_const.gv, xo, vo, ao, w2o)
+    kernels.run_chunks(kernels.curve_states, kernels.chunk_count(T, 64), args,
+                       kernels.thread_count(T * kernels.COST_US["curve sample"]))
     return (xo.reshape(shape + space.point_shape), vo.reshape(shape + (n,)), ao.reshape(shape + (n,)),
             w2o.reshape(shape + (n,)))
 
 
 def integrate(space, X: np.ndarray, xis: np.ndarray) -> np.ndarray:
-    """Compiled ``space.compose(X, space.exp(xis))`` for stacks of points (K, …)."""
+    """Compiled ``space.compose(X, space.exp(xis))`` for stacks of points (K, …): the
+    point update of :func:`retract` with α = 1 (the same arithmetic; the velocities it
+    also updates are discarded)."""
+    k = space_constants(space)
+    _use(k)
     Xf = flat_points(X)
-    out = np.empty_like(Xf)
-    kernels.integrate(space_constants(space).gid, Xf, np.ascontiguousarray(xis, dtype=float), out)
-    return out.reshape(X.shape)
+    K, n = Xf.shape[0], space.dim
+    c = np.zeros((K, 3, n))
+    c[:, 0] = np.reshape(xis, (K, n))
+    Z = np.zeros((K, n))
+    Xn = np.empty(Xf.shape)
+    kernels.retract(*k.marks, Xf, Z, Z, c.reshape(-1), 1.0, Xn, np.empty((K, n)), np.empty((K, n)))
+    return Xn.reshape(X.shape)

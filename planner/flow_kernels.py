@@ -33,20 +33,23 @@ as :func:`planner.integrators._dexpinv`).
 
 from __future__ import annotations
 
-import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from .kernels import SE3, _compose, _exp, _lie_bracket, _log_rel, _orientation_log, _position
+from . import kernels
+from .kernels import (_COUNT, _F1, _F2, _F3, _G, _I1, _I2, _claim, _compose, _exp, _f8, _i8, _lie_bracket,
+                      _log_rel, _orientation_log, _position)
 
 SPHERE, ORIENTATION = 0, 1
+_HELPER = {"error_model": "numpy"}
+_ENTRY = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
 # ---------------------------------------------------------------------------------------
 # the vector field and one state's flow
 # ---------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True, error_model="numpy")
-def _field(gid, x, z, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2, otaus,
+@njit(**_HELPER)
+def _field(se3, so3, se2, x, z, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2, otaus,
            out, g3, curv, dV, p, d, P, work, phi):
     """out = z' = (v', w₂', w₃') of the necessary conditions at (x, z), z and out flat
     (v, w₂, w₃) of length 3n. (gi, gv): Γ[i, j, :] = ∇_{e_i} e_j as a coordinate list;
@@ -82,12 +85,12 @@ def _field(gid, x, z, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, tau
     for k in range(n):
         dV[k] = 0.0
     have_p = False
-    r_rot = 3 if gid == SE3 else 0
+    r_rot = 3 if se3 is not None else 0
     for r in range(O):
         s = opos[r]
         if okind[r] == SPHERE:
             if not have_p:
-                _position(gid, x, p, P)
+                _position(se3, so3, se2, x, p, P)
                 have_p = True
             pd = centers.shape[1]
             f = 0.0
@@ -103,7 +106,7 @@ def _field(gid, x, z, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, tau
                     dfj += d[i] * P[i, j]
                 dV[j] += (-taus[s] * (2.0 * dfj)) / f2
         else:
-            _orientation_log(gid, x, Qs[s], work, phi)
+            _orientation_log(se3, so3, se2, x, Qs[s], work, phi)
             f = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] - rho2[s]
             f2 = f * f
             for i in range(3):
@@ -115,17 +118,17 @@ def _field(gid, x, z, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, tau
         out[2 * n + k] -= 0.5 * g
 
 
-@njit(cache=True, nogil=True)
-def _dexpinv(gid, theta, u, out, b1, b2):
+@njit(**_HELPER)
+def _dexpinv(se3, so3, se2, theta, u, out, b1, b2):
     """out = dexp⁻¹_{−Θ}(u) ≈ u + ½[Θ, u] + (1/12)[Θ, [Θ, u]] (b1, b2: scratch)."""
-    _lie_bracket(gid, theta, u, b1)
-    _lie_bracket(gid, theta, b1, b2)
+    _lie_bracket(se3, so3, se2, theta, u, b1)
+    _lie_bracket(se3, so3, se2, theta, b1, b2)
     for i in range(u.shape[0]):
         out[i] = u[i] + 0.5 * b1[i] + (1.0 / 12.0) * b2[i]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _flow_state(gid, x0, z0, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
+@njit(**_HELPER)
+def _flow_state(se3, so3, se2, x0, z0, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
                 Qs, rho2, otaus, xo, zo, xs, xe, zs, th, K, L, b1, b2, g3, curv, dV, p, d, P, work, phi):
     """(xo, zo) = the flow of ``steps`` RKMK4 steps of size h from (x0, z0) (flat point,
     flat z of length 3n; xo, zo distinct from the inputs). The rest is scratch."""
@@ -138,7 +141,7 @@ def _flow_state(gid, x0, z0, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos,
     hh = 0.5 * h
     h6 = h / 6.0
     for _ in range(steps):
-        _field(gid, xo, zo, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2, otaus,
+        _field(se3, so3, se2, xo, zo, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2, otaus,
                L[0], g3, curv, dV, p, d, P, work, phi)
         for i in range(n):
             K[0, i] = zo[i]
@@ -148,22 +151,22 @@ def _flow_state(gid, x0, z0, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos,
                 th[i] = c * K[st - 1, i]
             for i in range(m3):
                 zs[i] = zo[i] + c * L[st - 1, i]
-            _exp(gid, th, xe)
-            _compose(gid, xo, xe, xs)
-            _dexpinv(gid, th, zs[:n], K[st], b1, b2)
-            _field(gid, xs, zs, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2,
+            _exp(se3, so3, se2, th, xe)
+            _compose(se3, so3, se2, xo, xe, xs)
+            _dexpinv(se3, so3, se2, th, zs[:n], K[st], b1, b2)
+            _field(se3, so3, se2, xs, zs, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2,
                    otaus, L[st], g3, curv, dV, p, d, P, work, phi)
         for i in range(n):
             th[i] = h6 * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
-        _exp(gid, th, xe)
-        _compose(gid, xo, xe, xs)
+        _exp(se3, so3, se2, th, xe)
+        _compose(se3, so3, se2, xo, xe, xs)
         for i in range(xo.shape[0]):
             xo[i] = xs[i]
         for i in range(m3):
             zo[i] = zo[i] + h6 * (L[0, i] + 2.0 * L[1, i] + 2.0 * L[2, i] + L[3, i])
 
 
-@njit(cache=True, nogil=True)
+@njit(**_HELPER)
 def _scratch(Pn, n, pd):
     """Work arrays of :func:`_flow_state` for points of Pn floats, dimension n and
     position dimension pd."""
@@ -175,13 +178,16 @@ def _scratch(Pn, n, pd):
 # ---------------------------------------------------------------------------------------
 # batched flow
 # ---------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True)
-def _flow_range(b0, b1, gid, X, Z, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
-                Qs, rho2, otaus, Xo, Zo):
-    """:func:`flow` on the states b0 … b1 − 1 (serial). The group helpers of
+@njit(**_ENTRY)
+def flow(counter, nchunk, se3, so3, se2, X, Z, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2,
+         taus, Qs, rho2, otaus, Xo, Zo):
+    """(Xo[b], Zo[b]) = ``steps`` RKMK4 steps of size h[b] from (X[b], Z[b]) for every
+    state b of the chunks this call claims (:func:`planner.kernels.run_chunks`): X (B,
+    point floats) flat points, Z (B, 3n) flat (v, w₂, w₃). The group helpers of
     :mod:`planner.kernels` count references to the arrays they are given (atomic
-    operations), so they only see this range's own work arrays, never rows of the arrays
+    operations), so they only see this call's own work arrays, never rows of the arrays
     shared between threads."""
+    B = X.shape[0]
     n = iinv.shape[0]
     Pn = X.shape[1]
     xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d, P, work, phi = _scratch(Pn, n, centers.shape[1])
@@ -190,42 +196,46 @@ def _flow_range(b0, b1, gid, X, Z, h, steps, gi, gv, ri, rv, iinv, sigma, okind,
     z0 = np.empty(3 * n)
     x1 = np.empty(Pn)
     z1 = np.empty(3 * n)
-    for b in range(b0, b1):
-        for i in range(Pn):
-            x0[i] = X[b, i]
-        for i in range(3 * n):
-            z0[i] = Z[b, i]
-        _flow_state(gid, x0, z0, h[b], steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
-                    Ql, rho2, otaus, x1, z1, xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d, P, work, phi)
-        for i in range(Pn):
-            Xo[b, i] = x1[i]
-        for i in range(3 * n):
-            Zo[b, i] = z1[i]
-
-
-@njit(cache=True, parallel=True)
-def flow(gid, X, Z, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2, otaus,
-         Xo, Zo, nthreads):
-    """(Xo[b], Zo[b]) = ``steps`` RKMK4 steps of size h[b] from (X[b], Z[b]) for every
-    state b: X (B, point floats) flat points, Z (B, 3n) flat (v, w₂, w₃). The states are
-    split into chunks (4 per thread of ``nthreads``) integrated in parallel."""
-    B = X.shape[0]
-    nchunk = max(1, min(B // 8, 4 * nthreads))
-    for c in prange(nchunk):
-        _flow_range(c * B // nchunk, (c + 1) * B // nchunk, gid, X, Z, h, steps, gi, gv, ri, rv, iinv, sigma,
-                    okind, opos, centers, r2, taus, Qs, rho2, otaus, Xo, Zo)
+    while True:
+        c = _claim(counter)
+        if c >= nchunk:
+            break
+        for b in range(c * B // nchunk, (c + 1) * B // nchunk):
+            for i in range(Pn):
+                x0[i] = X[b, i]
+            for i in range(3 * n):
+                z0[i] = Z[b, i]
+            _flow_state(se3, so3, se2, x0, z0, h[b], steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers,
+                        r2, taus, Ql, rho2, otaus, x1, z1, xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d, P,
+                        work, phi)
+            for i in range(Pn):
+                Xo[b, i] = x1[i]
+            for i in range(3 * n):
+                Zo[b, i] = z1[i]
 
 
 # ---------------------------------------------------------------------------------------
 # finite-difference flow Jacobians of the shooting defects
 # ---------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True, error_model="numpy")
-def _fd_range(t0, t1, gid, X, Z, h, steps, eps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
-              Qs, rho2, otaus, A):
-    """:func:`fd_jacobian` on the (interval, column) pairs t0 … t1 − 1 (serial; the group
-    helpers only see this range's own arrays, see :func:`_flow_range`)."""
+@njit(**_ENTRY)
+def fd_jacobian(counter, nchunk, se3, so3, se2, X, Z, h, steps, eps, gi, gv, ri, rv, iinv, sigma, okind, opos,
+                centers, r2, taus, Qs, rho2, otaus, A):
+    """Central-difference Jacobians of the shooting defects of every interval m in its
+    left node s_m = (x_m, z_m) (X (M+1, point floats), Z (M+1, 3n) flat, h (M,) RKMK4 step
+    sizes, eps (M, 4n)):
+
+        A[m, :, j] = (D_m(s_m ⊕ ε_mj e_j) − D_m(s_m ⊕ −ε_mj e_j)) / (2ε_mj),
+        D_m(x, z) = (Log(Φ_x(x, z)⁻¹ x_{m+1}), z_{m+1} − Φ_z(x, z)),
+
+    Φ the flow of ``steps`` RKMK4 steps of size h[m], x ⊕ δ e_j = x·Exp(δ e_j) for j < n and
+    z + δ e_{j−n} otherwise (as :meth:`planner.shooting._Shooting.jacobian`). A (M, 4n, 4n)
+    is indexed (interval, defect row, column). The (interval, column) pairs t = m·4n + j
+    are split into chunks; this call evaluates those it claims (the group helpers only
+    see its own arrays, see :func:`flow`)."""
+    M = h.shape[0]
     n = iinv.shape[0]
     b = 4 * n
+    T = M * b
     Pn = X.shape[1]
     xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d, P, work, phi = _scratch(Pn, n, centers.shape[1])
     Ql = Qs.copy()
@@ -239,59 +249,56 @@ def _fd_range(t0, t1, gid, X, Z, h, steps, eps, gi, gv, ri, rv, iinv, sigma, oki
     dx = np.empty(n)
     D = np.empty((2, b))
     m_loaded = -1
-    for t in range(t0, t1):
-        m = t // b
-        j = t - m * b
-        if m != m_loaded:
-            for i in range(Pn):
-                x0[i] = X[m, i]
-                x1[i] = X[m + 1, i]
-            m_loaded = m
-        for sg in range(2):
-            dj = eps[m, j] if sg == 0 else -eps[m, j]
-            for i in range(3 * n):
-                zp[i] = Z[m, i]
-            if j < n:
-                xi[j] = dj
-                _exp(gid, xi, xe)
-                xi[j] = 0.0
-                _compose(gid, x0, xe, xp)
-            else:
+    while True:
+        c = _claim(counter)
+        if c >= nchunk:
+            break
+        for t in range(c * T // nchunk, (c + 1) * T // nchunk):
+            m = t // b
+            j = t - m * b
+            if m != m_loaded:
                 for i in range(Pn):
-                    xp[i] = x0[i]
-                zp[j - n] += dj
-            _flow_state(gid, xp, zp, h[m], steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
-                        Ql, rho2, otaus, y, zf, xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d, P, work, phi)
-            _log_rel(gid, y, x1, dx, work)
-            for i in range(n):
-                D[sg, i] = dx[i]
-            for i in range(3 * n):
-                D[sg, n + i] = Z[m + 1, i] - zf[i]
-        e2 = 2.0 * eps[m, j]
-        for r in range(b):
-            A[m, r, j] = (D[0, r] - D[1, r]) / e2
+                    x0[i] = X[m, i]
+                    x1[i] = X[m + 1, i]
+                m_loaded = m
+            for sg in range(2):
+                dj = eps[m, j] if sg == 0 else -eps[m, j]
+                for i in range(3 * n):
+                    zp[i] = Z[m, i]
+                if j < n:
+                    xi[j] = dj
+                    _exp(se3, so3, se2, xi, xe)
+                    xi[j] = 0.0
+                    _compose(se3, so3, se2, x0, xe, xp)
+                else:
+                    for i in range(Pn):
+                        xp[i] = x0[i]
+                    zp[j - n] += dj
+                _flow_state(se3, so3, se2, xp, zp, h[m], steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers,
+                            r2, taus, Ql, rho2, otaus, y, zf, xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d,
+                            P, work, phi)
+                _log_rel(se3, so3, se2, y, x1, dx, work)
+                for i in range(n):
+                    D[sg, i] = dx[i]
+                for i in range(3 * n):
+                    D[sg, n + i] = Z[m + 1, i] - zf[i]
+            e2 = 2.0 * eps[m, j]
+            for r in range(b):
+                A[m, r, j] = (D[0, r] - D[1, r]) / e2
 
 
-@njit(cache=True, parallel=True)
-def fd_jacobian(gid, X, Z, h, steps, eps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
-                Qs, rho2, otaus, A, nthreads):
-    """Central-difference Jacobians of the shooting defects of every interval m in its
-    left node s_m = (x_m, z_m) (X (M+1, point floats), Z (M+1, 3n) flat, h (M,) RKMK4 step
-    sizes, eps (M, 4n)):
-
-        A[m, :, j] = (D_m(s_m ⊕ ε_mj e_j) − D_m(s_m ⊕ −ε_mj e_j)) / (2ε_mj),
-        D_m(x, z) = (Log(Φ_x(x, z)⁻¹ x_{m+1}), z_{m+1} − Φ_z(x, z)),
-
-    Φ the flow of ``steps`` RKMK4 steps of size h[m], x ⊕ δ e_j = x·Exp(δ e_j) for j < n and
-    z + δ e_{j−n} otherwise (as :meth:`planner.shooting._Shooting.jacobian`). A (M, 4n, 4n)
-    is indexed (interval, defect row, column). The (interval, column) pairs are split into
-    chunks (4 per thread) evaluated in parallel."""
-    M = h.shape[0]
-    T = M * 4 * iinv.shape[0]
-    nchunk = max(1, min(T // 8, 4 * nthreads))
-    for c in prange(nchunk):
-        _fd_range(c * T // nchunk, (c + 1) * T // nchunk, gid, X, Z, h, steps, eps, gi, gv, ri, rv, iinv, sigma,
-                  okind, opos, centers, r2, taus, Qs, rho2, otaus, A)
+#: the one signature of each kernel (group markers at ``_G``, see planner.kernels.SIGNATURES)
+_OBS = (_I1, _I1, _F2, _F1, _F1, _F2, _F1, _F1)  # okind, opos, centers, r2, taus, Qs, rho2, otaus
+_TENSORS = (_I2, _F1, _I2, _F1, _F2, _f8)  # gi, gv, ri, rv, iinv, sigma
+SIGNATURES = {
+    "flow": _COUNT + (_G, _F2, _F2, _F1, _i8) + _TENSORS + _OBS + (_F2, _F2),
+    "fd_jacobian": _COUNT + (_G, _F2, _F2, _F1, _i8, _F2) + _TENSORS + _OBS + (_F3,),
+}
+#: the shooting method's kernels with the CPU seconds compiling each takes (see
+#: planner.kernels.DIRECT_KERNELS)
+FLOW_KERNELS = {f"{__name__}:flow": 4.0, f"{__name__}:fd_jacobian": 5.0}
+#: estimated serial time [µs] of one RKMK4 step of one state (the thread choice)
+COST_STEP_US = 0.5
 
 
 # ---------------------------------------------------------------------------------------
@@ -309,7 +316,8 @@ class FlowConstants:
         k = compiled.space_constants(space)
         ob = compiled.obstacle_arrays(problem)
         self.gid = k.gid
-        self.tensors = (k.gi, k.gv, k.ri, k.rv, np.ascontiguousarray(space.metric.inertia_inv))
+        self.marks = k.marks
+        self.tensors = (k.gi, k.gv, k.ri, k.rv, compiled._arr(space.metric.inertia_inv))
         count = len(problem.obstacles)
         okind = np.empty(count, dtype=np.int64)
         opos = np.empty(count, dtype=np.int64)
@@ -324,9 +332,21 @@ class FlowConstants:
         return self.tensors + (self.sigma,) + self.obstacles
 
 
+_READY: set = set()
+
+
 def flow_constants(problem) -> FlowConstants:
-    """The problem's :class:`FlowConstants` (kept with it: :meth:`Problem.derived`)."""
-    return problem.derived("flow constants", FlowConstants)
+    """The problem's :class:`FlowConstants` (kept with it: :meth:`Problem.derived`), its
+    group's flow kernels ready (:func:`planner.kernels.prepare`: compiled on first use)."""
+    c = problem.derived("flow constants", FlowConstants)
+    if c.gid not in _READY:
+        from . import compiled
+
+        name = f"the shooting method's kernels for {compiled._GROUP_NAMES[c.gid]}"
+        if kernels.prepare(FLOW_KERNELS, c.gid, name):
+            compiled.COMPILING = True
+        _READY.add(c.gid)
+    return c
 
 
 def compiled_flow(problem, x, z, duration, steps: int):
@@ -341,13 +361,15 @@ def compiled_flow(problem, x, z, duration, steps: int):
     batch = np.broadcast_shapes(x.shape[: x.ndim - len(ps)], z.shape[:-2], h.shape)
     B = int(np.prod(batch))
     Pn = int(np.prod(ps))
-    X = np.ascontiguousarray(np.broadcast_to(x, batch + ps).reshape(B, Pn))
-    Z = np.ascontiguousarray(np.broadcast_to(z, batch + (3, n)).reshape(B, 3 * n))
-    H = np.ascontiguousarray(np.broadcast_to(h, batch).reshape(B))
+    X = np.array(np.broadcast_to(x, batch + ps).reshape(B, Pn))  # copies: writeable, C order
+    Z = np.array(np.broadcast_to(z, batch + (3, n)).reshape(B, 3 * n))
+    H = np.array(np.broadcast_to(h, batch).reshape(B))
     Xo = np.empty((B, Pn))
     Zo = np.empty((B, 3 * n))
     c = flow_constants(problem)
-    flow(c.gid, X, Z, H, int(steps), *c.args(), Xo, Zo, numba.get_num_threads())
+    threads = kernels.thread_count(B * int(steps) * COST_STEP_US * (1 + len(problem.obstacles)))
+    kernels.run_chunks(flow, kernels.chunk_count(B, 8), (*c.marks, X, Z, H, int(steps), *c.args(), Xo, Zo),
+                       threads)
     return Xo.reshape(batch + ps), Zo.reshape(batch + (3, n))
 
 
@@ -355,15 +377,19 @@ def shooting_jacobian_blocks(problem, X, Z, durations, steps: int, eps):
     """The (M, 4n, 4n) blocks of :func:`fd_jacobian` for node points X (M+1, *point_shape),
     states Z (M+1, 3, n), interval lengths ``durations`` (M,) flowed with ``steps`` RKMK4
     steps each, and difference steps eps (M, 4n)."""
+    from .compiled import _arr
+
     space = problem.space
     n = space.dim
     Mp1 = X.shape[0]
-    Xf = np.ascontiguousarray(np.reshape(X, (Mp1, -1)), dtype=float)
-    Zf = np.ascontiguousarray(np.reshape(Z, (Mp1, 3 * n)), dtype=float)
+    Xf = _arr(np.reshape(X, (Mp1, -1)))
+    Zf = _arr(np.reshape(Z, (Mp1, 3 * n)))
     M = Mp1 - 1
     A = np.empty((M, 4 * n, 4 * n))
     c = flow_constants(problem)
-    hs = np.ascontiguousarray(np.asarray(durations, dtype=float) / steps)  # the step size, as flow() takes it
-    fd_jacobian(c.gid, Xf, Zf, hs, int(steps),
-                np.ascontiguousarray(eps, dtype=float), *c.args(), A, numba.get_num_threads())
+    hs = _arr(np.asarray(durations, dtype=float) / steps)  # the step size, as flow() takes it
+    T = M * 4 * n
+    threads = kernels.thread_count(2 * T * int(steps) * COST_STEP_US * (1 + len(problem.obstacles)))
+    kernels.run_chunks(fd_jacobian, kernels.chunk_count(T, 8),
+                       (*c.marks, Xf, Zf, hs, int(steps), _arr(eps), *c.args(), A), threads)
     return A

@@ -11,7 +11,7 @@ Points are passed flattened, one row per knot: SE(3) the 4×4 matrix row-major (
 SO(3) the 3×3 matrix (9), SE(2) (x, y, θ) with θ unwrapped, Rⁿ the vector. The group's
 formulas are the closed forms of :mod:`planner.groups` (same Taylor thresholds); the
 Lie-algebra operations use the metric's structure-constant tensors, stored sparse
-(coordinate lists), so one code serves every group and inertia.
+(coordinate lists), so one code serves every inertia.
 
 Mathematics (per interval [t_k, t_k + h], quadrature point τ_q, see
 :mod:`planner.interpolation` and :mod:`planner.discretisation`):
@@ -20,14 +20,39 @@ Mathematics (per interval [t_k, t_k + h], quadrature point τ_q, see
     ξ''(h) = J_r(ξ_h)⁻¹ (a_{k+1} − DJ_r(ξ_h)[ξ'(h)] ξ'(h)),
     v = J_r(ξ) ξ',  v' = J_r(ξ) ξ'' + DJ_r(ξ)[ξ'] ξ'  (Horner's scheme for the series),
     w₂ = v' + ∇_v v,  J_h = Σ ω ½(⟨w₂, w₂⟩ + σ⟨v, v⟩ + Σ_s τ_s / (|p − c_s|² − ρ_s²)).
+
+Compilation. Each kernel has one signature per group (:data:`SIGNATURES`): the group
+operations take the group markers (se3, so3, se2) of :func:`group_markers`, and numba
+drops the branches of the other groups before it compiles, so a process compiles only the
+groups it uses and each holds that group's code only. :func:`prepare` loads them from
+numba's disk cache, or compiles them on first use (announced on stderr, progress on the
+``planner.kernels`` logger), a share in a helper process when there are two cores.
+
+Threads. The kernels that loop over intervals (or samples, columns) split them into
+chunks of a size that depends on the problem only (so results do not depend on the
+threads) and claim chunks from a shared counter; :func:`run_chunks` calls them on the
+calling thread plus helper threads, as many as :func:`thread_count` picks for the call's
+size and the idle cores. numba's own threading layer is not used (its workqueue layer
+aborts on concurrent parallel calls, and its threads spin against other processes).
 """
 
 from __future__ import annotations
 
+import contextlib
+import importlib
+import logging
 import math
+import os
+import queue
+import subprocess
+import sys
+import threading
+import time
 
+import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit, types
+from numba.extending import intrinsic
 
 from .groups import _BDOT_TAYLOR, _BETA_TAYLOR, _C_TAYLOR, _TAYLOR_JINV
 
@@ -35,8 +60,15 @@ EUCLIDEAN, SO3, SE2, SE3 = 0, 1, 2, 3
 
 #: options of the helpers that never allocate: numba's ``_nrt=False`` (a private option,
 #: used only while this numba has it) drops the reference counting of their array
-#: arguments, a measurable share of these nanosecond-scale calls
-_LEAF = {"cache": True}
+#: arguments, a measurable share of these nanosecond-scale calls. Division by zero gives
+#: inf / nan as in numpy (no exception branches: less code to compile). Not cached on
+#: their own: the kernels' cache entries hold them
+_LEAF = {"error_model": "numpy"}
+#: small helpers, and those called from one place, inlined into their callers (compiling
+#: them separately cost more than inlining them)
+_INL = {"inline": "always", "error_model": "numpy"}
+#: the kernels called from Python: without the GIL, so helper threads run them in parallel
+_ENTRY = {"cache": True, "nogil": True, "error_model": "numpy"}
 try:
     from numba.core.cpu import CPUTargetOptions as _CPUTargetOptions
 
@@ -52,7 +84,7 @@ _EPS_TAYLOR = 1e-4
 # ---------------------------------------------------------------------------------------
 # group operations on flat points
 # ---------------------------------------------------------------------------------------
-@njit(**_LEAF)
+@njit(**_INL)
 def _so3_abc(th2):
     """a = sinθ/θ, b = (1 − cosθ)/θ², c = (θ − sinθ)/θ³ (Taylor below 1e-4)."""
     th = math.sqrt(th2)
@@ -63,7 +95,7 @@ def _so3_abc(th2):
     return s / th, (1 - math.cos(th)) / th2, (th - s) / (th2 * th)
 
 
-@njit(**_LEAF)
+@njit(**_INL)
 def _rodrigues(w, a, b, R, r0):
     """R[r0 + 3i + j] (row stride given by the caller's layout) = I + a ŵ + b ŵ²."""
     x, y, z = w[0], w[1], w[2]
@@ -80,7 +112,7 @@ def _rodrigues(w, a, b, R, r0):
     R[8] = 1 + b * (z * z - n2)
 
 
-@njit(**_LEAF)
+@njit(**_INL)
 def _se2_ab(w):
     """a = sin ω/ω, b = (1 − cos ω)/ω (SE(2)'s V(ω) = [[a, −b], [b, a]]; Taylor below 1e-4)."""
     if abs(w) < _EPS_TAYLOR:
@@ -89,9 +121,9 @@ def _se2_ab(w):
 
 
 @njit(**_LEAF)
-def _exp(gid, xi, out):
+def _exp(se3, so3, se2, xi, out):
     """out = Exp(ξ) as a flat point."""
-    if gid == SE3:
+    if se3 is not None:
         w = xi[3:6]
         th2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
         a, b, c = _so3_abc(th2)
@@ -109,11 +141,11 @@ def _exp(gid, xi, out):
         out[4], out[5], out[6], out[7] = R3, R4, R5, ry + b * cy + c * ccy
         out[8], out[9], out[10], out[11] = R6, R7, R8, rz + b * cz + c * ccz
         out[12], out[13], out[14], out[15] = 0.0, 0.0, 0.0, 1.0
-    elif gid == SO3:
+    elif so3 is not None:
         th2 = xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2]
         a, b, c = _so3_abc(th2)
         _rodrigues(xi, a, b, out, 0)
-    elif gid == SE2:
+    elif se2 is not None:
         w = xi[2]
         a, b = _se2_ab(w)
         out[0] = a * xi[0] - b * xi[1]
@@ -125,9 +157,9 @@ def _exp(gid, xi, out):
 
 
 @njit(**_LEAF)
-def _compose(gid, a, b, out):
+def _compose(se3, so3, se2, a, b, out):
     """out = a·b (flat points; out may not alias a or b)."""
-    if gid == SE3:
+    if se3 is not None:
         for i in range(3):
             for j in range(4):
                 s = 0.0
@@ -137,11 +169,11 @@ def _compose(gid, a, b, out):
                     s += a[4 * i + 3]
                 out[4 * i + j] = s
         out[12], out[13], out[14], out[15] = 0.0, 0.0, 0.0, 1.0
-    elif gid == SO3:
+    elif so3 is not None:
         for i in range(3):
             for j in range(3):
                 out[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j]
-    elif gid == SE2:
+    elif se2 is not None:
         c, s = math.cos(a[2]), math.sin(a[2])
         out[0] = a[0] + c * b[0] - s * b[1]
         out[1] = a[1] + s * b[0] + c * b[1]
@@ -188,22 +220,22 @@ def _so3_log_rel(R, out, o0):
 
 
 @njit(**_LEAF)
-def _orientation_log(gid, g, Q, work, phi):
+def _orientation_log(se3, so3, se2, g, Q, work, phi):
     """phi = Log(Qᵀ R(g)) for the rotation R of a flat SO(3) / SE(3) point and a flat
     3×3 Q; work: scratch of ≥ 9 floats."""
     for i in range(3):
         for j in range(3):
             s = 0.0
             for l in range(3):
-                s += Q[3 * l + i] * (g[3 * l + j] if gid == SO3 else g[4 * l + j])
+                s += Q[3 * l + i] * (g[3 * l + j] if so3 is not None else g[4 * l + j])
             work[3 * i + j] = s
     _so3_log_rel(work, phi, 0)
 
 
 @njit(**_LEAF)
-def _log_rel(gid, a, b, out, work):
+def _log_rel(se3, so3, se2, a, b, out, work):
     """out = Log(a⁻¹ b) (the group's ``difference``); work: scratch of ≥ 12 floats."""
-    if gid == SE3:
+    if se3 is not None:
         # R = R_aᵀ R_b, p = R_aᵀ (p_b − p_a)
         for i in range(3):
             for j in range(3):
@@ -230,12 +262,12 @@ def _log_rel(gid, a, b, out, work):
         out[0] = px - 0.5 * cx + d * ccx
         out[1] = py - 0.5 * cy + d * ccy
         out[2] = pz - 0.5 * cz + d * ccz
-    elif gid == SO3:
+    elif so3 is not None:
         for i in range(3):
             for j in range(3):
                 work[3 * i + j] = a[i] * b[j] + a[3 + i] * b[3 + j] + a[6 + i] * b[6 + j]
         _so3_log_rel(work, out, 0)
-    elif gid == SE2:
+    elif se2 is not None:
         c, s = math.cos(a[2]), math.sin(a[2])
         dx, dy = b[0] - a[0], b[1] - a[1]
         x = c * dx + s * dy
@@ -252,14 +284,14 @@ def _log_rel(gid, a, b, out, work):
 
 
 @njit(**_LEAF)
-def _position(gid, g, p, P):
+def _position(se3, so3, se2, g, p, P):
     """Position p(g) and its Jacobian P (dp = P η for g → g·Exp(η))."""
-    if gid == SE3:
+    if se3 is not None:
         for i in range(3):
             p[i] = g[4 * i + 3]
             for j in range(6):
                 P[i, j] = g[4 * i + j] if j < 3 else 0.0
-    elif gid == SE2:
+    elif se2 is not None:
         c, s = math.cos(g[2]), math.sin(g[2])
         p[0], p[1] = g[0], g[1]
         P[0, 0], P[0, 1], P[0, 2] = c, -s, 0.0
@@ -283,21 +315,21 @@ def _matrix3(u, ti, tv, M):
 
 
 @njit(**_LEAF)
-def _lie_bracket(gid, u, w, out):
+def _lie_bracket(se3, so3, se2, u, w, out):
     """[u, w] in the group's closed form (SE(3): Pinocchio's Motion.cross in (linear,
     angular) order; SO(3): u × w; SE(2); Rⁿ: 0)."""
-    if gid == SE3:
+    if se3 is not None:
         out[0] = u[4] * w[2] - u[5] * w[1] + u[1] * w[5] - u[2] * w[4]
         out[1] = u[5] * w[0] - u[3] * w[2] + u[2] * w[3] - u[0] * w[5]
         out[2] = u[3] * w[1] - u[4] * w[0] + u[0] * w[4] - u[1] * w[3]
         out[3] = u[4] * w[5] - u[5] * w[4]
         out[4] = u[5] * w[3] - u[3] * w[5]
         out[5] = u[3] * w[4] - u[4] * w[3]
-    elif gid == SO3:
+    elif so3 is not None:
         out[0] = u[1] * w[2] - u[2] * w[1]
         out[1] = u[2] * w[0] - u[0] * w[2]
         out[2] = u[0] * w[1] - u[1] * w[0]
-    elif gid == SE2:
+    elif se2 is not None:
         out[0] = -u[2] * w[1] + w[2] * u[1]
         out[1] = u[2] * w[0] - w[2] * u[0]
         out[2] = 0.0
@@ -306,20 +338,20 @@ def _lie_bracket(gid, u, w, out):
             out[i] = 0.0
 
 
-@njit(**_LEAF)
-def _ad_bound(gid, xi):
+@njit(**_INL)
+def _ad_bound(se3, so3, se2, xi):
     """An upper bound of ‖ad_ξ‖₂ (SE(3): |w| + |ρ|, SO(3): |w|, SE(2): |ω| + |v|, Rⁿ: 0)."""
-    if gid == SE3:
+    if se3 is not None:
         return (math.sqrt(xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2])
                 + math.sqrt(xi[3] * xi[3] + xi[4] * xi[4] + xi[5] * xi[5]))
-    if gid == SO3:
+    if so3 is not None:
         return math.sqrt(xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2])
-    if gid == SE2:
+    if se2 is not None:
         return abs(xi[2]) + math.sqrt(xi[0] * xi[0] + xi[1] * xi[1])
     return 0.0
 
 
-@njit(**_LEAF)
+@njit(**_INL)
 def _series_terms(rho):
     """Series length for Σ (−ad_ξ)ⁿ/(n+1)! with ‖ad_ξ‖ ≤ ρ: ρ^{N+1}/(N+2)! < 1e-17."""
     term, n = 1.0, 0
@@ -331,7 +363,7 @@ def _series_terms(rho):
     return max(n, 1)
 
 
-@njit(cache=True, inline="always")
+@njit(**_INL)
 def _br6(u0, u1, u2, u3, u4, u5, w0, w1, w2, w3, w4, w5):
     """The SE(3) bracket (u_v, u_w), (w_v, w_w) ↦ (u_w × w_v + u_v × w_w, u_w × w_w) on scalars."""
     return (u4 * w2 - u5 * w1 + u1 * w5 - u2 * w4,
@@ -342,7 +374,7 @@ def _br6(u0, u1, u2, u3, u4, u5, w0, w1, w2, w3, w4, w5):
             u3 * w4 - u4 * w3)
 
 
-@njit(**_LEAF)
+@njit(**_INL)
 def _horner_pair_se3(xi, z, y1, y2, coef, N, t1, t2, dt):
     """:func:`_horner_pair` on SE(3) with the iterates in scalars (registers)."""
     x0, x1, x2, x3, x4, x5 = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
@@ -368,10 +400,10 @@ def _horner_pair_se3(xi, z, y1, y2, coef, N, t1, t2, dt):
 
 
 @njit(**_LEAF)
-def _horner_pair(gid, xi, z, y1, y2, coef, N, t1, t2, dt, tmp1, tmp2, tmp3):
+def _horner_pair(se3, so3, se2, xi, z, y1, y2, coef, N, t1, t2, dt, tmp1, tmp2, tmp3):
     """t1 = J_r(ξ) y1, t2 = J_r(ξ) y2 and dt = DJ_r(ξ)[z] y1 by Horner's scheme
     t ← c_k y − [ξ, t], dt ← −([z, t] + [ξ, dt]) (c_k = 1/(k+1)!)."""
-    if gid == SE3:
+    if se3 is not None:
         _horner_pair_se3(xi, z, y1, y2, coef, N, t1, t2, dt)
         return
     n = y1.shape[0]
@@ -381,18 +413,18 @@ def _horner_pair(gid, xi, z, y1, y2, coef, N, t1, t2, dt, tmp1, tmp2, tmp3):
         dt[i] = 0.0
     for k in range(N - 1, -1, -1):
         ck = coef[k]
-        _lie_bracket(gid, z, t1, tmp3)
-        _lie_bracket(gid, xi, dt, tmp1)
+        _lie_bracket(se3, so3, se2, z, t1, tmp3)
+        _lie_bracket(se3, so3, se2, xi, dt, tmp1)
         for i in range(n):
             dt[i] = -tmp3[i] - tmp1[i]
-        _lie_bracket(gid, xi, t1, tmp1)
-        _lie_bracket(gid, xi, t2, tmp2)
+        _lie_bracket(se3, so3, se2, xi, t1, tmp1)
+        _lie_bracket(se3, so3, se2, xi, t2, tmp2)
         for i in range(n):
             t1[i] = ck * y1[i] - tmp1[i]
             t2[i] = ck * y2[i] - tmp2[i]
 
 
-@njit(cache=True)
+@njit(**_INL)
 def _coeffs():
     c = np.empty(_SERIES_MAX + 2)
     f = 1.0
@@ -402,7 +434,7 @@ def _coeffs():
     return c
 
 
-@njit(**_LEAF)
+@njit(**_INL)
 def _poly(c, x):
     r = c[c.shape[0] - 1]
     for k in range(c.shape[0] - 2, -1, -1):
@@ -410,7 +442,7 @@ def _poly(c, x):
     return r
 
 
-@njit(**_LEAF)
+@njit(**_INL)
 def _jinv_coeffs(t2):
     """β(θ), β'(θ)/θ, b = (1 − cos θ)/θ², c = (θ − sin θ)/θ³ (:func:`planner.groups._jinv_coeffs`)."""
     t = math.sqrt(t2)
@@ -429,7 +461,7 @@ def _jinv_coeffs(t2):
     return beta, bdot, 0.5 * half * half, c
 
 
-@njit(**_LEAF)
+@njit(**_INL)
 def _so3_jinv(w, beta, M, o):
     """M[o:o+3, o:o+3] = I + ½ŵ + β ŵ² (J_r(w)⁻¹, Pinocchio's Jlog3)."""
     x, y, z = w[0], w[1], w[2]
@@ -446,16 +478,16 @@ def _so3_jinv(w, beta, M, o):
 
 
 @njit(**_LEAF)
-def _right_jacobian_inv(gid, xi, coef, N, J, piv, col, br):
+def _right_jacobian_inv(se3, so3, se2, xi, coef, N, J, piv, col, br):
     """J_r(ξ)⁻¹ into J (True), or the LU factors of J_r(ξ) (False): the closed forms of
     :func:`planner.groups.so3_right_jacobian_inv` / ``se3_right_jacobian_inv`` on SO(3)
     and SE(3), else the series matrix by Horner's scheme on its columns."""
     n = xi.shape[0]
-    if gid == SO3:
+    if so3 is not None:
         beta = _jinv_coeffs(xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2])[0]
         _so3_jinv(xi, beta, J, 0)
         return True
-    if gid == SE3:
+    if se3 is not None:
         r = xi[0:3]
         w = xi[3:6]
         t2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
@@ -505,7 +537,7 @@ def _right_jacobian_inv(gid, xi, coef, N, J, piv, col, br):
             col[i] = 0.0
         col[j] = coef[N]
         for k in range(N - 1, -1, -1):
-            _lie_bracket(gid, xi, col, br)
+            _lie_bracket(se3, so3, se2, xi, col, br)
             for i in range(n):
                 col[i] = -br[i]
             col[j] += coef[k]
@@ -531,23 +563,23 @@ def _apply_jinv(J, piv, is_inverse, y, out):
         _lu_solve(J, piv, out)
 
 
-@njit(**_LEAF)
-def _chart_interval(gid, x0, x1, v1, a1, coef, xih, d1, s1, work, J, piv, vecs):
+@njit(**_INL)
+def _chart_interval(se3, so3, se2, x0, x1, v1, a1, coef, xih, d1, s1, work, J, piv, vecs):
     """Far-end chart data (ξ_h, ξ'(h), ξ''(h)) of one interval:
     ξ_h = Log(x0⁻¹x1), ξ'(h) = J_r(ξ_h)⁻¹ v1, ξ''(h) = J_r(ξ_h)⁻¹ (a1 − DJ_r(ξ_h)[ξ'(h)] ξ'(h))."""
     n = v1.shape[0]
-    _log_rel(gid, x0, x1, xih, work)
-    N = _series_terms(_ad_bound(gid, xih))
-    inv = _right_jacobian_inv(gid, xih, coef, N, J, piv, vecs[3], vecs[4])
+    _log_rel(se3, so3, se2, x0, x1, xih, work)
+    N = _series_terms(_ad_bound(se3, so3, se2, xih))
+    inv = _right_jacobian_inv(se3, so3, se2, xih, coef, N, J, piv, vecs[3], vecs[4])
     _apply_jinv(J, piv, inv, v1, d1)
     t1, t2, dt = vecs[0], vecs[1], vecs[2]
-    _horner_pair(gid, xih, d1, d1, d1, coef, N, t1, t2, dt, vecs[3], vecs[4], vecs[5])
+    _horner_pair(se3, so3, se2, xih, d1, d1, d1, coef, N, t1, t2, dt, vecs[3], vecs[4], vecs[5])
     for i in range(n):
         t2[i] = a1[i] - dt[i]
     _apply_jinv(J, piv, inv, t2, s1)
 
 
-@njit(**_LEAF)
+@njit(**_INL)
 def _psd_cholesky(H):
     """In place, lower: H = L Lᵀ for a small positive semi-definite H; a pivot below
     1e-13 of the largest diagonal entry gives a zero column (rank-deficient H)."""
@@ -575,7 +607,7 @@ def _psd_cholesky(H):
             H[i, j] = 0.0
 
 
-@njit(**_LEAF)
+@njit(**_INL)
 def _lu_factor(M, piv):
     """In-place LU factorisation with partial pivoting of a small matrix."""
     n = M.shape[0]
@@ -596,7 +628,7 @@ def _lu_factor(M, piv):
                 M[i, j] -= f * M[k, j]
 
 
-@njit(**_LEAF)
+@njit(**_INL)
 def _lu_solve(LU, piv, b):
     """Solve with the factors of :func:`_lu_factor`, in place."""
     n = LU.shape[0]
@@ -617,72 +649,74 @@ def _lu_solve(LU, piv, b):
 
 
 # ---------------------------------------------------------------------------------------
+# work split into chunks, claimed by the calling threads
+# ---------------------------------------------------------------------------------------
+@intrinsic
+def _claim(typingctx, counter):
+    """The next chunk index: atomically ``counter[0] += 1``, returning the old value (the
+    threads that run one kernel call share the counter, so each chunk is done once)."""
+    if not (isinstance(counter, types.Array) and counter.dtype == types.int64):
+        return None
+    sig = types.int64(counter)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        one = context.get_constant(types.int64, 1)
+        return builder.atomic_rmw("add", ary.data, one, "monotonic")
+
+    return sig, codegen
+
+
+# ---------------------------------------------------------------------------------------
 # the energy, gradient and Gauss–Newton matrix
 # ---------------------------------------------------------------------------------------
-@njit(cache=True, parallel=True)
-def evaluate(gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
-             centers, r2, taus, sidx, Qs, rho2, otaus, oidx,
-             want_grad, want_hess, chart, grad, hess, vq, w2q, pots, nthreads):
-    """Energy terms of the Hermite curve with nodal data (X, V, A) and optionally its
-    per-interval gradient (M, 6n) and Gauss–Newton matrix (M, 6n, 6n), written into the
-    output arrays. Returns (acceleration term, velocity term, feasible).
+@njit(**_ENTRY)
+def chart_data(counter, nchunk, se3, so3, se2, X, V, A, chart):
+    """The far-end chart data (ξ_h, ξ'(h), ξ''(h)) of every interval into chart[m, 0..2]
+    (:func:`_chart_interval`), on the chunks of intervals this call claims."""
+    M = chart.shape[0]
+    n = V.shape[1]
+    coef = _coeffs()
+    work = np.empty(16)
+    J = np.empty((n, n))
+    piv = np.empty(n, dtype=np.int64)
+    vecs = np.empty((6, n))
+    while True:
+        c = _claim(counter)
+        if c >= nchunk:
+            break
+        for m in range(c * M // nchunk, (c + 1) * M // nchunk):
+            _chart_interval(se3, so3, se2, X[m], X[m + 1], V[m + 1], A[m + 1], coef, chart[m, 0], chart[m, 1],
+                            chart[m, 2], work, J, piv, vecs)
+
+
+@njit(**_ENTRY)
+def evaluate(counter, nchunk, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
+             centers, r2, taus, sidx, Qs, rho2, otaus, oidx, want_grad, want_hess, chart, grad, hess,
+             vq, w2q, acc_c, vel_c, feas_c, pots_c):
+    """Energy terms of the Hermite curve with nodal data (X, V, A) and chart data
+    (:func:`chart_data`), and optionally its per-interval gradient (M, 6n) and Gauss–Newton
+    matrix (M, 6n, 6n), written into the output arrays, on the chunks of intervals this
+    call claims (see :func:`run_chunks`): chunk c (intervals c·M/nchunk … (c+1)·M/nchunk
+    − 1) writes its acceleration and velocity terms, feasibility and each obstacle's ½Σω V
+    into acc_c[c], vel_c[c], feas_c[c] and pots_c[c]. (se3, so3, se2): the group markers.
 
     Bhat (3, Q, 6): the Hermite basis at h = 1 (B = Bhat · (1, h, h², 1, h, h²) / h^d);
     (gi, gv): the connection Γ[i, j, :] = ∇_{e_i} e_j as a coordinate list; (ri, rv):
     R(e_i, e_j) e_l as a list (i, j, l, k, value). Obstacles: spheres (centers, r2 = ρ²,
     taus, sidx = their index in the problem's list) with V = τ/(|p − c|² − ρ²), and
-    forbidden orientations (Qs flat 3×3, rho2, otaus, oidx) with V = τ/(|Log(QᵀR)|² − ρ²);
-    ``pots`` receives each obstacle's ½Σω V.
-
-    The intervals are independent: they are split into chunks (4 per thread of
-    ``nthreads``) evaluated in parallel by numba's threads (``NUMBA_NUM_THREADS`` or
-    :func:`numba.set_num_threads` sets how many), each chunk's sums reduced in a fixed
-    order."""
+    forbidden orientations (Qs flat 3×3, rho2, otaus, oidx) with V = τ/(|Log(QᵀR)|² − ρ²)."""
     M = h.shape[0]
-    nchunk = max(1, min(M // 8, 4 * nthreads))
-    acc_c = np.zeros(nchunk)
-    vel_c = np.zeros(nchunk)
-    feas_c = np.ones(nchunk, dtype=np.bool_)
-    O = pots.shape[0]
-    pots_c = np.zeros((nchunk, O))
-    for c in prange(nchunk):
-        m0 = c * M // nchunk
-        m1 = (c + 1) * M // nchunk
-        acc_c[c], vel_c[c], feas_c[c] = _evaluate_range(
-            m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
-            centers, r2, taus, sidx, Qs, rho2, otaus, oidx, want_grad, want_hess, chart, grad,
-            hess, vq, w2q, pots_c[c])
-    acc = 0.0
-    vel = 0.0
-    feasible = True
-    for s in range(O):
-        pots[s] = 0.0
-    for c in range(nchunk):
-        acc += acc_c[c]
-        vel += vel_c[c]
-        feasible = feasible and feas_c[c]
-        for s in range(O):
-            pots[s] += pots_c[c, s]
-    return acc, vel, feasible
-
-
-@njit(cache=True)
-def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
-                    centers, r2, taus, sidx, Qs, rho2, otaus, oidx, want_grad, want_hess, chart,
-                    grad, hess, vq, w2q, pots):
-    """:func:`evaluate` on the intervals m0 … m1 − 1 (serial); pots: this range's sums."""
     n = V.shape[1]
     Q = weights.shape[0]
     S = centers.shape[0]
     pd = centers.shape[1]
     K = Qs.shape[0]
-    r_rot = 3 if gid == SE3 else 0  # rotation coordinates r_rot … r_rot + 2
+    r_rot = 3 if se3 is not None else 0  # rotation coordinates r_rot … r_rot + 2
     phi = np.empty(3)
     LO = np.zeros((K, n))
     coef = _coeffs()
     work = np.empty(16)
-    J = np.empty((n, n))
-    piv = np.empty(n, dtype=np.int64)
     vecs = np.empty((6, n))
     Gv = np.empty((n, n))
     Ga = np.empty((n, n))
@@ -710,210 +744,203 @@ def _evaluate_range(m0, m1, gid, X, V, A, h, Bhat, weights, gi, gv, ri, rv, iner
     Wm = np.empty((Q * rows_all, 6 * n))
     Sd = np.empty((rows, n, 3))
     ss = math.sqrt(sigma) if sigma > 0 else 0.0
-    acc = 0.0
-    vel = 0.0
-    feasible = True
-    for s in range(pots.shape[0]):
-        pots[s] = 0.0
-    for m in range(m0, m1):
-        hm = h[m]
-        xih = chart[m, 0]
-        d1 = chart[m, 1]
-        s1 = chart[m, 2]
-        _chart_interval(gid, X[m], X[m + 1], V[m + 1], A[m + 1], coef, xih, d1, s1,
-                        work, J, piv, vecs)
-        if want_grad:
-            for r in range(6 * n):
-                grad[m, r] = 0.0
-        for q in range(Q):
-            om = hm * weights[q]
-            for j in range(6):
-                sj = 1.0 if j % 3 == 0 else (hm if j % 3 == 1 else hm * hm)
-                B[0, j] = Bhat[0, q, j] * sj
-                B[1, j] = Bhat[1, q, j] * sj / hm
-                B[2, j] = Bhat[2, q, j] * sj / (hm * hm)
-            for i in range(n):
-                xi[i] = B[0, 3] * xih[i] + B[0, 4] * d1[i] + B[0, 5] * s1[i] + B[0, 1] * V[m, i] + B[0, 2] * A[m, i]
-                dxi[i] = B[1, 3] * xih[i] + B[1, 4] * d1[i] + B[1, 5] * s1[i] + B[1, 1] * V[m, i] + B[1, 2] * A[m, i]
-                ddxi[i] = B[2, 3] * xih[i] + B[2, 4] * d1[i] + B[2, 5] * s1[i] + B[2, 1] * V[m, i] + B[2, 2] * A[m, i]
-            N = _series_terms(_ad_bound(gid, xi))
-            _horner_pair(gid, xi, dxi, dxi, ddxi, coef, N, v, a, vecs[0], vecs[3], vecs[4], vecs[5])
-            for i in range(n):
-                a[i] += vecs[0, i]
-            _matrix3(v, gi, gv, Gv)
-            for i in range(n):
-                s_ = 0.0
-                for j in range(n):
-                    s_ += Gv[i, j] * v[j]
-                w2[i] = a[i] + s_
-            for i in range(n):
-                vq[m, q, i] = v[i]
-                w2q[m, q, i] = w2[i]
-            ea = 0.0
-            evl = 0.0
-            for i in range(n):
-                si = 0.0
-                sv = 0.0
-                for j in range(n):
-                    si += inertia[i, j] * w2[j]
-                    sv += inertia[i, j] * v[j]
-                ew[i] = om * si
-                evv[i] = sigma * om * sv
-                ea += w2[i] * si
-                evl += v[i] * sv
-            acc += 0.5 * om * ea
-            vel += 0.5 * sigma * om * evl
-            # obstacle potentials at x = x_k·Exp(ξ)
-            have_dv = False
-            if S > 0 or K > 0:
-                _exp(gid, xi, xe)
-                _compose(gid, X[m], xe, xq)
-                for j in range(n):
-                    dV[j] = 0.0
-            if S > 0:
-                _position(gid, xq, p, P)
-                gsum[:] = 0.0
-                hsum[:, :] = 0.0
-                for s in range(S):
-                    f = -r2[s]
-                    for i in range(pd):
-                        di = p[i] - centers[s, i]
-                        f += di * di
+    while True:
+        c = _claim(counter)
+        if c >= nchunk:
+            break
+        m0 = c * M // nchunk
+        m1 = (c + 1) * M // nchunk
+        acc = 0.0
+        vel = 0.0
+        feasible = True
+        pots = pots_c[c]
+        for s in range(pots.shape[0]):
+            pots[s] = 0.0
+        for m in range(m0, m1):
+            hm = h[m]
+            xih = chart[m, 0]
+            d1 = chart[m, 1]
+            s1 = chart[m, 2]
+            if want_grad:
+                for r in range(6 * n):
+                    grad[m, r] = 0.0
+            for q in range(Q):
+                om = hm * weights[q]
+                for j in range(6):
+                    sj = 1.0 if j % 3 == 0 else (hm if j % 3 == 1 else hm * hm)
+                    B[0, j] = Bhat[0, q, j] * sj
+                    B[1, j] = Bhat[1, q, j] * sj / hm
+                    B[2, j] = Bhat[2, q, j] * sj / (hm * hm)
+                for i in range(n):
+                    xi[i] = B[0, 3] * xih[i] + B[0, 4] * d1[i] + B[0, 5] * s1[i] + B[0, 1] * V[m, i] + B[0, 2] * A[m, i]
+                    dxi[i] = B[1, 3] * xih[i] + B[1, 4] * d1[i] + B[1, 5] * s1[i] + B[1, 1] * V[m, i] + B[1, 2] * A[m, i]
+                    ddxi[i] = B[2, 3] * xih[i] + B[2, 4] * d1[i] + B[2, 5] * s1[i] + B[2, 1] * V[m, i] + B[2, 2] * A[m, i]
+                N = _series_terms(_ad_bound(se3, so3, se2, xi))
+                _horner_pair(se3, so3, se2, xi, dxi, dxi, ddxi, coef, N, v, a, vecs[0], vecs[3], vecs[4], vecs[5])
+                for i in range(n):
+                    a[i] += vecs[0, i]
+                _matrix3(v, gi, gv, Gv)
+                for i in range(n):
+                    s_ = 0.0
+                    for j in range(n):
+                        s_ += Gv[i, j] * v[j]
+                    w2[i] = a[i] + s_
+                for i in range(n):
+                    vq[m, q, i] = v[i]
+                    w2q[m, q, i] = w2[i]
+                ea = 0.0
+                evl = 0.0
+                for i in range(n):
+                    si = 0.0
+                    sv = 0.0
+                    for j in range(n):
+                        si += inertia[i, j] * w2[j]
+                        sv += inertia[i, j] * v[j]
+                    ew[i] = om * si
+                    evv[i] = sigma * om * sv
+                    ea += w2[i] * si
+                    evl += v[i] * sv
+                acc += 0.5 * om * ea
+                vel += 0.5 * sigma * om * evl
+                # obstacle potentials at x = x_k·Exp(ξ)
+                have_dv = False
+                if S > 0 or K > 0:
+                    _exp(se3, so3, se2, xi, xe)
+                    _compose(se3, so3, se2, X[m], xe, xq)
+                    for j in range(n):
+                        dV[j] = 0.0
+                if S > 0:
+                    _position(se3, so3, se2, xq, p, P)
+                    gsum[:] = 0.0
+                    hsum[:, :] = 0.0
+                    for s in range(S):
+                        f = -r2[s]
+                        for i in range(pd):
+                            di = p[i] - centers[s, i]
+                            f += di * di
+                        if f <= 0:
+                            feasible = False
+                            pots[sidx[s]] = np.inf
+                            continue
+                        pots[sidx[s]] += 0.5 * om * taus[s] / f
+                        wt = taus[s] / (f * f)
+                        for i in range(pd):
+                            di = p[i] - centers[s, i]
+                            gsum[i] += wt * di
+                            for j in range(pd):
+                                hsum[i, j] += wt / f * di * (p[j] - centers[s, j])
+                    if want_grad and feasible:
+                        have_dv = True
+                        for j in range(n):
+                            s_ = 0.0
+                            for i in range(pd):
+                                s_ += gsum[i] * P[i, j]
+                            dV[j] += -2.0 * s_
+                        if want_hess:
+                            # 8 Pᵀ hsum P = LPᵀ LP with LP = √8 Lᵀ P, hsum = L Lᵀ (PSD:
+                            # Cholesky with zero columns for vanishing pivots)
+                            _psd_cholesky(hsum)
+                            for i in range(pd):
+                                for j in range(n):
+                                    s_ = 0.0
+                                    for l in range(i, pd):
+                                        s_ += hsum[l, i] * P[l, j]
+                                    LP[i, j] = math.sqrt(8.0) * s_
+                for k in range(K):
+                    # φ = Log(Qᵀ R), f = |φ|² − ρ², df = 2φ on the rotation coordinates
+                    _orientation_log(se3, so3, se2, xq, Qs[k], work, phi)
+                    f = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] - rho2[k]
                     if f <= 0:
                         feasible = False
-                        pots[sidx[s]] = np.inf
+                        pots[oidx[k]] = np.inf
                         continue
-                    pots[sidx[s]] += 0.5 * om * taus[s] / f
-                    wt = taus[s] / (f * f)
-                    for i in range(pd):
-                        di = p[i] - centers[s, i]
-                        gsum[i] += wt * di
-                        for j in range(pd):
-                            hsum[i, j] += wt / f * di * (p[j] - centers[s, j])
-                if want_grad and feasible:
-                    have_dv = True
-                    for j in range(n):
-                        s_ = 0.0
-                        for i in range(pd):
-                            s_ += gsum[i] * P[i, j]
-                        dV[j] += -2.0 * s_
-                    if want_hess:
-                        # 8 Pᵀ hsum P = LPᵀ LP with LP = √8 Lᵀ P, hsum = L Lᵀ (PSD:
-                        # Cholesky with zero columns for vanishing pivots)
-                        _psd_cholesky(hsum)
-                        for i in range(pd):
-                            for j in range(n):
-                                s_ = 0.0
-                                for l in range(i, pd):
-                                    s_ += hsum[l, i] * P[l, j]
-                                LP[i, j] = math.sqrt(8.0) * s_
-            for k in range(K):
-                # φ = Log(Qᵀ R), f = |φ|² − ρ², df = 2φ on the rotation coordinates
-                _orientation_log(gid, xq, Qs[k], work, phi)
-                f = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] - rho2[k]
-                if f <= 0:
-                    feasible = False
-                    pots[oidx[k]] = np.inf
+                    pots[oidx[k]] += 0.5 * om * otaus[k] / f
+                    if want_grad:
+                        have_dv = True
+                        wt = otaus[k] / (f * f)
+                        sr = math.sqrt(2.0 * otaus[k] / (f * f * f))
+                        for i in range(3):
+                            dV[r_rot + i] -= wt * 2.0 * phi[i]
+                            LO[k, r_rot + i] = sr * 2.0 * phi[i]
+                if not (want_grad and feasible):
                     continue
-                pots[oidx[k]] += 0.5 * om * otaus[k] / f
-                if want_grad:
-                    have_dv = True
-                    wt = otaus[k] / (f * f)
-                    sr = math.sqrt(2.0 * otaus[k] / (f * f * f))
-                    for i in range(3):
-                        dV[r_rot + i] -= wt * 2.0 * phi[i]
-                        LO[k, r_rot + i] = sr * 2.0 * phi[i]
-            if not (want_grad and feasible):
-                continue
-            # δw₂ = A0 u0 + 2Γ_v u1 + u2,  A0 = Γ_{v'} + Γ_v Γ_v + R(·, v)v
-            _matrix3(a, gi, gv, Ga)
-            for i in range(n):
-                for j in range(n):
-                    s_ = Ga[i, j]
-                    for l in range(n):
-                        s_ += Gv[i, l] * Gv[l, j]
-                    A0[i, j] = s_
-            for e in range(rv.shape[0]):
-                A0[ri[e, 3], ri[e, 0]] += v[ri[e, 1]] * v[ri[e, 2]] * rv[e]
-            for j in range(n):
-                g0 = 0.0
-                g1 = 0.0
-                g0v = 0.0
+                # δw₂ = A0 u0 + 2Γ_v u1 + u2,  A0 = Γ_{v'} + Γ_v Γ_v + R(·, v)v
+                _matrix3(a, gi, gv, Ga)
                 for i in range(n):
-                    g0 += A0[i, j] * ew[i]
-                    g1 += Gv[i, j] * ew[i]
-                    g0v += Gv[i, j] * evv[i]
-                gu[0, j] = g0 + g0v
-                gu[1, j] = 2.0 * g1 + evv[j]
-                gu[2, j] = ew[j]
-                if have_dv:
-                    gu[0, j] += 0.5 * om * dV[j]
-            for j in range(6):
-                for b in range(n):
-                    grad[m, j * n + b] += B[0, j] * gu[0, b] + B[1, j] * gu[1, b] + B[2, j] * gu[2, b]
-            if want_hess:
-                sq = math.sqrt(om)
-                # S[r, b, d]: weighted residual Jacobian in u_d
-                for r in range(n):
-                    for b in range(n):
-                        s0 = 0.0
-                        s1_ = 0.0
+                    for j in range(n):
+                        s_ = Ga[i, j]
                         for l in range(n):
-                            s0 += cholT[r, l] * A0[l, b]
-                            s1_ += cholT[r, l] * Gv[l, b]
-                        Sd[r, b, 0] = sq * s0
-                        Sd[r, b, 1] = sq * 2.0 * s1_
-                        Sd[r, b, 2] = sq * cholT[r, b]
-                        if sigma > 0:
-                            Sd[n + r, b, 0] = sq * ss * s1_
-                            Sd[n + r, b, 1] = sq * ss * cholT[r, b]
-                            Sd[n + r, b, 2] = 0.0
-                r0 = q * rows_all
-                for r in range(rows):
-                    for j in range(6):
-                        b0, b1, b2 = B[0, j], B[1, j], B[2, j]
+                            s_ += Gv[i, l] * Gv[l, j]
+                        A0[i, j] = s_
+                for e in range(rv.shape[0]):
+                    A0[ri[e, 3], ri[e, 0]] += v[ri[e, 1]] * v[ri[e, 2]] * rv[e]
+                for j in range(n):
+                    g0 = 0.0
+                    g1 = 0.0
+                    g0v = 0.0
+                    for i in range(n):
+                        g0 += A0[i, j] * ew[i]
+                        g1 += Gv[i, j] * ew[i]
+                        g0v += Gv[i, j] * evv[i]
+                    gu[0, j] = g0 + g0v
+                    gu[1, j] = 2.0 * g1 + evv[j]
+                    gu[2, j] = ew[j]
+                    if have_dv:
+                        gu[0, j] += 0.5 * om * dV[j]
+                for j in range(6):
+                    for b in range(n):
+                        grad[m, j * n + b] += B[0, j] * gu[0, b] + B[1, j] * gu[1, b] + B[2, j] * gu[2, b]
+                if want_hess:
+                    sq = math.sqrt(om)
+                    # S[r, b, d]: weighted residual Jacobian in u_d
+                    for r in range(n):
                         for b in range(n):
-                            Wm[r0 + r, j * n + b] = Sd[r, b, 0] * b0 + Sd[r, b, 1] * b1 + Sd[r, b, 2] * b2
-                sh = math.sqrt(0.5 * om)
-                if S > 0:
-                    # the potentials' PSD Hessian ½ω B0_j B0_k HV as pd more rows
-                    for i in range(pd):
+                            s0 = 0.0
+                            s1_ = 0.0
+                            for l in range(n):
+                                s0 += cholT[r, l] * A0[l, b]
+                                s1_ += cholT[r, l] * Gv[l, b]
+                            Sd[r, b, 0] = sq * s0
+                            Sd[r, b, 1] = sq * 2.0 * s1_
+                            Sd[r, b, 2] = sq * cholT[r, b]
+                            if sigma > 0:
+                                Sd[n + r, b, 0] = sq * ss * s1_
+                                Sd[n + r, b, 1] = sq * ss * cholT[r, b]
+                                Sd[n + r, b, 2] = 0.0
+                    r0 = q * rows_all
+                    for r in range(rows):
+                        for j in range(6):
+                            b0, b1, b2 = B[0, j], B[1, j], B[2, j]
+                            for b in range(n):
+                                Wm[r0 + r, j * n + b] = Sd[r, b, 0] * b0 + Sd[r, b, 1] * b1 + Sd[r, b, 2] * b2
+                    sh = math.sqrt(0.5 * om)
+                    if S > 0:
+                        # the potentials' PSD Hessian ½ω B0_j B0_k HV as pd more rows
+                        for i in range(pd):
+                            for j in range(6):
+                                f_ = sh * B[0, j]
+                                for b in range(n):
+                                    Wm[r0 + rows + i, j * n + b] = f_ * LP[i, b]
+                    r1 = r0 + rows + (pd if S > 0 else 0)
+                    for k in range(K):  # 2τ df dfᵀ / f³ of each forbidden orientation: one row
                         for j in range(6):
                             f_ = sh * B[0, j]
                             for b in range(n):
-                                Wm[r0 + rows + i, j * n + b] = f_ * LP[i, b]
-                r1 = r0 + rows + (pd if S > 0 else 0)
-                for k in range(K):  # 2τ df dfᵀ / f³ of each forbidden orientation: one row
-                    for j in range(6):
-                        f_ = sh * B[0, j]
-                        for b in range(n):
-                            Wm[r1 + k, j * n + b] = f_ * LO[k, b]
-        if want_hess and feasible:
-            np.dot(Wm.T, Wm, hess[m])  # Σ_q W_qᵀ W_q, written in place
-    return acc, vel, feasible
+                                Wm[r1 + k, j * n + b] = f_ * LO[k, b]
+            if want_hess and feasible:
+                np.dot(Wm.T, Wm, hess[m])  # Σ_q W_qᵀ W_q, written in place
+        acc_c[c] = acc
+        vel_c[c] = vel
+        feas_c[c] = feasible
 
 
-@njit(cache=True, parallel=True)
-def clearance_grid(gid, X, V, A, h, chart, Bhat0, centers, radii, sidx, Qs, rhos, oidx, nobs, nthreads):
+@njit(**_ENTRY)
+def clearance_grid(counter, nchunk, se3, so3, se2, X, V, A, h, chart, Bhat0, centers, radii, sidx, Qs, rhos, oidx, mins):
     """Minimum signed clearance per obstacle over the points x_k·Exp(ξ(τ)) of a τ grid
-    (Bhat0 (T, 6): basis values at h = 1) on every interval: |p − c| − ρ for spheres,
-    |Log(QᵀR)| − ρ for forbidden orientations (indexed by sidx / oidx)."""
+    (Bhat0 (T, 6): basis values at h = 1) on the intervals of the chunks this call claims:
+    |p − c| − ρ for spheres, |Log(QᵀR)| − ρ for forbidden orientations (indexed by
+    sidx / oidx); chunk c's minima into mins[c]."""
     M = h.shape[0]
-    nchunk = max(1, min(M // 8, 4 * nthreads))
-    mins = np.full((nchunk, nobs), np.inf)
-    for c in prange(nchunk):
-        _clearance_range(c * M // nchunk, (c + 1) * M // nchunk, gid, X, V, A, h, chart, Bhat0,
-                         centers, radii, sidx, Qs, rhos, oidx, mins[c])
-    out = np.full(nobs, np.inf)
-    for c in range(nchunk):
-        for s in range(nobs):
-            out[s] = min(out[s], mins[c, s])
-    return out
-
-
-@njit(cache=True)
-def _clearance_range(m0, m1, gid, X, V, A, h, chart, Bhat0, centers, radii, sidx, Qs, rhos, oidx, out):
-    """:func:`clearance_grid` on intervals m0 … m1 − 1 (minima into ``out``)."""
     n = V.shape[1]
     S = centers.shape[0]
     pd = centers.shape[1]
@@ -925,34 +952,41 @@ def _clearance_range(m0, m1, gid, X, V, A, h, chart, Bhat0, centers, radii, sidx
     P = np.empty((pd, n))
     work = np.empty(9)
     phi = np.empty(3)
-    for m in range(m0, m1):
-        hm = h[m]
-        for t in range(Bhat0.shape[0]):
-            for i in range(n):
-                xi[i] = (Bhat0[t, 1] * hm * V[m, i] + Bhat0[t, 2] * hm * hm * A[m, i]
-                         + Bhat0[t, 3] * chart[m, 0, i] + Bhat0[t, 4] * hm * chart[m, 1, i]
-                         + Bhat0[t, 5] * hm * hm * chart[m, 2, i])
-            _exp(gid, xi, xe)
-            _compose(gid, X[m], xe, xq)
-            if S > 0:
-                _position(gid, xq, p, P)
-            for s in range(S):
-                d2 = 0.0
-                for i in range(pd):
-                    di = p[i] - centers[s, i]
-                    d2 += di * di
-                c = math.sqrt(d2) - radii[s]
-                if c < out[sidx[s]]:
-                    out[sidx[s]] = c
-            for k in range(K):
-                _orientation_log(gid, xq, Qs[k], work, phi)
-                c = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]) - rhos[k]
-                if c < out[oidx[k]]:
-                    out[oidx[k]] = c
+    while True:
+        c = _claim(counter)
+        if c >= nchunk:
+            break
+        out = mins[c]
+        for s in range(out.shape[0]):
+            out[s] = np.inf
+        for m in range(c * M // nchunk, (c + 1) * M // nchunk):
+            hm = h[m]
+            for t in range(Bhat0.shape[0]):
+                for i in range(n):
+                    xi[i] = (Bhat0[t, 1] * hm * V[m, i] + Bhat0[t, 2] * hm * hm * A[m, i]
+                             + Bhat0[t, 3] * chart[m, 0, i] + Bhat0[t, 4] * hm * chart[m, 1, i]
+                             + Bhat0[t, 5] * hm * hm * chart[m, 2, i])
+                _exp(se3, so3, se2, xi, xe)
+                _compose(se3, so3, se2, X[m], xe, xq)
+                if S > 0:
+                    _position(se3, so3, se2, xq, p, P)
+                for s in range(S):
+                    d2 = 0.0
+                    for i in range(pd):
+                        di = p[i] - centers[s, i]
+                        d2 += di * di
+                    cl = math.sqrt(d2) - radii[s]
+                    if cl < out[sidx[s]]:
+                        out[sidx[s]] = cl
+                for k in range(K):
+                    _orientation_log(se3, so3, se2, xq, Qs[k], work, phi)
+                    cl = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]) - rhos[k]
+                    if cl < out[oidx[k]]:
+                        out[oidx[k]] = cl
 
 
-@njit(cache=True)
-def retract(gid, X, V, A, c, alpha, Xn, Vn, An):
+@njit(**_ENTRY)
+def retract(se3, so3, se2, X, V, A, c, alpha, Xn, Vn, An):
     """x ← x·Exp(αη), v ← v + α(η' + [v, η]), v' ← v' + α(η'' + [v', η] + [v, η'])."""
     K = X.shape[0]
     n = V.shape[1]
@@ -964,20 +998,20 @@ def retract(gid, X, V, A, c, alpha, Xn, Vn, An):
         for i in range(n):
             eta[i] = alpha * c[k * 3 * n + i]
             deta[i] = alpha * c[k * 3 * n + n + i]
-        _exp(gid, eta, xe)
-        _compose(gid, X[k], xe, Xn[k])
-        _lie_bracket(gid, V[k], eta, br)
+        _exp(se3, so3, se2, eta, xe)
+        _compose(se3, so3, se2, X[k], xe, Xn[k])
+        _lie_bracket(se3, so3, se2, V[k], eta, br)
         for i in range(n):
             Vn[k, i] = V[k, i] + deta[i] + br[i]
-        _lie_bracket(gid, A[k], eta, br)
+        _lie_bracket(se3, so3, se2, A[k], eta, br)
         for i in range(n):
             An[k, i] = A[k, i] + alpha * c[k * 3 * n + 2 * n + i] + br[i]
-        _lie_bracket(gid, V[k], deta, br)
+        _lie_bracket(se3, so3, se2, V[k], deta, br)
         for i in range(n):
             An[k, i] += br[i]
 
 
-@njit(cache=True)
+@njit(**_ENTRY)
 def assemble_gradient(grad, free, out):
     """Global gradient from per-interval (M, 2b) gradients, zero on pinned unknowns."""
     M = grad.shape[0]
@@ -991,100 +1025,495 @@ def assemble_gradient(grad, free, out):
             out[i] = 0.0
 
 
-@njit(cache=True, parallel=True)
-def assemble_banded(hess, free, damping, ab, s):
-    """Lower banded storage ab[d, c] = H[c + d, c] (d < bandwidth) of the global
-    Gauss–Newton matrix from the per-interval blocks (interval m couples the unknowns
-    m·b … m·b + 2b − 1, b = 3n), pinned rows and columns replaced by the identity, the
-    diagonal times (1 + damping), then the symmetric Jacobi scaling ab ← S ab S with
-    s = diag^{-1/2} (returned in ``s``). Column by column (contiguous for a
-    Fortran-ordered ab, as LAPACK factorises it in place), columns in parallel."""
+@njit(**_ENTRY)
+def _assemble_banded_chunks(counter, nchunk, hess, free, damping, ab, s):
+    """:func:`assemble_banded` on the chunks of columns this call claims (a chunk's scale
+    factors, and those of the rows below its last column, are computed locally)."""
     M = hess.shape[0]
     b2 = hess.shape[1]
     b = b2 // 2
     bw = ab.shape[0]
     N = ab.shape[1]
-    for col in prange(N):
-        k = col // b
-        cc = col - k * b
-        d0 = hess[k, cc, cc] if k < M else 0.0
-        if k >= 1:
-            d0 += hess[k - 1, b + cc, b + cc]
-        s[col] = 1.0 / math.sqrt(max(d0 * (1 + damping), 1e-300)) if free[col] else 1.0
-    for col in prange(N):
-        k = col // b
-        cc = col - k * b
-        fc = free[col]
-        for d in range(bw):
-            r = col + d
-            if r >= N:
-                ab[d, col] = 0.0
-                continue
-            if d == 0:
-                if fc:
-                    v = hess[k, cc, cc] if k < M else 0.0
-                    if k >= 1:
-                        v += hess[k - 1, b + cc, b + cc]
-                    ab[0, col] = v * (1 + damping) * s[col] * s[col]
-                else:
-                    ab[0, col] = 1.0
-                continue
-            if not (fc and free[r]):
-                ab[d, col] = 0.0
-                continue
-            v = 0.0
-            if k < M and cc + d < b2:
-                v += hess[k, cc + d, cc]
-            if k >= 1 and b + cc + d < b2:
-                v += hess[k - 1, b + cc + d, b + cc]
-            ab[d, col] = v * s[col] * s[r]
+    sl = np.empty(N // nchunk + 1 + bw)
+    while True:
+        c = _claim(counter)
+        if c >= nchunk:
+            break
+        c0 = c * N // nchunk
+        c1 = (c + 1) * N // nchunk
+        for col in range(c0, min(c1 + bw - 1, N)):
+            k = col // b
+            cc = col - k * b
+            d0 = hess[k, cc, cc] if k < M else 0.0
+            if k >= 1:
+                d0 += hess[k - 1, b + cc, b + cc]
+            sl[col - c0] = 1.0 / math.sqrt(max(d0 * (1 + damping), 1e-300)) if free[col] else 1.0
+        for col in range(c0, c1):
+            s[col] = sl[col - c0]
+            k = col // b
+            cc = col - k * b
+            fc = free[col]
+            for d in range(bw):
+                r = col + d
+                if r >= N:
+                    ab[d, col] = 0.0
+                    continue
+                if d == 0:
+                    if fc:
+                        v = hess[k, cc, cc] if k < M else 0.0
+                        if k >= 1:
+                            v += hess[k - 1, b + cc, b + cc]
+                        ab[0, col] = v * (1 + damping) * sl[col - c0] * sl[col - c0]
+                    else:
+                        ab[0, col] = 1.0
+                    continue
+                if not (fc and free[r]):
+                    ab[d, col] = 0.0
+                    continue
+                v = 0.0
+                if k < M and cc + d < b2:
+                    v += hess[k, cc + d, cc]
+                if k >= 1 and b + cc + d < b2:
+                    v += hess[k - 1, b + cc + d, b + cc]
+                ab[d, col] = v * sl[col - c0] * sl[r - c0]
 
 
-@njit(cache=True, parallel=True)
-def curve_states(gid, X, V, A, h, chart, k, Bt, gi, gv, xo, vo, ao, w2o):
+def assemble_banded(hess, free, damping, ab, s, threads=None):
+    """Lower banded storage ab[d, c] = H[c + d, c] (d < bandwidth) of the global
+    Gauss–Newton matrix from the per-interval blocks (interval m couples the unknowns
+    m·b … m·b + 2b − 1, b = 3n), pinned rows and columns replaced by the identity, the
+    diagonal times (1 + damping), then the symmetric Jacobi scaling ab ← S ab S with
+    s = diag^{-1/2} (returned in ``s``). Column by column (contiguous for a
+    Fortran-ordered ab, as LAPACK factorises it in place: another order goes through a
+    copy), chunks of columns on the threads :func:`thread_count` gives."""
+    N = ab.shape[1]
+    out_ab = ab if ab.flags.f_contiguous and ab.dtype == np.float64 else np.empty(ab.shape, order="F")
+    out_s = s if s.flags.c_contiguous and s.dtype == np.float64 else np.empty(N)
+    args = (np.ascontiguousarray(hess, dtype=np.float64), np.ascontiguousarray(free, dtype=np.bool_),
+            float(damping), out_ab, out_s)
+    run_chunks(_assemble_banded_chunks, chunk_count(N, 256), args,
+               thread_count(N * ab.shape[0] * COST_US["banded entry"], threads))
+    if out_ab is not ab:
+        ab[...] = out_ab
+    if out_s is not s:
+        s[...] = out_s
+
+
+@njit(**_ENTRY)
+def curve_states(counter, nchunk, se3, so3, se2, X, V, A, h, chart, k, Bt, gi, gv, xo, vo, ao, w2o):
     """Point, body velocity v, v' and covariant acceleration v' + ∇_v v of the Hermite
-    curve at sample i in interval k[i] (Bt (3, T, 6): basis at h = 1 at each sample's τ)."""
+    curve at sample i in interval k[i] (Bt (3, T, 6): basis at h = 1 at each sample's τ),
+    on the chunks of samples this call claims."""
     T = k.shape[0]
     n = V.shape[1]
     coef = _coeffs()
-    for i in prange(T):
-        m = k[i]
-        hm = h[m]
-        xi = np.empty(n)
-        dxi = np.empty(n)
-        ddxi = np.empty(n)
-        vecs = np.empty((4, n))
-        Gv = np.empty((n, n))
-        xe = np.empty(X.shape[1])
-        for j in range(n):
-            for d in range(3):
-                hd = 1.0 if d == 0 else (hm if d == 1 else hm * hm)
-                val = (Bt[d, i, 1] * hm * V[m, j] + Bt[d, i, 2] * hm * hm * A[m, j] + Bt[d, i, 3] * chart[m, 0, j]
-                       + Bt[d, i, 4] * hm * chart[m, 1, j] + Bt[d, i, 5] * hm * hm * chart[m, 2, j]) / hd
-                if d == 0:
-                    xi[j] = val
-                elif d == 1:
-                    dxi[j] = val
-                else:
-                    ddxi[j] = val
-        _exp(gid, xi, xe)
-        _compose(gid, X[m], xe, xo[i])
-        N = _series_terms(_ad_bound(gid, xi))
-        _horner_pair(gid, xi, dxi, dxi, ddxi, coef, N, vo[i], ao[i], vecs[0], vecs[1], vecs[2], vecs[3])
-        for j in range(n):
-            ao[i, j] += vecs[0, j]
-        _matrix3(vo[i], gi, gv, Gv)
-        for r in range(n):
-            s_ = 0.0
-            for j in range(n):
-                s_ += Gv[r, j] * vo[i, j]
-            w2o[i, r] = ao[i, r] + s_
-
-
-@njit(cache=True)
-def integrate(gid, X, xis, out):
-    """out[k] = X[k]·Exp(ξ_k) (flat points)."""
+    xi = np.empty(n)
+    dxi = np.empty(n)
+    ddxi = np.empty(n)
+    vecs = np.empty((4, n))
+    Gv = np.empty((n, n))
     xe = np.empty(X.shape[1])
-    for k in range(X.shape[0]):
-        _exp(gid, xis[k], xe)
-        _compose(gid, X[k], xe, out[k])
+    while True:
+        c = _claim(counter)
+        if c >= nchunk:
+            break
+        for i in range(c * T // nchunk, (c + 1) * T // nchunk):
+            m = k[i]
+            hm = h[m]
+            for j in range(n):
+                for d in range(3):
+                    hd = 1.0 if d == 0 else (hm if d == 1 else hm * hm)
+                    val = (Bt[d, i, 1] * hm * V[m, j] + Bt[d, i, 2] * hm * hm * A[m, j] + Bt[d, i, 3] * chart[m, 0, j]
+                           + Bt[d, i, 4] * hm * chart[m, 1, j] + Bt[d, i, 5] * hm * hm * chart[m, 2, j]) / hd
+                    if d == 0:
+                        xi[j] = val
+                    elif d == 1:
+                        dxi[j] = val
+                    else:
+                        ddxi[j] = val
+            _exp(se3, so3, se2, xi, xe)
+            _compose(se3, so3, se2, X[m], xe, xo[i])
+            N = _series_terms(_ad_bound(se3, so3, se2, xi))
+            _horner_pair(se3, so3, se2, xi, dxi, dxi, ddxi, coef, N, vo[i], ao[i], vecs[0], vecs[1], vecs[2], vecs[3])
+            for j in range(n):
+                ao[i, j] += vecs[0, j]
+            _matrix3(vo[i], gi, gv, Gv)
+            for r in range(n):
+                s_ = 0.0
+                for j in range(n):
+                    s_ += Gv[r, j] * vo[i, j]
+                w2o[i, r] = ao[i, r] + s_
+
+
+# ---------------------------------------------------------------------------------------
+# one signature per kernel, compiled on first use
+# ---------------------------------------------------------------------------------------
+_f8, _i8 = types.float64, types.int64
+_F1, _F2, _F3 = (types.Array(_f8, d, "C") for d in (1, 2, 3))
+_I1, _I2 = types.Array(_i8, 1, "C"), types.Array(_i8, 2, "C")
+_B1 = types.Array(types.boolean, 1, "C")
+_COUNT = (_I1, _i8)  # the chunk counter and the number of chunks
+_G = object()  # where a signature takes the group markers
+#: the one signature each kernel is compiled for, per group (the group markers spliced in
+#: at ``_G``; C-contiguous float64 / int64 / bool arrays, the banded matrix
+#: Fortran-ordered): the callers in :mod:`planner.compiled` pass exactly these types, so
+#: no call compiles another specialisation
+SIGNATURES = {
+    "chart_data": _COUNT + (_G, _F2, _F2, _F2, _F3),
+    "evaluate": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _F1, _I2, _F1, _I2, _F1, _F2, _F2, _f8,
+                          _F2, _F1, _F1, _I1, _F2, _F1, _F1, _I1, types.boolean, types.boolean,
+                          _F3, _F2, _F3, _F3, _F3, _F1, _F1, _B1, _F2),
+    "assemble_gradient": (_F2, _B1, _F1),
+    "_assemble_banded_chunks": _COUNT + (_F3, _B1, _f8, types.Array(_f8, 2, "F"), _F1),
+    "retract": (_G, _F2, _F2, _F2, _F1, _f8, _F2, _F2, _F2),
+    "clearance_grid": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _F2, _F2, _F1, _I1, _F2, _F1, _I1, _F2),
+    "curve_states": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _I1, _F3, _I2, _F1, _F2, _F2, _F2, _F2),
+}
+
+
+def group_markers(gid: int) -> tuple:
+    """The group markers (se3, so3, se2) every group operation takes: 0 for the group's
+    own, None for the others (all None: Rⁿ). numba prunes the branches of the None ones
+    before it compiles, so each group's kernels hold that group's code only, and a process
+    compiles only the groups it uses."""
+    return tuple(0 if gid == g else None for g in (SE3, SO3, SE2))
+
+
+def signature(sigs: dict, name: str, gid) -> tuple:
+    """The argument types of kernel ``name`` of ``sigs`` for group ``gid``."""
+    marks = tuple(types.none if m is None else _i8 for m in group_markers(gid))
+    out = []
+    for t in sigs[name]:
+        out.extend(marks if t is _G else (t,))
+    return tuple(out)
+
+
+#: the kernels of the direct method with the CPU seconds compiling each adds for SE(3)
+#: (2.6 GHz; the first to compile a helper pays for it): the first use splits them between
+#: this process and a helper process by these
+DIRECT_KERNELS = {f"{__name__}:{k}": c for k, c in (
+    ("evaluate", 8.0), ("chart_data", 3.5), ("curve_states", 1.5), ("clearance_grid", 1.0),
+    ("retract", 0.8), ("_assemble_banded_chunks", 0.6), ("assemble_gradient", 0.3))}
+
+logger = logging.getLogger("planner.kernels")
+
+
+def _kernel(key: str):
+    """(dispatcher, signature) of ``"module:name@gid"`` (a kernel of a module with
+    SIGNATURES, for group gid)."""
+    qualname, gid = key.split("@")
+    mod, name = qualname.split(":")
+    m = importlib.import_module(mod)
+    return getattr(m, name), signature(m.SIGNATURES, name, int(gid))
+
+
+def _is_compiled(disp, sig) -> bool:
+    return tuple(sig) in disp.overloads
+
+
+def _in_cache(disp, sig):
+    """Whether numba's disk cache holds the kernel for ``sig`` (True / False), None if
+    that cannot be told (caching off, or numba's private cache API changed)."""
+    try:
+        cache = disp._cache
+        key = cache._index_key(tuple(sig), disp.targetctx.codegen())
+        return key in cache._cache_file._load_index()
+    except Exception:
+        return None
+
+
+def _compile(key: str) -> bool:
+    """Compile (or load from the disk cache) one kernel; True if it compiled."""
+    disp, sig = _kernel(key)
+    before = sum(disp._cache_misses.values())
+    disp.compile(tuple(sig))
+    return sum(disp._cache_misses.values()) > before
+
+
+def _compile_in_child(keys) -> None:  # pragma: no cover - runs in the helper process
+    for k in keys:
+        _compile(k)
+
+
+_PREPARED: set = set()
+_PREPARE_LOCK = threading.RLock()
+
+
+def prepare(kernels: dict, gid: int, what: str) -> bool:
+    """Make the kernels ``{"module:name": cost}`` for group ``gid`` ready in this process:
+    load them from numba's disk cache, or compile those missing (first use after
+    installing or upgrading, or of another group). Compiling is announced on stderr (one
+    line) and logged on the ``planner.kernels`` logger (INFO, a line per kernel); on a
+    machine with two cores a helper process compiles a share of them into the disk cache
+    meanwhile (the shares balanced by the costs) and this process then loads them.
+    Returns True if anything compiled."""
+    with _PREPARE_LOCK:
+        todo = [f"{q}@{gid}" for q in kernels if f"{q}@{gid}" not in _PREPARED]
+        if not todo or numba.config.DISABLE_JIT:
+            return False
+        pending = [k for k in todo if not _is_compiled(*_kernel(k))]
+        status = {k: _in_cache(*_kernel(k)) for k in pending}
+        missing = [k for k in pending if status[k] is not True]
+        if not missing:
+            for k in pending:
+                _compile(k)
+            _PREPARED.update(todo)
+            return False
+        t0 = time.perf_counter()
+        # one line on stderr, finished when done unless log records (INFO) go out meanwhile
+        inline = not logger.isEnabledFor(logging.INFO)
+        print(f"planner: compiling {what} (first use only, cached afterwards) ...", file=sys.stderr,
+              end="" if inline else "\n", flush=True)
+        logger.info("compiling %d kernels of %s (first use; numba caches them)", len(missing), what)
+        costs = {f"{q}@{gid}": c for q, c in kernels.items()}
+        own, theirs = list(missing), []
+        child = None
+        if all(status[k] is False for k in missing) and len(missing) > 1 and _NCPU >= 2:
+            own, theirs = _split(missing, costs)
+            child = _start_child(theirs)
+            if child is None:
+                own, theirs = list(missing), []
+        done = 0
+
+        def progress(k, t, verb):
+            nonlocal done
+            done += 1
+            logger.info("%s %s (%d/%d) in %.1f s", verb, k.split(":")[1], done, len(missing),
+                        time.perf_counter() - t)
+
+        for k in own:
+            t = time.perf_counter()
+            _compile(k)
+            progress(k, t, "compiled")
+        if child is not None:
+            t = time.perf_counter()
+            try:
+                child.wait(timeout=600)
+            except subprocess.TimeoutExpired:  # pragma: no cover
+                child.kill()
+            logger.info("the helper process compiled %d kernels (waited %.1f s for it)", len(theirs),
+                        time.perf_counter() - t)
+            for k in theirs:
+                t = time.perf_counter()
+                progress(k, t, "compiled here (the helper process failed)" if _compile(k) else "loaded")
+        for k in pending:
+            _compile(k)  # those that were in the disk cache already
+        _PREPARED.update(todo)
+        dt = time.perf_counter() - t0
+        if inline:
+            print(f" done in {dt:.1f} s", file=sys.stderr, flush=True)
+        logger.info("compiled %s in %.1f s", what, dt)
+        return True
+
+
+def _split(missing, costs):
+    """(own, theirs): the largest first, each to the share that ends earlier (the helper
+    process starts about half a second later: it imports numba)."""
+    own, theirs = [], []
+    t_own, t_theirs = 0.0, 0.5
+    for k in sorted(missing, key=lambda k: -costs[k]):
+        if t_own <= t_theirs:
+            own.append(k)
+            t_own += costs[k]
+        else:
+            theirs.append(k)
+            t_theirs += costs[k]
+    return own, theirs
+
+
+def _start_child(keys):
+    """A helper process compiling ``keys`` into the disk cache, or None. It imports this
+    module without the package's ``__init__`` (numba and the few modules the kernels
+    need, not the whole planner)."""
+    if not keys:
+        return None
+    package = __name__.rpartition(".")[0]
+    code = ("import sys, types\n"
+            f"pkg = types.ModuleType({package!r})\n"
+            "pkg.__path__ = [sys.argv[1]]\n"
+            f"sys.modules[{package!r}] = pkg\n"
+            f"from {package} import kernels\n"
+            "kernels._compile_in_child(sys.argv[2:])\n")
+    try:
+        return subprocess.Popen([sys.executable, "-c", code, os.path.dirname(os.path.abspath(__file__)), *keys],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:  # pragma: no cover
+        return None
+
+
+# ---------------------------------------------------------------------------------------
+# threads: the calling thread plus helpers, chunks claimed dynamically
+# ---------------------------------------------------------------------------------------
+#: estimated serial time of one unit of work [µs] (the paper's SE(3) example on this
+#: machine, benchmarks/bench_threads.py): an interval of the chart data, of the energy
+#: alone, with its gradient, with gradient and Gauss–Newton matrix; a point of a clearance
+#: grid per obstacle; a curve sample; an entry of the banded matrix
+COST_US = {"chart": 0.3, "energy": 0.6, "gradient": 0.9, "hessian": 2.0, "clearance sample": 0.05,
+           "curve sample": 0.4, "banded entry": 0.0012}
+#: a call estimated to take less than this [µs] on one thread runs on one thread: below
+#: it, waking a helper and sharing the chunks costs more than they save (the measured
+#: crossover, see benchmarks/results/threads.md)
+PARALLEL_MIN_US = 300.0
+
+_LOCAL = threading.local()
+
+
+def chunk_count(units: int, per_chunk: int, most: int = 64) -> int:
+    """Chunks of about ``per_chunk`` units (at least 1, at most ``most``). The split
+    depends on the size only, not on the threads, so results are the same bit for bit
+    whichever threads run the chunks."""
+    return max(1, min(most, units // per_chunk))
+
+
+@contextlib.contextmanager
+def use_threads(n):
+    """Within the block, the kernels this Python thread calls run on ``n`` threads
+    (None: the automatic choice of :func:`thread_count`)."""
+    old = getattr(_LOCAL, "threads", None)
+    _LOCAL.threads = None if n is None else max(1, int(n))
+    try:
+        yield
+    finally:
+        _LOCAL.threads = old
+
+
+def _ncpu() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+_NCPU = _ncpu()
+
+
+def max_threads() -> int:
+    """The most threads a call may use: the usable cores, capped by numba's thread count
+    (``NUMBA_NUM_THREADS``, or :func:`numba.set_num_threads` in this thread once numba's
+    threading layer runs) and by ``PLANNER_THREADS`` if set to a number."""
+    from numba.np.ufunc import parallel
+
+    # numba.get_num_threads() would start numba's threading layer: read it only once running
+    started = getattr(parallel, "_is_initialized", True)
+    cap = numba.get_num_threads() if started else numba.config.NUMBA_NUM_THREADS
+    env = os.environ.get("PLANNER_THREADS", "")
+    if env.isdigit() and int(env) > 0:
+        cap = min(cap, int(env))
+    return max(1, min(_NCPU, cap))
+
+
+_IDLE = [-1.0, 1]
+
+
+def idle_cores() -> int:
+    """Cores not busy with other work: the usable cores minus the other runnable tasks
+    (Linux: /proc/loadavg's instantaneous count, less the calling thread), at least 1;
+    read at most every 20 ms."""
+    now = time.monotonic()
+    if now - _IDLE[0] < 0.02:
+        return _IDLE[1]
+    try:
+        with open("/proc/loadavg", "rb") as f:
+            running = int(f.read().split()[3].split(b"/")[0])
+        idle = max(1, _NCPU - max(0, running - 1))
+    except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
+        idle = _NCPU
+    _IDLE[0], _IDLE[1] = now, idle
+    return idle
+
+
+def thread_count(work_us: float, threads=None) -> int:
+    """Threads for a call estimated to take ``work_us`` µs on one thread: ``threads`` if
+    given, else the count set by :func:`use_threads`, else one below
+    :data:`PARALLEL_MIN_US` and otherwise the idle cores (never more than
+    :func:`max_threads`): helpers that would compete with other processes for a core
+    slow the call down instead of speeding it up."""
+    if threads is None:
+        threads = getattr(_LOCAL, "threads", None)
+    if threads is not None:
+        return max(1, threads)
+    if work_us < PARALLEL_MIN_US:
+        return 1
+    cap = max_threads()
+    return 1 if cap == 1 else min(cap, idle_cores())
+
+
+class _Job:
+    __slots__ = ("fn", "args", "cond", "closed", "active", "error")
+
+    def __init__(self, fn, args):
+        self.fn = fn
+        self.args = args
+        self.cond = threading.Condition(threading.Lock())
+        self.closed = False
+        self.active = 0
+        self.error = None
+
+
+def _helper(q):
+    while True:
+        job = q.get()
+        with job.cond:
+            if job.closed:  # the caller finished without this helper
+                continue
+            job.active += 1
+        try:
+            job.fn(*job.args)
+        except BaseException as e:  # pragma: no cover - the kernels do not raise
+            job.error = e
+        finally:
+            with job.cond:
+                job.active -= 1
+                job.cond.notify_all()
+
+
+class _Helpers:
+    """Helper threads (started on first use, blocked on their queues when idle) and the
+    lock that gives them to one call at a time."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.queues = []
+
+    def get(self, k):
+        while len(self.queues) < k:
+            q = queue.SimpleQueue()
+            threading.Thread(target=_helper, args=(q,), daemon=True,
+                             name=f"planner-kernels-{len(self.queues) + 1}").start()
+            self.queues.append(q)
+        return self.queues[:k]
+
+
+_HELPERS = _Helpers()
+if hasattr(os, "register_at_fork"):  # a forked child has none of the parent's threads
+    os.register_at_fork(after_in_child=lambda: _HELPERS.__init__())
+
+
+def run_chunks(kernel, nchunk: int, args: tuple, threads: int) -> None:
+    """Run ``kernel(counter, nchunk, *args)`` on ``threads`` threads: the calling thread
+    and up to threads − 1 helpers call it, and each call claims chunks from the shared
+    counter until none are left. The caller never waits for a helper that has not started
+    (a helper busy elsewhere, or not scheduled because the cores are busy, simply gets no
+    chunks), only for chunks a helper has claimed. While another call uses the helpers,
+    this one runs on the calling thread alone, so any number of Python threads may call
+    the kernels at once."""
+    counter = np.zeros(1, dtype=np.int64)
+    full = (counter, nchunk) + args
+    if threads <= 1 or nchunk <= 1 or not _HELPERS.lock.acquire(blocking=False):
+        kernel(*full)
+        return
+    try:
+        job = _Job(kernel, full)
+        for q in _HELPERS.get(min(threads, nchunk) - 1):
+            q.put(job)
+        try:
+            kernel(*full)
+        finally:
+            with job.cond:
+                job.closed = True
+                while job.active:
+                    job.cond.wait()
+        if job.error is not None:  # pragma: no cover
+            raise job.error
+    finally:
+        _HELPERS.lock.release()

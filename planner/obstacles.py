@@ -30,6 +30,7 @@ class Obstacle:
 
     #: True if the obstacle moves (its level depends on t)
     moving: bool = False
+    kernel_kind: str | None = None  # compiled potential (planner.kernels): none by default
 
     def level(self, space: LieGroup, g: np.ndarray, t=None) -> np.ndarray:  # pragma: no cover
         """f(x, t), batched; > 0 outside."""
@@ -91,6 +92,7 @@ class Sphere(Obstacle):
     """
 
     kind = "sphere"
+    kernel_kind = "sphere"
     unit = "m"
 
     def __init__(self, center, radius: float, tau: float, velocity=None):
@@ -156,6 +158,7 @@ class ForbiddenOrientation(Obstacle):
     """
 
     kind = "forbidden orientation"
+    kernel_kind = "orientation"
     unit = "rad"
 
     def __init__(self, Q, tau: float, radius: float = 0.0):

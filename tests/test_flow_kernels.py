@@ -8,7 +8,7 @@ import pytest
 
 import planner
 import test_kernels
-from planner import compiled, flow_kernels
+from planner import compiled, flow_kernels, kernels
 from planner.discretisation import Mesh
 from planner.integrators import flow, flow_reference
 from planner.shooting import _Shooting, initial_states
@@ -125,3 +125,21 @@ def test_shooting_solve_matches_the_reference_path(name, monkeypatch):
     assert np.max(np.abs(pa - pb)) < 1e-10 * max(1.0, float(np.max(np.abs(pb))))
     assert np.max(np.abs(problem.space.difference(pa, pb))) < 1e-10
     assert abs(a.cost - b.cost) < 1e-10 * abs(b.cost)
+
+
+@pytest.mark.parametrize("name", ["se3", "se2"])
+def test_flow_kernels_do_not_depend_on_the_threads(name):
+    """The chunks depend on the size only: one thread and two give the same bits."""
+    problem = _problem(name)
+    x, z = _states(problem, 400)
+    dur = np.random.default_rng(2).uniform(0.005, 0.08, size=400)
+    mesh = Mesh.build(problem.times, 0.02)
+    X, Z = x[: mesh.num_intervals + 1], z[: mesh.num_intervals + 1]
+    eps = 1e-6 * (1.0 + np.abs(np.random.default_rng(3).normal(size=(mesh.num_intervals, 4 * problem.space.dim))))
+    out = []
+    for n in (1, 2):
+        with kernels.use_threads(n):
+            out.append(flow(problem, x, z, dur, 4)
+                       + (flow_kernels.shooting_jacobian_blocks(problem, X, Z, mesh.h, 3, eps),))
+    for a, b in zip(*out):
+        np.testing.assert_array_equal(a, b)

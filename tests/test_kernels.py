@@ -10,7 +10,7 @@ import planner
 from planner import compiled, kernels
 from planner.direct import _Layout, _retract_reference, geodesic_guess, internal_waypoints
 from planner.discretisation import GAUSS_TAU, GAUSS_WEIGHTS, Mesh, _evaluate_reference, fine_clearance
-from planner.examples import hector_inertia
+from planner.examples import hector_inertia, paper_se3_problem
 
 
 def _spaces():
@@ -60,7 +60,7 @@ def _rel(a, b):
 @pytest.mark.parametrize("name", sorted(SPACES))
 def test_group_kernels_match_numpy(name):
     space = SPACES[name]
-    gid = compiled.space_constants(space).gid
+    mk = compiled.space_constants(space).marks  # the group markers
     rng = np.random.default_rng(1)
     xis = list(rng.normal(size=(20, space.dim)))
     xis += [1e-6 * rng.normal(size=space.dim), np.zeros(space.dim)]
@@ -74,19 +74,19 @@ def test_group_kernels_match_numpy(name):
     work = np.empty(16)
     for xi in xis:
         g = np.empty(P)
-        kernels._exp(gid, xi, g)
+        kernels._exp(*mk, xi, g)
         ref = space.exp(xi)
         np.testing.assert_allclose(g.reshape(space.point_shape), ref, atol=1e-13)
         a = space.exp(rng.normal(size=space.dim)).reshape(-1).copy()
         ab = np.empty(P)
-        kernels._compose(gid, a, g, ab)
+        kernels._compose(*mk, a, g, ab)
         np.testing.assert_allclose(ab, space.compose(a.reshape(space.point_shape), ref).reshape(-1), atol=1e-13)
         d = np.empty(space.dim)
-        kernels._log_rel(gid, a, ab, d, work)
+        kernels._log_rel(*mk, a, ab, d, work)
         np.testing.assert_allclose(d, space.difference(a.reshape(space.point_shape), ab.reshape(space.point_shape)),
                                    atol=1e-9 if name in ("so3", "se3") else 1e-12)
         u, w, br = rng.normal(size=space.dim), rng.normal(size=space.dim), np.empty(space.dim)
-        kernels._lie_bracket(gid, u, w, br)
+        kernels._lie_bracket(*mk, u, w, br)
         np.testing.assert_allclose(br, space.metric.bracket(u, w), atol=1e-14)
         # the SE(3) bracket is Pinocchio's Motion.cross
         if name == "se3":
@@ -178,10 +178,14 @@ def test_banded_assembly_matches_dense_matrix():
     H[np.diag_indices(N)] = d
     s = 1 / np.sqrt(d)
     Hs = s[:, None] * H * s[None, :]
-    ab = np.empty((lay.bw, N))
+    ab = np.empty((lay.bw, N), order="F")  # as LAPACK takes it (another order is copied)
     sc = np.empty(N)
     kernels.assemble_banded(ev.hessian, free, 1e-3, ab, sc)
     np.testing.assert_allclose(sc, s, rtol=1e-14)
+    abc, scc = np.empty((lay.bw, N)), np.empty(N)  # C order: through a copy, the same matrix
+    kernels.assemble_banded(ev.hessian, free, 1e-3, abc, scc)
+    np.testing.assert_array_equal(abc, ab)
+    np.testing.assert_array_equal(scc, sc)
     for k in range(lay.bw):
         np.testing.assert_allclose(ab[k, :N - k], np.diagonal(Hs, -k), atol=1e-12 * np.max(np.abs(Hs)))
     gg = np.empty(N)
@@ -199,3 +203,137 @@ def test_solve_matches_the_reference_path(name, monkeypatch):
     assert abs(a.cost - b.cost) < 1e-9 * b.cost
     t = np.linspace(0, 1.5, 101)
     assert np.max(np.abs(problem.space.difference(a.points(t), b.points(t)))) < 1e-8
+
+
+# ---------------------------------------------------------------------------------------
+# capabilities, signatures, threads, first use
+# ---------------------------------------------------------------------------------------
+def test_kernels_are_a_declared_capability():
+    """Spaces declare ``kernel_id`` (inherited by subclasses: the Unicycle is an SE(2)),
+    obstacles ``kernel_kind``; class names play no part."""
+
+    class MySE3(planner.SE3):
+        pass
+
+    class Ball(planner.Sphere):
+        pass
+
+    class Cone(planner.Sphere):
+        kernel_kind = None  # a subclass with another potential opts out
+
+    assert compiled.supports_space(MySE3()) and compiled.kernel_id(MySE3()) == kernels.SE3
+    assert compiled.kernel_id(planner.Unicycle(1.0, 0.5)) == kernels.SE2
+    assert compiled.kernel_id(object()) is None
+    p = paper_se3_problem()
+    sub = planner.Problem(MySE3(), p.times, p.waypoints, p.v0, p.vT, sigma=p.sigma,
+                          obstacles=[Ball(ob.center, ob.radius, ob.tau) for ob in p.obstacles])
+    assert compiled.supports(sub)
+    a, b = planner.solve(p, dt=0.02), planner.solve(sub, dt=0.02)
+    assert "_kernel_constants" in vars(sub.space)  # built by the compiled path only
+    assert abs(a.cost - b.cost) < 1e-12 * a.cost
+    opt_out = planner.Problem(p.space, p.times, p.waypoints, p.v0, p.vT, sigma=p.sigma,
+                              obstacles=[Cone(ob.center, ob.radius, ob.tau) for ob in p.obstacles])
+    assert not compiled.supports(opt_out)
+
+
+def test_one_signature_per_kernel_and_group():
+    """Every call passes the declared argument types: after solves on every space no
+    kernel holds a specialisation other than its declared ones."""
+    for name in SPACES:
+        planner.solve(_problem(name), dt=0.05)
+    for name in kernels.SIGNATURES:
+        disp = getattr(kernels, name)
+        declared = {kernels.signature(kernels.SIGNATURES, name, g) for g in range(4)}
+        assert disp.signatures and set(disp.signatures) <= declared, name
+
+
+@pytest.mark.parametrize("name", ["se3", "so3"])
+def test_results_do_not_depend_on_the_threads(name):
+    """The chunks depend on the size only: one thread and two give the same bits."""
+    problem = _problem(name)
+    mesh = Mesh.build(problem.times, 0.002)
+    X, V, A = _nodal(problem, mesh)
+    out = []
+    for n in (1, 2):
+        with kernels.use_threads(n):
+            ev = compiled.evaluate(problem, mesh, X, V, A, True, True, GAUSS_TAU, GAUSS_WEIGHTS)
+            cl = compiled.clearance(problem, mesh, X, V, A, 8, ev.chart)
+            lay = _Layout(problem, mesh)
+            ab, s = np.empty((lay.bw, lay.N), order="F"), np.empty(lay.N)
+            kernels.assemble_banded(ev.hessian.copy(), lay.free, 1e-3, ab, s)
+            st = compiled.curve_states(problem.space, mesh, X, V, A, ev.chart, np.linspace(0, 1.5, 3001))
+            out.append((ev.cost, ev.gradient.copy(), ev.hessian.copy(), cl, ab, s) + st)
+    for a, b in zip(*out):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_concurrent_solves_from_python_threads():
+    """Several Python threads solving at once (as solve_many's threads do) get the same
+    trajectories as one after the other; a call that finds the helper threads busy runs
+    on its own thread."""
+    import concurrent.futures
+
+    def solve(p):
+        with kernels.use_threads(2):  # forced: every call tries to use the helper threads
+            return planner.solve(p, dt=0.004).cost
+
+    problems = [_problem(name) for name in ("se3", "se2", "rn", "so3")] * 2  # equal sizes too
+    ref = [planner.solve(p, dt=0.004).cost for p in problems]
+    with concurrent.futures.ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(solve, problems))
+    assert got == ref
+
+
+def test_thread_count_policy(monkeypatch):
+    assert kernels.thread_count(0.5 * kernels.PARALLEL_MIN_US) == 1
+    with kernels.use_threads(2):
+        assert kernels.thread_count(1.0) == 2
+        with kernels.use_threads(None):
+            assert kernels.thread_count(1.0) == 1
+    assert kernels.thread_count(1e9, threads=3) == 3
+    monkeypatch.setattr(kernels, "idle_cores", lambda: 1)  # another process on the other core
+    assert kernels.thread_count(1e9) == 1
+    monkeypatch.setattr(kernels, "idle_cores", lambda: 64)
+    assert kernels.thread_count(1e9) == kernels.max_threads()
+    monkeypatch.setenv("PLANNER_THREADS", "1")
+    assert kernels.max_threads() == 1 and kernels.thread_count(1e9) == 1
+    assert kernels.chunk_count(187, 16) == 11 and kernels.chunk_count(10**6, 16) == 64
+    assert kernels.chunk_count(3, 16) == 1
+
+
+def test_first_use_is_announced(monkeypatch, capsys, caplog):
+    """A kernel missing from the disk cache is compiled with one line on stderr (finished
+    by its time, or followed by progress on the planner.kernels logger when that logs at
+    INFO); one compiled already is not announced again."""
+    import logging
+    import sys
+    import types as pytypes
+
+    import numba
+
+    mod = pytypes.ModuleType("planner_test_fake_kernels")
+    mod.SIGNATURES = {"grad": kernels.SIGNATURES["assemble_gradient"],
+                      "grad2": kernels.SIGNATURES["assemble_gradient"]}
+    mod.grad = numba.njit(kernels.assemble_gradient.py_func)  # uncached: never in the disk cache
+    mod.grad2 = numba.njit(kernels.assemble_gradient.py_func)
+    monkeypatch.setitem(sys.modules, mod.__name__, mod)
+    assert kernels.prepare({f"{mod.__name__}:grad": 0.1}, kernels.SE3, "the fake kernels") is True
+    err = capsys.readouterr().err
+    assert err.startswith("planner: compiling the fake kernels (first use only") and err.count("\n") == 1
+    assert " done in " in err
+    assert kernels.prepare({f"{mod.__name__}:grad": 0.1}, kernels.SE3, "the fake kernels") is False
+    assert capsys.readouterr().err == ""
+    caplog.set_level(logging.INFO, logger="planner.kernels")
+    assert kernels.prepare({f"{mod.__name__}:grad2": 0.1}, kernels.SE3, "the other kernels") is True
+    assert capsys.readouterr().err.startswith("planner: compiling the other kernels")
+    messages = [r.getMessage() for r in caplog.records]
+    assert any("compiled grad2@3 (1/1)" in m for m in messages)
+    assert any(m.startswith("compiled the other kernels in") for m in messages)
+
+
+def test_helper_process_fills_the_disk_cache(tmp_path, monkeypatch):
+    """The helper process of a first use compiles its share into numba's disk cache."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    proc = kernels._start_child(["planner.kernels:assemble_gradient@3"])
+    assert proc is not None and proc.wait(timeout=300) == 0
+    assert list(tmp_path.rglob("kernels.assemble_gradient-*.nbi"))
