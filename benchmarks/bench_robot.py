@@ -95,7 +95,9 @@ def profile_bookshelf():
         return sum(v[2] for k, v in st.stats.items() if any(m in (k[0] + k[2]) for m in match)) / total
 
     groups = {
-        "dynamics (pinocchio rnea/crba and derivatives)": ("computeRNEADerivatives", "rnea", "crba"),
+        # Pinocchio's C++ calls are not profiled separately: their time is the tottime of
+        # the transcription's loops that call them
+        "dynamics (pinocchio rnea/crba and derivatives)": ("_dynamics", "_factor_variation", "covariant_acceleration"),
         "distances (planner/robot_collision.py, coal)": ("robot_collision", "coal", "computeDistance", "distance"),
         "linear algebra (numpy linalg, LAPACK banded)": ("linalg", "dpbtrf", "dpbtrs", "einsum", "matmul"),
         "Hermite charts and pin.integrate": ("interpolation", "integrate", "difference", "_batched"),
