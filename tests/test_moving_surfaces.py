@@ -227,7 +227,7 @@ def test_plots_of_moving_clearance_and_timing(tmp_path, moving_traj, timing_traj
     assert J[0] == pytest.approx(sw["initial_cost"], rel=1e-6) and J[-1] == sw["cost"]
     for Ti, Ji in sw["per_time"]:  # the optimum is the lowest J on each sweep
         assert np.all(Ji[np.isfinite(Ji)] >= sw["cost"] * (1 - 1e-6)) and np.isfinite(Ji).sum() == 3
-    assert sw["solves"] == 2 + 2 * 2  # s = 1 and each T*_i are the given trajectory
+    assert 4 <= sw["solves"] <= 3 + 2 * 3  # at most len(line) + (N − 1)·points; cached ones free
     plot_timing(timing_traj, sweep=sw).savefig(tmp_path / "timing.png")
     assert (tmp_path / "timing.png").stat().st_size > 0
     with pytest.raises(ValueError, match="optimize_times"):

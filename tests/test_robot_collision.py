@@ -514,9 +514,12 @@ def test_broad_phase_bounds_are_bounds(cluttered, cluttered_data):
     p, k = np.indices((P, rc.num_pairs)).reshape(2, -1)
     d = D[p, k]
     lw, ls = rc._sphere_bounds(c)
-    assert np.all(rc._pair_table(lw, ls)[p, k] <= d)
-    assert np.all(rc._tight_lb(R, t, c, p, k, np.full(len(p), np.inf)) <= d)
-    assert np.all(rc._tight_lb(R, t, c, p, k, np.full(len(p), -1.0)) <= d)  # coarse
+    # coal's GJK/EPA distances carry ~1e-6 m of solver tolerance (and depend on its warm
+    # starts, i.e. on what queried the same geometry before): bounds hold to that
+    tol = 1e-6
+    assert np.all(rc._pair_table(lw, ls)[p, k] <= d + tol)
+    assert np.all(rc._tight_lb(R, t, c, p, k, np.full(len(p), np.inf)) <= d + tol)
+    assert np.all(rc._tight_lb(R, t, c, p, k, np.full(len(p), -1.0)) <= d + tol)  # coarse
     assert np.all(rc._lower_bounds() <= rc.distances(Q[-1]) + 1e-12)  # the per-point one
     # bounds carried from other configurations: queries at every 10th point
     rec = []
