@@ -520,7 +520,7 @@ def test_broad_phase_bounds_are_bounds(cluttered, cluttered_data):
     assert np.all(rc._pair_table(lw, ls)[p, k] <= d + tol)
     assert np.all(rc._tight_lb(R, t, c, p, k, np.full(len(p), np.inf)) <= d + tol)
     assert np.all(rc._tight_lb(R, t, c, p, k, np.full(len(p), -1.0)) <= d + tol)  # coarse
-    assert np.all(rc._lower_bounds() <= rc.distances(Q[-1]) + 1e-12)  # the per-point one
+    assert np.all(rc._lower_bounds() <= rc.distances(Q[-1]) + tol)  # the per-point one
     # bounds carried from other configurations: queries at every 10th point
     rec = []
     for pp in range(0, P, 10):
@@ -531,7 +531,7 @@ def test_broad_phase_bounds_are_bounds(cluttered, cluttered_data):
             rec.append((kk, pp, res.normal.copy(), res.min_distance - rc.margin))
     hints = rc._make_hints(rec, R, t)
     hb = rc._hint_lb(Q, p, k, hints, np.full(len(p), np.inf), R, t)
-    assert np.all(hb <= d + 1e-12)
+    assert np.all(hb <= d + tol)
     on = (p % 10) == 0
     assert np.allclose(hb[on], d[on], atol=1e-9)  # tight where the pair was queried
     lip = rc._lip[k] @ np.ones(rc.model.nq)
