@@ -48,10 +48,11 @@ class HomotopyClass:
     turns: tuple[int, ...]
     sides: tuple[tuple[int, int], ...] = ()
 
-    def describe(self, space_name: str) -> str:
-        if space_name in ("SO3", "SE3"):
+    def describe(self, homotopy: str | None) -> str:
+        """Readable form; ``homotopy``: the space's kind of choice (``Space.homotopy``)."""
+        if homotopy == "rotation":
             seg = ", ".join("long" if t else "short" for t in self.turns)
-        elif space_name in ("SE2", "Unicycle"):
+        elif homotopy == "winding":
             seg = ", ".join(f"{t:+d}·2π" if t else "0" for t in self.turns)
         else:
             seg = "-"
@@ -80,12 +81,8 @@ class ExplorationReport:
     solves: int = 0
 
 
-def _choices(space_name: str) -> tuple[int, ...]:
-    if space_name in ("SO3", "SE3"):
-        return (0, 1)
-    if space_name in ("SE2", "Unicycle"):
-        return (0, 1, -1)
-    return (0,)
+def _choices(homotopy: str | None) -> tuple[int, ...]:
+    return {"rotation": (0, 1), "winding": (0, 1, -1)}.get(homotopy, (0,))
 
 
 def _long_way(space, xi: np.ndarray) -> np.ndarray | None:
@@ -95,7 +92,7 @@ def _long_way(space, xi: np.ndarray) -> np.ndarray | None:
     if th < 1e-6:
         return None
     w2 = w * (th - 2 * np.pi) / th
-    if space.name == "SO3":
+    if space.position_dim == 0:  # a pure rotation (SO(3))
         return w2
     rel = space.exp(xi)
     v = so3_left_jacobian_inv(w2) @ rel[:3, 3]
@@ -105,9 +102,9 @@ def _long_way(space, xi: np.ndarray) -> np.ndarray | None:
 def _solver_args(problem: Problem, cls: HomotopyClass) -> dict:
     space = problem.space
     args: dict = {} if _own_solvers(problem) else {"sides": dict(cls.sides) or None}
-    if space.name in ("SE2", "Unicycle"):
+    if space.homotopy == "winding":
         args["windings"] = list(cls.turns)
-    elif space.name in ("SO3", "SE3"):
+    elif space.homotopy == "rotation":
         W = internal_waypoints(problem)
         segs = []
         for i, t in enumerate(cls.turns):
@@ -180,7 +177,7 @@ def explore(
     """
     space = problem.space
     n_seg = problem.num_segments
-    choices = _choices(space.name)
+    choices = _choices(space.homotopy)
     steps = np.maximum(np.round(np.diff(problem.times) / coarse_dt), 4)
     cdt = float(max(dt, np.min(np.diff(problem.times) / steps)))
     Mesh.build(problem.times, dt)  # validate dt early
@@ -194,9 +191,9 @@ def explore(
         report_solves += 1
         try:
             traj = _solve_class(problem, "direct", cdt, cls, tol=1e-6, max_iter=40)
-            alt = Alternative(cls, traj.cost, "solved", description=cls.describe(space.name))
+            alt = Alternative(cls, traj.cost, "solved", description=cls.describe(space.homotopy))
         except (SolverError, ProblemError) as exc:
-            alt = Alternative(cls, np.inf, f"dropped: {str(exc).splitlines()[0][:80]}", description=cls.describe(space.name))
+            alt = Alternative(cls, np.inf, f"dropped: {str(exc).splitlines()[0][:80]}", description=cls.describe(space.homotopy))
         cache[cls] = alt
         if verbose:
             print(f"[explore] {alt.description}: J = {alt.cost:.6g} ({alt.status})")
@@ -249,7 +246,7 @@ def explore(
             cache[default].status = f"failed at dt={dt}: {exc}"
     alts = sorted(cache.values(), key=lambda a: a.cost)
     chosen.homotopy = best
-    chosen.homotopy_description = best.describe(space.name)
+    chosen.homotopy_description = best.describe(space.homotopy)
     chosen.alternatives = alts
     chosen.exploration = ExplorationReport(best, default, alts, report_solves)
     return chosen

@@ -460,6 +460,7 @@ class SO3(LieGroup):
 
     name = "SO3"
     kernel_id = 1  # planner.kernels.SO3
+    homotopy = "rotation"
     closed_form_bracket = staticmethod(_bracket_so3)
     closed_form_right_jacobian_inv = staticmethod(so3_right_jacobian_inv)
     #: ‖ad_w‖₂ = ‖ŵ‖₂ = |w|
@@ -527,6 +528,7 @@ class SE2(LieGroup):
 
     name = "SE2"
     kernel_id = 2  # planner.kernels.SE2 (inherited by the Unicycle)
+    homotopy = "winding"
     unwrapped_heading = True
     closed_form_bracket = staticmethod(_bracket_se2)
     dim = 3
@@ -642,6 +644,7 @@ class SE3(LieGroup):
 
     name = "SE3"
     kernel_id = 3  # planner.kernels.SE3
+    homotopy = "rotation"
     closed_form_bracket = staticmethod(_bracket_se3)
     closed_form_right_jacobian_inv = staticmethod(se3_right_jacobian_inv)
     #: ad_ξ = diag(ŵ, ŵ) + [[0, ρ̂], [0, 0]], so ‖ad_ξ‖₂ ≤ |w| + |ρ|

@@ -132,6 +132,10 @@ class Space:
         None for the shared one."""
         return None
 
+    #: the discrete homotopy choice of each segment that explore=True searches: "rotation"
+    #: (the short or the long way round: SO3, SE3), "winding" (the heading ±2π: SE2 and the
+    #: Unicycle), or None
+    homotopy: str | None = None
     #: explore=True solves from several sampling-based seeds (a robot in clutter) instead of
     #: enumerating discrete homotopy choices
     sampled_homotopies: bool = False
