@@ -10,8 +10,10 @@ Workloads (``--n`` problems each, seeded):
 * ``mix``: the five benchmark scenarios of :mod:`benchmarks.scenarios` (paper SE(3),
   hector inertia, SO(3) forbidden orientation, unicycle, se3_blocked) in turn.
 
-Configurations: serial ``planner.solve`` in a loop (numba's default threads = all cores,
-and one thread), the embedded LocalCluster (``client=None``: one worker process per
+Configurations: serial ``planner.solve`` in a loop (the kernels' automatic threads: the
+idle cores for large calls, and one thread), the machine's ceiling (as many plain processes as cores, each solving
+its share on one thread, no Dask: what any batch engine could reach), the embedded
+LocalCluster (``client=None``: one worker process per
 core, one thread each; its start-up and warm-up timed apart, and once end to end), and
 a real ``dask scheduler`` with two ``dask worker --nthreads 1`` processes on 127.0.0.1.
 Throughput = plans / wall time (best of ``--repeat``).
@@ -71,19 +73,41 @@ def noop(x):
 
 # ------------------------------------------------------------------ measurements
 def serial(problems, dt: float, threads: int | None) -> dict:
-    import numba
+    """A plain loop; ``threads`` None: the kernels' automatic thread count."""
+    from planner import kernels
 
-    old = numba.get_num_threads()
-    if threads:
-        numba.set_num_threads(threads)
-    try:
+    with kernels.use_threads(threads):
         planner.solve(problems[0], dt=dt)  # warm
         t0 = time.perf_counter()
         costs = [planner.solve(p, dt=dt).cost for p in problems]
         wall = time.perf_counter() - t0
-    finally:
-        numba.set_num_threads(old)
     return {"wall": wall, "costs": costs}
+
+
+def _solve_part(args) -> float:
+    """One plain process's share of the ceiling measurement (one thread)."""
+    problems, dt = args
+    from planner import kernels
+
+    with kernels.use_threads(1):
+        planner.solve(problems[0], dt=dt)  # warm
+        t0 = time.perf_counter()
+        for p in problems:
+            planner.solve(p, dt=dt)
+        return time.perf_counter() - t0
+
+
+def ceiling(problems, dt: float, cores: int) -> dict:
+    """The machine's own limit, without Dask: ``cores`` plain processes started beforehand,
+    each solving its share (interleaved) of the problems on one thread; wall = the slowest."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    parts = [(problems[k::cores], dt) for k in range(cores)]
+    with ProcessPoolExecutor(cores, mp_context=multiprocessing.get_context("spawn")) as ex:
+        list(ex.map(_solve_part, [(pp[:1], dt) for pp, _ in parts]))  # start and warm the processes
+        walls = list(ex.map(_solve_part, parts))
+    return {"wall": max(walls)}
 
 
 def batch(problems, dt: float, client) -> dict:
@@ -124,7 +148,7 @@ def start_scheduler(tmp: Path, workers: int = 2):
     from distributed import Client
 
     sched = tmp / "scheduler.json"
-    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "PLANNER_THREADS": "1"}
     procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
                                "--no-dashboard", "--scheduler-file", str(sched)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)]
@@ -234,6 +258,7 @@ def main(argv=None) -> int:
         probs = work[w]
         s_def = best(lambda: serial(probs, args.dt, None), args.repeat)
         s_one = best(lambda: serial(probs, args.dt, 1), args.repeat)
+        ceil_ = best(lambda: ceiling(probs, args.dt, cores), args.repeat)
         t0 = time.perf_counter()
         e2e = planner.solve_many(probs, dt=args.dt)  # embedded, start-up included
         t_e2e = time.perf_counter() - t0
@@ -242,8 +267,9 @@ def main(argv=None) -> int:
             dj = max(abs(a - b) / abs(b) for a, b in zip(r["costs"], s_def["costs"]))
             assert dj < 1e-9, (w, lab, dj)
         n = len(probs)
-        rows.append((w, "serial (numba threads = %d)" % cores, s_def["wall"], None, None))
+        rows.append((w, "serial (automatic threads, up to %d)" % cores, s_def["wall"], None, None))
         rows.append((w, "serial (1 thread)", s_one["wall"], None, None))
+        rows.append((w, f"ceiling: {cores} plain processes, no Dask (reference)", ceil_["wall"], None, None))
         for lab, r, wk in (("embedded LocalCluster, %d workers" % cores, emb[w], cores),
                            ("dask scheduler + 2 dask workers", sch[w], 2)):
             outside = (r["wall"] * wk - r["task_s"]) / n
@@ -267,7 +293,7 @@ def main(argv=None) -> int:
              "", "| workload | configuration | wall [s] | plans/s | × serial | × serial 1 thread "
              "| worker time per plan [ms] | outside the solve per plan [ms] |",
              "|---|---|---:|---:|---:|---:|---:|---:|"]
-    ref = {w: next(r[2] for r in rows if r[0] == w and r[1].startswith("serial (numba"))
+    ref = {w: next(r[2] for r in rows if r[0] == w and r[1].startswith("serial (automatic"))
            for w in emb}
     ref1 = {w: next(r[2] for r in rows if r[0] == w and r[1] == "serial (1 thread)") for w in emb}
     for w, lab, wall, outside, per in rows:

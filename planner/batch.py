@@ -14,13 +14,15 @@ any Dask cluster through a :class:`~distributed.Client` (``dask scheduler`` +
   (up to ``distributed.scheduler.allowed-failures`` deaths, default 3); an exception that
   escapes the task (e.g. a worker out of memory while unpickling) is retried ``RETRIES``
   times (``Client.submit(retries=...)``).
-* Threads: the compiled kernels use numba's workqueue threading layer, which aborts the
-  process when two threads launch parallel kernels at once, so each worker runs one task
-  at a time (the embedded cluster has one thread per worker and ``NUMBA_NUM_THREADS=1``;
-  on other workers a task runs the kernels on one numba thread unless ``NUMBA_NUM_THREADS``
-  is set, and a worker with several threads runs its solves one after another).
-* Each worker loads (or compiles, on a cold cache) the kernels once, with a tiny solve
-  when it joins (:class:`WarmUp`, a worker plugin), not in its first task.
+* Threads: one worker process per core, one thread each, and the kernels on one thread
+  (the embedded cluster sets ``NUMBA_NUM_THREADS=1`` and ``PLANNER_THREADS=1`` in its
+  workers' environment; elsewhere a task runs the kernels on one thread unless one of
+  those variables is set). A worker process runs one solve at a time even if it has
+  several threads: the solvers' Python code holds the GIL, so threads in one process add
+  no throughput (processes do).
+* Each worker loads (or compiles, on a cold cache) the kernels once, with a tiny solve per
+  group the batch's Problems use (SE(3) for scenario files) when it joins (:class:`WarmUp`,
+  a worker plugin), not in its first task.
 * Small items travel in chunks (one task solves several, ``CHUNK_SECONDS`` of work each),
   and about two tasks per worker thread are in flight at a time (a long batch does not
   flood the scheduler).
@@ -34,6 +36,7 @@ which yields the results as they arrive.
 from __future__ import annotations
 
 import collections
+import contextlib
 import io
 import logging
 import os
@@ -56,7 +59,7 @@ CHUNK_SECONDS = 0.25
 #: that the last tasks end together
 MAX_CHUNK = 64
 
-_SOLVE_LOCK = threading.Lock()  # one solve at a time per worker process (numba's workqueue layer)
+_SOLVE_LOCK = threading.Lock()  # one solve at a time per worker process (see the module docstring)
 
 
 @dataclass
@@ -115,15 +118,24 @@ def item_name(index: int, item: Any) -> str:
     return f"problem-{index}"
 
 
-def _one_numba_thread() -> None:
-    """Run this thread's kernels on one numba thread, unless NUMBA_NUM_THREADS says otherwise
-    (one worker process per core: numba's own threads would oversubscribe the cores)."""
-    if "NUMBA_NUM_THREADS" in os.environ:
+@contextlib.contextmanager
+def _one_thread():
+    """This thread's kernels on one thread, unless PLANNER_THREADS or NUMBA_NUM_THREADS says
+    otherwise (one worker process per core: helper threads would compete for the cores)."""
+    if "PLANNER_THREADS" in os.environ or "NUMBA_NUM_THREADS" in os.environ:
+        yield
         return
-    import numba
+    from . import kernels
 
-    if numba.get_num_threads() != 1:
+    use = getattr(kernels, "use_threads", None)
+    if use is None:  # kernels without their own thread control: numba's threads
+        import numba
+
         numba.set_num_threads(1)
+        yield
+        return
+    with use(1):
+        yield
 
 
 def _worker_address() -> str | None:
@@ -176,9 +188,8 @@ def run_item(index: int, item: Any, settings: Settings) -> tuple[BatchResult, di
     Never raises for a bad item: the error is the result."""
     name = item_name(index, item)
     worker = _worker_address()
-    with _SOLVE_LOCK:
+    with _SOLVE_LOCK, _one_thread():
         t0 = time.perf_counter()
-        _one_numba_thread()
         try:
             problem, method, dt, options, name, view = _prepare(index, item, settings)
             from .solve import solve
@@ -207,25 +218,52 @@ def run_chunk(indices: list[int], items: list, settings: Settings) -> list[tuple
     return out
 
 
-def warm_up() -> float:
-    """Load (or compile) the direct method's kernels in this process with a tiny solve;
-    returns its time [s]."""
+def _tiny_problem(kernel_id: int):
+    """A small problem on the group of the compiled kernels ``kernel_id`` (0 Euclidean,
+    1 SO(3), 2 SE(2), 3 SE(3)), with an obstacle."""
     import numpy as np
 
-    from .groups import SE3
-    from .obstacles import Sphere
+    from .groups import SE2, SE3, SO3, Euclidean
+    from .obstacles import ForbiddenOrientation, Sphere
     from .problem import Problem
+
+    z3, z6 = np.zeros(3), np.zeros(6)
+    if kernel_id == 0:
+        return Problem(Euclidean(3), [0.0, 1.0], [z3, np.array([1.0, 0.0, 0.0])], z3, z3, sigma=0.5,
+                       obstacles=[Sphere([0.5, 2.0, 0.0], 0.5, 0.1)])
+    if kernel_id == 1:
+        c, s = np.cos(0.5), np.sin(0.5)
+        R1 = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        Q = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # a half turn about x
+        return Problem(SO3(), [0.0, 1.0], [np.eye(3), R1], z3, z3, sigma=0.5,
+                       obstacles=[ForbiddenOrientation(Q, 0.1, 0.2)])
+    if kernel_id == 2:
+        return Problem(SE2(), [0.0, 1.0], [z3, np.array([1.0, 0.0, 0.3])], z3, z3, sigma=0.5,
+                       obstacles=[Sphere([0.5, 2.0], 0.5, 0.1)])
+    g = np.eye(4)
+    g[:3, 3] = [1.0, 0.0, 0.0]
+    sp = SE3()
+    return Problem(sp, [0.0, 1.0], [sp.to_user_point(np.eye(4)), sp.to_user_point(g)], z6, z6,
+                   sigma=0.5, obstacles=[Sphere([0.5, 2.0, 0.0], 0.5, 0.1)])
+
+
+def kernel_groups(items) -> tuple[int, ...]:
+    """The compiled kernels' groups (``Space.kernel_id``) the Problems among ``items`` use;
+    SE(3) when there are none (scenario files are read on the workers)."""
+    ids = {getattr(type(getattr(it, "space", None)), "kernel_id", None) for it in items}
+    ids = tuple(sorted(i for i in ids if i in (0, 1, 2, 3)))
+    return ids or (3,)
+
+
+def warm_up(groups=(3,)) -> float:
+    """Load (or, on a cold cache, compile) the direct method's kernels of ``groups`` (see
+    :func:`kernel_groups`) in this process with a tiny solve each; returns the time [s]."""
     from .solve import solve
 
     t0 = time.perf_counter()
-    with _SOLVE_LOCK:
-        _one_numba_thread()
-        eye = np.eye(4)
-        far = eye.copy()
-        far[:3, 3] = [1.0, 0.0, 0.0]
-        p = Problem(SE3(), [0.0, 1.0], [SE3().to_user_point(eye), SE3().to_user_point(far)],
-                    np.zeros(6), np.zeros(6), sigma=0.5, obstacles=[Sphere([0.5, 2.0, 0.0], 0.5, 0.1)])
-        solve(p, dt=0.1)
+    with _SOLVE_LOCK, _one_thread():
+        for gid in groups:
+            solve(_tiny_problem(gid), dt=0.1)
     return time.perf_counter() - t0
 
 
@@ -233,23 +271,26 @@ def _make_warm_up():
     from distributed import WorkerPlugin
 
     class WarmUp(WorkerPlugin):
-        """Worker plugin: :func:`warm_up` once when a worker joins (off its event loop, so
-        it keeps answering the scheduler while the kernels load). Idempotent: registering
-        it again on the same cluster does nothing."""
+        """Worker plugin: :func:`warm_up` of ``groups`` once when a worker joins (off its
+        event loop, so it keeps answering the scheduler while the kernels load).
+        Idempotent: registering it again for the same groups does nothing."""
 
         idempotent = True
-        name = "planner-warm-up"
+
+        def __init__(self, groups=(3,)):
+            self.groups = tuple(groups)
+            self.name = "planner-warm-up-" + "-".join(map(str, self.groups))
 
         async def setup(self, worker) -> None:
             import asyncio
 
             if worker.state.nthreads > 1:
                 logging.getLogger("planner.batch").warning(
-                    "worker %s has %d threads: its solves run one at a time (numba's workqueue "
-                    "layer); start workers with --nthreads 1 and one process per core",
+                    "worker %s has %d threads: its solves run one at a time (the GIL); start "
+                    "workers with --nthreads 1 and one process per core (--nworkers -1)",
                     worker.address, worker.state.nthreads)
             try:
-                await asyncio.get_running_loop().run_in_executor(None, warm_up)
+                await asyncio.get_running_loop().run_in_executor(None, warm_up, self.groups)
             except Exception:  # a broken install shows up in the tasks' results
                 logging.getLogger("planner.batch").exception("planner warm-up failed")
 
@@ -270,12 +311,13 @@ def __getattr__(name: str):
 # ------------------------------------------------------------------ client side
 def local_cluster(n_workers: int | None = None):
     """The embedded cluster: ``n_workers`` (default: the cores) worker processes with one
-    thread and ``NUMBA_NUM_THREADS=1`` each, on 127.0.0.1, no dashboard."""
+    thread each and the kernels on one thread (``NUMBA_NUM_THREADS=1``,
+    ``PLANNER_THREADS=1``), on 127.0.0.1, no dashboard."""
     from distributed import LocalCluster
 
     return LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1,
                         processes=True, host="127.0.0.1", dashboard_address=None,
-                        worker_dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"},
+                        worker_dashboard_address=None, env={"NUMBA_NUM_THREADS": "1", "PLANNER_THREADS": "1"},
                         silence_logs=logging.CRITICAL)
 
 
@@ -370,7 +412,7 @@ def iter_results(items: Iterable, settings: Settings | None = None, client=None,
             cluster = local_cluster(n_workers or min(os.cpu_count() or 1, len(items)))
             client = Client(cluster, set_as_default=False)
         if warm:
-            plugin = sys.modules[__name__].WarmUp()
+            plugin = sys.modules[__name__].WarmUp(kernel_groups(items))
             client.register_plugin(plugin, name=plugin.name)
         threads, asked = _threads(client), time.monotonic()
         pending = collections.deque()
@@ -462,4 +504,4 @@ def solve_many(items: Iterable, method: str | None = "direct", dt: float | None 
 
 
 __all__ = ["BatchResult", "Settings", "solve_many", "iter_results", "run_item", "run_chunk", "local_cluster",
-           "warm_up", "WarmUp", "item_name", "echo", "RETRIES"]
+           "warm_up", "kernel_groups", "WarmUp", "item_name", "echo", "RETRIES"]

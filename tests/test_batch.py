@@ -132,7 +132,7 @@ def dask_cluster(tmp_path):
     sched_file = tmp_path / "scheduler.json"
     procs: list[subprocess.Popen] = []
     client = None
-    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "PLANNER_THREADS": "1"}
     try:
         procs.append(_start([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1",
                              "--port", "0", "--no-dashboard", "--scheduler-file", str(sched_file)],
