@@ -257,7 +257,7 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     hess = scratch("hessian", (M, 6 * n, 6 * n)) if hessian else np.empty((0, 0, 0))
     vq = np.empty((M, Q, n))
     w2q = np.empty((M, Q, n))
-    nchunk = kernels.chunk_count(M, 16)
+    nchunk = kernels.chunk_count(M, 4)
     acc_c = np.empty(nchunk)
     vel_c = np.empty(nchunk)
     feas_c = np.empty(nchunk, dtype=np.bool_)
@@ -299,7 +299,7 @@ def clearance(problem, mesh, X, V, A, samples_per_interval: int, chart) -> np.nd
     tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
     B0 = _unit_basis(tau, 0)[0]
     M = mesh.num_intervals
-    nchunk = kernels.chunk_count(M, 16)
+    nchunk = kernels.chunk_count(M, 4)
     mins = np.empty((nchunk, ob.count))
     args = (*k.marks, flat_points(X), _arr(V), _arr(A), _arr(mesh.h), _arr(np.stack(chart, axis=1)), B0,
             ob.centers, ob.radii, ob.sidx, ob.Qs, ob.rhos, ob.oidx, mins)
@@ -336,7 +336,7 @@ def curve_states(space, mesh, X, V, A, chart, t: np.ndarray):
     w2o = np.empty((T, n))
     args = (*k_const.marks, flat_points(X), _arr(V), _arr(A), _arr(mesh.h), _arr(np.stack(chart, axis=1)),
             _arr(k, np.int64), Bt, k_const.gi, k_const.gv, xo, vo, ao, w2o)
-    kernels.run_chunks(kernels.curve_states, kernels.chunk_count(T, 64), args,
+    kernels.run_chunks(kernels.curve_states, kernels.chunk_count(T, 16), args,
                        kernels.thread_count(T * kernels.COST_US["curve sample"]))
     return (xo.reshape(shape + space.point_shape), vo.reshape(shape + (n,)), ao.reshape(shape + (n,)),
             w2o.reshape(shape + (n,)))

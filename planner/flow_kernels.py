@@ -37,8 +37,8 @@ import numpy as np
 from numba import njit
 
 from . import kernels
-from .kernels import (_COUNT, _F1, _F2, _F3, _G, _I1, _I2, _claim, _compose, _exp, _f8, _i8, _lie_bracket,
-                      _log_rel, _orientation_log, _position)
+from .kernels import (_COUNT, _F1, _F2, _F3, _G, _I1, _I2, _claim, _compose, _done, _exp, _f8, _finish, _i8, _open_gate,
+                      _lie_bracket, _log_rel, _orientation_log, _position)
 
 SPHERE, ORIENTATION = 0, 1
 _HELPER = {"error_model": "numpy"}
@@ -179,7 +179,7 @@ def _scratch(Pn, n, pd):
 # batched flow
 # ---------------------------------------------------------------------------------------
 @njit(**_ENTRY)
-def flow(counter, nchunk, se3, so3, se2, X, Z, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2,
+def flow(counter, nchunk, gate, se3, so3, se2, X, Z, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2,
          taus, Qs, rho2, otaus, Xo, Zo):
     """(Xo[b], Zo[b]) = ``steps`` RKMK4 steps of size h[b] from (X[b], Z[b]) for every
     state b of the chunks this call claims (:func:`planner.kernels.run_chunks`): X (B,
@@ -187,6 +187,7 @@ def flow(counter, nchunk, se3, so3, se2, X, Z, h, steps, gi, gv, ri, rv, iinv, s
     :mod:`planner.kernels` count references to the arrays they are given (atomic
     operations), so they only see this call's own work arrays, never rows of the arrays
     shared between threads."""
+    _open_gate(counter, gate)
     B = X.shape[0]
     n = iinv.shape[0]
     Pn = X.shape[1]
@@ -212,13 +213,15 @@ def flow(counter, nchunk, se3, so3, se2, X, Z, h, steps, gi, gv, ri, rv, iinv, s
                 Xo[b, i] = x1[i]
             for i in range(3 * n):
                 Zo[b, i] = z1[i]
+        _finish(counter)
+    return _done(counter)
 
 
 # ---------------------------------------------------------------------------------------
 # finite-difference flow Jacobians of the shooting defects
 # ---------------------------------------------------------------------------------------
 @njit(**_ENTRY)
-def fd_jacobian(counter, nchunk, se3, so3, se2, X, Z, h, steps, eps, gi, gv, ri, rv, iinv, sigma, okind, opos,
+def fd_jacobian(counter, nchunk, gate, se3, so3, se2, X, Z, h, steps, eps, gi, gv, ri, rv, iinv, sigma, okind, opos,
                 centers, r2, taus, Qs, rho2, otaus, A):
     """Central-difference Jacobians of the shooting defects of every interval m in its
     left node s_m = (x_m, z_m) (X (M+1, point floats), Z (M+1, 3n) flat, h (M,) RKMK4 step
@@ -232,6 +235,7 @@ def fd_jacobian(counter, nchunk, se3, so3, se2, X, Z, h, steps, eps, gi, gv, ri,
     is indexed (interval, defect row, column). The (interval, column) pairs t = m·4n + j
     are split into chunks; this call evaluates those it claims (the group helpers only
     see its own arrays, see :func:`flow`)."""
+    _open_gate(counter, gate)
     M = h.shape[0]
     n = iinv.shape[0]
     b = 4 * n
@@ -285,6 +289,8 @@ def fd_jacobian(counter, nchunk, se3, so3, se2, X, Z, h, steps, eps, gi, gv, ri,
             e2 = 2.0 * eps[m, j]
             for r in range(b):
                 A[m, r, j] = (D[0, r] - D[1, r]) / e2
+        _finish(counter)
+    return _done(counter)
 
 
 #: the one signature of each kernel (group markers at ``_G``, see planner.kernels.SIGNATURES)
@@ -296,7 +302,8 @@ SIGNATURES = {
 }
 #: the shooting method's kernels with the CPU seconds compiling each takes (see
 #: planner.kernels.DIRECT_KERNELS)
-FLOW_KERNELS = {f"{__name__}:flow": 4.0, f"{__name__}:fd_jacobian": 5.0}
+FLOW_KERNELS = {f"{__name__}:flow": 4.0, f"{__name__}:fd_jacobian": 5.0,
+                f"{kernels.__name__}:_await_chunks": 0.1, f"{kernels.__name__}:_await_job": 0.1}
 #: estimated serial time [µs] of one RKMK4 step of one state (the thread choice)
 COST_STEP_US = 0.5
 
@@ -368,7 +375,7 @@ def compiled_flow(problem, x, z, duration, steps: int):
     Zo = np.empty((B, 3 * n))
     c = flow_constants(problem)
     threads = kernels.thread_count(B * int(steps) * COST_STEP_US * (1 + len(problem.obstacles)))
-    kernels.run_chunks(flow, kernels.chunk_count(B, 8), (*c.marks, X, Z, H, int(steps), *c.args(), Xo, Zo),
+    kernels.run_chunks(flow, kernels.chunk_count(B, 2), (*c.marks, X, Z, H, int(steps), *c.args(), Xo, Zo),
                        threads)
     return Xo.reshape(batch + ps), Zo.reshape(batch + (3, n))
 
@@ -390,6 +397,6 @@ def shooting_jacobian_blocks(problem, X, Z, durations, steps: int, eps):
     hs = _arr(np.asarray(durations, dtype=float) / steps)  # the step size, as flow() takes it
     T = M * 4 * n
     threads = kernels.thread_count(2 * T * int(steps) * COST_STEP_US * (1 + len(problem.obstacles)))
-    kernels.run_chunks(fd_jacobian, kernels.chunk_count(T, 8),
+    kernels.run_chunks(fd_jacobian, kernels.chunk_count(T, 2),
                        (*c.marks, Xf, Zf, hs, int(steps), _arr(eps), *c.args(), A), threads)
     return A

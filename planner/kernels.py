@@ -651,29 +651,123 @@ def _lu_solve(LU, piv, b):
 # ---------------------------------------------------------------------------------------
 # work split into chunks, claimed by the calling threads
 # ---------------------------------------------------------------------------------------
+def _counter_ptr(context, builder, aryty, ary, i):
+    a = context.make_array(aryty)(context, builder, ary)
+    return builder.gep(a.data, [context.get_constant(types.intp, i)])
+
+
+def _is_counter(counter):
+    return isinstance(counter, types.Array) and counter.dtype == types.int64
+
+
 @intrinsic
 def _claim(typingctx, counter):
     """The next chunk index: atomically ``counter[0] += 1``, returning the old value (the
     threads that run one kernel call share the counter, so each chunk is done once)."""
-    if not (isinstance(counter, types.Array) and counter.dtype == types.int64):
+    if not _is_counter(counter):
         return None
-    sig = types.int64(counter)
 
     def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        one = context.get_constant(types.int64, 1)
-        return builder.atomic_rmw("add", ary.data, one, "monotonic")
+        ptr = _counter_ptr(context, builder, signature.args[0], args[0], 0)
+        return builder.atomic_rmw("add", ptr, context.get_constant(types.int64, 1), "monotonic")
 
-    return sig, codegen
+    return types.int64(counter), codegen
+
+
+@intrinsic
+def _finish(typingctx, counter):
+    """A chunk done: atomically ``counter[1] += 1`` (release: its results are written)."""
+    if not _is_counter(counter):
+        return None
+
+    def codegen(context, builder, signature, args):
+        ptr = _counter_ptr(context, builder, signature.args[0], args[0], 1)
+        builder.atomic_rmw("add", ptr, context.get_constant(types.int64, 1), "acq_rel")
+        return context.get_dummy_value()
+
+    return types.none(counter), codegen
+
+
+@intrinsic
+def _load(typingctx, arr, i):
+    """``arr[i]`` read atomically (acquire) from an int64 array another thread writes."""
+    if not (_is_counter(arr) and isinstance(i, types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        a = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = builder.gep(a.data, [args[1]])
+        return builder.load_atomic(ptr, "acquire", 8)
+
+    return types.int64(arr, i), codegen
+
+
+@intrinsic
+def _open_gate(typingctx, counter, gate):
+    """gate[0] = counter[3] (release): the calling thread is inside the kernel of the job
+    numbered counter[3], so it no longer holds the GIL (see :func:`_await_job`)."""
+    if not (_is_counter(counter) and _is_counter(gate)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        src = _counter_ptr(context, builder, signature.args[0], args[0], 3)
+        dst = _counter_ptr(context, builder, signature.args[1], args[1], 0)
+        builder.store_atomic(builder.load(src), dst, "release", 8)
+        return context.get_dummy_value()
+
+    return types.none(counter, gate), codegen
+
+
+@intrinsic
+def _done(typingctx, counter):
+    """The chunks done so far, ``counter[1]`` (acquire: their results are visible): a call
+    that returns nchunk saw every chunk finished, whichever thread did them."""
+    if not _is_counter(counter):
+        return None
+
+    def codegen(context, builder, signature, args):
+        ptr = _counter_ptr(context, builder, signature.args[0], args[0], 1)
+        return builder.load_atomic(ptr, "acquire", 8)
+
+    return types.int64(counter), codegen
+
+
+@njit(**_ENTRY)
+def _await_job(sig, i, last, gate, spins):
+    """An idle helper polls here, without the GIL, for up to ``spins`` checks: until
+    sig[i] (the number of the latest job given to it) differs from ``last``, then until
+    that job's caller is inside its kernel (gate[0], :func:`_open_gate`), so that taking
+    the GIL does not block. Kernel calls come in bursts, and waking a blocked thread costs
+    tens of µs, more than a short call takes."""
+    for k in range(spins):
+        job = _load(sig, i)
+        if job != last:
+            for _ in range(k, spins):
+                if _load(gate, 0) == job:
+                    break
+            return job
+    return last
+
+
+@njit(**_ENTRY)
+def _await_chunks(counter, nchunk, spins):
+    """Whether all chunks are done, after up to ``spins`` checks (a few µs each hundred):
+    the calling thread waits here, without the GIL, for the chunks a helper is finishing,
+    before it would block (waking from a blocked wait costs tens of µs)."""
+    for _ in range(spins):
+        if _done(counter) >= nchunk:
+            return True
+    return _done(counter) >= nchunk
 
 
 # ---------------------------------------------------------------------------------------
 # the energy, gradient and Gauss–Newton matrix
 # ---------------------------------------------------------------------------------------
 @njit(**_ENTRY)
-def chart_data(counter, nchunk, se3, so3, se2, X, V, A, chart):
+def chart_data(counter, nchunk, gate, se3, so3, se2, X, V, A, chart):
     """The far-end chart data (ξ_h, ξ'(h), ξ''(h)) of every interval into chart[m, 0..2]
     (:func:`_chart_interval`), on the chunks of intervals this call claims."""
+    _open_gate(counter, gate)
     M = chart.shape[0]
     n = V.shape[1]
     coef = _coeffs()
@@ -681,17 +775,33 @@ def chart_data(counter, nchunk, se3, so3, se2, X, V, A, chart):
     J = np.empty((n, n))
     piv = np.empty(n, dtype=np.int64)
     vecs = np.empty((6, n))
+    # private copies: the helpers count references to the arrays they are given (atomic
+    # operations), so they never see rows of the arrays the threads share
+    x0 = np.empty(X.shape[1])
+    x1 = np.empty(X.shape[1])
+    loc = np.empty((5, n))  # v1, a1, ξ_h, ξ'(h), ξ''(h)
     while True:
         c = _claim(counter)
         if c >= nchunk:
             break
         for m in range(c * M // nchunk, (c + 1) * M // nchunk):
-            _chart_interval(se3, so3, se2, X[m], X[m + 1], V[m + 1], A[m + 1], coef, chart[m, 0], chart[m, 1],
-                            chart[m, 2], work, J, piv, vecs)
+            for i in range(X.shape[1]):
+                x0[i] = X[m, i]
+                x1[i] = X[m + 1, i]
+            for i in range(n):
+                loc[0, i] = V[m + 1, i]
+                loc[1, i] = A[m + 1, i]
+            _chart_interval(se3, so3, se2, x0, x1, loc[0], loc[1], coef, loc[2], loc[3], loc[4], work, J, piv,
+                            vecs)
+            for d in range(3):
+                for i in range(n):
+                    chart[m, d, i] = loc[2 + d, i]
+        _finish(counter)
+    return _done(counter)
 
 
 @njit(**_ENTRY)
-def evaluate(counter, nchunk, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
+def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
              centers, r2, taus, sidx, Qs, rho2, otaus, oidx, want_grad, want_hess, chart, grad, hess,
              vq, w2q, acc_c, vel_c, feas_c, pots_c):
     """Energy terms of the Hermite curve with nodal data (X, V, A) and chart data
@@ -706,6 +816,7 @@ def evaluate(counter, nchunk, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, 
     R(e_i, e_j) e_l as a list (i, j, l, k, value). Obstacles: spheres (centers, r2 = ρ²,
     taus, sidx = their index in the problem's list) with V = τ/(|p − c|² − ρ²), and
     forbidden orientations (Qs flat 3×3, rho2, otaus, oidx) with V = τ/(|Log(QᵀR)|² − ρ²)."""
+    _open_gate(counter, gate)
     M = h.shape[0]
     n = V.shape[1]
     Q = weights.shape[0]
@@ -733,6 +844,15 @@ def evaluate(counter, nchunk, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, 
     gu = np.empty((3, n))
     xe = np.empty(X.shape[1])
     xq = np.empty(X.shape[1])
+    # private copies: the helpers count references to the arrays they are given (atomic
+    # operations), so they never see rows of the arrays the threads share; this call's
+    # obstacle sums go to pots_c[c] once per chunk
+    xm = np.empty(X.shape[1])
+    xih = np.empty(n)
+    d1 = np.empty(n)
+    s1 = np.empty(n)
+    Ql = Qs.copy()
+    pots = np.empty(pots_c.shape[1])
     p = np.empty(pd)
     P = np.empty((pd, n))
     gsum = np.empty(pd)
@@ -753,14 +873,16 @@ def evaluate(counter, nchunk, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, 
         acc = 0.0
         vel = 0.0
         feasible = True
-        pots = pots_c[c]
         for s in range(pots.shape[0]):
             pots[s] = 0.0
         for m in range(m0, m1):
             hm = h[m]
-            xih = chart[m, 0]
-            d1 = chart[m, 1]
-            s1 = chart[m, 2]
+            for i in range(X.shape[1]):
+                xm[i] = X[m, i]
+            for i in range(n):
+                xih[i] = chart[m, 0, i]
+                d1[i] = chart[m, 1, i]
+                s1[i] = chart[m, 2, i]
             if want_grad:
                 for r in range(6 * n):
                     grad[m, r] = 0.0
@@ -806,7 +928,7 @@ def evaluate(counter, nchunk, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, 
                 have_dv = False
                 if S > 0 or K > 0:
                     _exp(se3, so3, se2, xi, xe)
-                    _compose(se3, so3, se2, X[m], xe, xq)
+                    _compose(se3, so3, se2, xm, xe, xq)
                     for j in range(n):
                         dV[j] = 0.0
                 if S > 0:
@@ -848,7 +970,7 @@ def evaluate(counter, nchunk, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, 
                                     LP[i, j] = math.sqrt(8.0) * s_
                 for k in range(K):
                     # φ = Log(Qᵀ R), f = |φ|² − ρ², df = 2φ on the rotation coordinates
-                    _orientation_log(se3, so3, se2, xq, Qs[k], work, phi)
+                    _orientation_log(se3, so3, se2, xq, Ql[k], work, phi)
                     f = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] - rho2[k]
                     if f <= 0:
                         feasible = False
@@ -932,14 +1054,19 @@ def evaluate(counter, nchunk, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, 
         acc_c[c] = acc
         vel_c[c] = vel
         feas_c[c] = feasible
+        for s in range(pots.shape[0]):
+            pots_c[c, s] = pots[s]
+        _finish(counter)
+    return _done(counter)
 
 
 @njit(**_ENTRY)
-def clearance_grid(counter, nchunk, se3, so3, se2, X, V, A, h, chart, Bhat0, centers, radii, sidx, Qs, rhos, oidx, mins):
+def clearance_grid(counter, nchunk, gate, se3, so3, se2, X, V, A, h, chart, Bhat0, centers, radii, sidx, Qs, rhos, oidx, mins):
     """Minimum signed clearance per obstacle over the points x_k·Exp(ξ(τ)) of a τ grid
     (Bhat0 (T, 6): basis values at h = 1) on the intervals of the chunks this call claims:
     |p − c| − ρ for spheres, |Log(QᵀR)| − ρ for forbidden orientations (indexed by
     sidx / oidx); chunk c's minima into mins[c]."""
+    _open_gate(counter, gate)
     M = h.shape[0]
     n = V.shape[1]
     S = centers.shape[0]
@@ -948,26 +1075,30 @@ def clearance_grid(counter, nchunk, se3, so3, se2, X, V, A, h, chart, Bhat0, cen
     xi = np.empty(n)
     xe = np.empty(X.shape[1])
     xq = np.empty(X.shape[1])
+    xm = np.empty(X.shape[1])
     p = np.empty(pd)
     P = np.empty((pd, n))
     work = np.empty(9)
     phi = np.empty(3)
+    Ql = Qs.copy()  # private copies (see chart_data)
+    out = np.empty(mins.shape[1])
     while True:
         c = _claim(counter)
         if c >= nchunk:
             break
-        out = mins[c]
         for s in range(out.shape[0]):
             out[s] = np.inf
         for m in range(c * M // nchunk, (c + 1) * M // nchunk):
             hm = h[m]
+            for i in range(X.shape[1]):
+                xm[i] = X[m, i]
             for t in range(Bhat0.shape[0]):
                 for i in range(n):
                     xi[i] = (Bhat0[t, 1] * hm * V[m, i] + Bhat0[t, 2] * hm * hm * A[m, i]
                              + Bhat0[t, 3] * chart[m, 0, i] + Bhat0[t, 4] * hm * chart[m, 1, i]
                              + Bhat0[t, 5] * hm * hm * chart[m, 2, i])
                 _exp(se3, so3, se2, xi, xe)
-                _compose(se3, so3, se2, X[m], xe, xq)
+                _compose(se3, so3, se2, xm, xe, xq)
                 if S > 0:
                     _position(se3, so3, se2, xq, p, P)
                 for s in range(S):
@@ -979,10 +1110,14 @@ def clearance_grid(counter, nchunk, se3, so3, se2, X, V, A, h, chart, Bhat0, cen
                     if cl < out[sidx[s]]:
                         out[sidx[s]] = cl
                 for k in range(K):
-                    _orientation_log(se3, so3, se2, xq, Qs[k], work, phi)
+                    _orientation_log(se3, so3, se2, xq, Ql[k], work, phi)
                     cl = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]) - rhos[k]
                     if cl < out[oidx[k]]:
                         out[oidx[k]] = cl
+        for s in range(out.shape[0]):
+            mins[c, s] = out[s]
+        _finish(counter)
+    return _done(counter)
 
 
 @njit(**_ENTRY)
@@ -1026,9 +1161,10 @@ def assemble_gradient(grad, free, out):
 
 
 @njit(**_ENTRY)
-def _assemble_banded_chunks(counter, nchunk, hess, free, damping, ab, s):
+def _assemble_banded_chunks(counter, nchunk, gate, hess, free, damping, ab, s):
     """:func:`assemble_banded` on the chunks of columns this call claims (a chunk's scale
     factors, and those of the rows below its last column, are computed locally)."""
+    _open_gate(counter, gate)
     M = hess.shape[0]
     b2 = hess.shape[1]
     b = b2 // 2
@@ -1076,6 +1212,8 @@ def _assemble_banded_chunks(counter, nchunk, hess, free, damping, ab, s):
                 if k >= 1 and b + cc + d < b2:
                     v += hess[k - 1, b + cc + d, b + cc]
                 ab[d, col] = v * sl[col - c0] * sl[r - c0]
+        _finish(counter)
+    return _done(counter)
 
 
 def assemble_banded(hess, free, damping, ab, s, threads=None):
@@ -1091,7 +1229,7 @@ def assemble_banded(hess, free, damping, ab, s, threads=None):
     out_s = s if s.flags.c_contiguous and s.dtype == np.float64 else np.empty(N)
     args = (np.ascontiguousarray(hess, dtype=np.float64), np.ascontiguousarray(free, dtype=np.bool_),
             float(damping), out_ab, out_s)
-    run_chunks(_assemble_banded_chunks, chunk_count(N, 256), args,
+    run_chunks(_assemble_banded_chunks, chunk_count(N, 64), args,
                thread_count(N * ab.shape[0] * COST_US["banded entry"], threads))
     if out_ab is not ab:
         ab[...] = out_ab
@@ -1100,10 +1238,11 @@ def assemble_banded(hess, free, damping, ab, s, threads=None):
 
 
 @njit(**_ENTRY)
-def curve_states(counter, nchunk, se3, so3, se2, X, V, A, h, chart, k, Bt, gi, gv, xo, vo, ao, w2o):
+def curve_states(counter, nchunk, gate, se3, so3, se2, X, V, A, h, chart, k, Bt, gi, gv, xo, vo, ao, w2o):
     """Point, body velocity v, v' and covariant acceleration v' + ∇_v v of the Hermite
     curve at sample i in interval k[i] (Bt (3, T, 6): basis at h = 1 at each sample's τ),
     on the chunks of samples this call claims."""
+    _open_gate(counter, gate)
     T = k.shape[0]
     n = V.shape[1]
     coef = _coeffs()
@@ -1113,6 +1252,10 @@ def curve_states(counter, nchunk, se3, so3, se2, X, V, A, h, chart, k, Bt, gi, g
     vecs = np.empty((4, n))
     Gv = np.empty((n, n))
     xe = np.empty(X.shape[1])
+    xm = np.empty(X.shape[1])  # private copies (see chart_data)
+    xl = np.empty(X.shape[1])
+    vl = np.empty(n)
+    al = np.empty(n)
     while True:
         c = _claim(counter)
         if c >= nchunk:
@@ -1131,18 +1274,26 @@ def curve_states(counter, nchunk, se3, so3, se2, X, V, A, h, chart, k, Bt, gi, g
                         dxi[j] = val
                     else:
                         ddxi[j] = val
+            for j in range(X.shape[1]):
+                xm[j] = X[m, j]
             _exp(se3, so3, se2, xi, xe)
-            _compose(se3, so3, se2, X[m], xe, xo[i])
+            _compose(se3, so3, se2, xm, xe, xl)
             N = _series_terms(_ad_bound(se3, so3, se2, xi))
-            _horner_pair(se3, so3, se2, xi, dxi, dxi, ddxi, coef, N, vo[i], ao[i], vecs[0], vecs[1], vecs[2], vecs[3])
+            _horner_pair(se3, so3, se2, xi, dxi, dxi, ddxi, coef, N, vl, al, vecs[0], vecs[1], vecs[2], vecs[3])
             for j in range(n):
-                ao[i, j] += vecs[0, j]
-            _matrix3(vo[i], gi, gv, Gv)
+                al[j] += vecs[0, j]
+            _matrix3(vl, gi, gv, Gv)
+            for j in range(X.shape[1]):
+                xo[i, j] = xl[j]
             for r in range(n):
                 s_ = 0.0
                 for j in range(n):
-                    s_ += Gv[r, j] * vo[i, j]
-                w2o[i, r] = ao[i, r] + s_
+                    s_ += Gv[r, j] * vl[j]
+                vo[i, r] = vl[r]
+                ao[i, r] = al[r]
+                w2o[i, r] = al[r] + s_
+        _finish(counter)
+    return _done(counter)
 
 
 # ---------------------------------------------------------------------------------------
@@ -1152,7 +1303,7 @@ _f8, _i8 = types.float64, types.int64
 _F1, _F2, _F3 = (types.Array(_f8, d, "C") for d in (1, 2, 3))
 _I1, _I2 = types.Array(_i8, 1, "C"), types.Array(_i8, 2, "C")
 _B1 = types.Array(types.boolean, 1, "C")
-_COUNT = (_I1, _i8)  # the chunk counter and the number of chunks
+_COUNT = (_I1, _i8, _I1)  # the chunk counter, the number of chunks, the helpers' gate
 _G = object()  # where a signature takes the group markers
 #: the one signature each kernel is compiled for, per group (the group markers spliced in
 #: at ``_G``; C-contiguous float64 / int64 / bool arrays, the banded matrix
@@ -1168,6 +1319,8 @@ SIGNATURES = {
     "retract": (_G, _F2, _F2, _F2, _F1, _f8, _F2, _F2, _F2),
     "clearance_grid": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _F2, _F2, _F1, _I1, _F2, _F1, _I1, _F2),
     "curve_states": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _I1, _F3, _I2, _F1, _F2, _F2, _F2, _F2),
+    "_await_chunks": (_I1, _i8, _i8),
+    "_await_job": (_I1, _i8, _i8, _I1, _i8),
 }
 
 
@@ -1193,7 +1346,8 @@ def signature(sigs: dict, name: str, gid) -> tuple:
 #: this process and a helper process by these
 DIRECT_KERNELS = {f"{__name__}:{k}": c for k, c in (
     ("evaluate", 8.0), ("chart_data", 3.5), ("curve_states", 1.5), ("clearance_grid", 1.0),
-    ("retract", 0.8), ("_assemble_banded_chunks", 0.6), ("assemble_gradient", 0.3))}
+    ("retract", 0.8), ("_assemble_banded_chunks", 0.6), ("assemble_gradient", 0.3), ("_await_chunks", 0.1),
+    ("_await_job", 0.1))}
 
 logger = logging.getLogger("planner.kernels")
 
@@ -1344,18 +1498,22 @@ def _start_child(keys):
 # ---------------------------------------------------------------------------------------
 # threads: the calling thread plus helpers, chunks claimed dynamically
 # ---------------------------------------------------------------------------------------
-#: estimated serial time of one unit of work [µs] (the paper's SE(3) example on this
-#: machine, benchmarks/bench_threads.py): an interval of the chart data, of the energy
-#: alone, with its gradient, with gradient and Gauss–Newton matrix; a point of a clearance
-#: grid per obstacle; a curve sample; an entry of the banded matrix
-COST_US = {"chart": 0.3, "energy": 0.6, "gradient": 0.9, "hessian": 2.0, "clearance sample": 0.05,
-           "curve sample": 0.4, "banded entry": 0.0012}
+#: estimated serial time of one unit of work [µs] on one thread (the paper's SE(3) example
+#: on a 2.6 GHz core, benchmarks/bench_threads.py): an interval of the chart data, of the
+#: energy alone, with its gradient, with gradient and Gauss–Newton matrix; a point of a
+#: clearance grid per obstacle; a curve sample; an entry of the banded matrix
+COST_US = {"chart": 0.5, "energy": 2.0, "gradient": 3.4, "hessian": 11.5, "clearance sample": 0.034,
+           "curve sample": 0.43, "banded entry": 0.003}
 #: a call estimated to take less than this [µs] on one thread runs on one thread: below
-#: it, waking a helper and sharing the chunks costs more than they save (the measured
-#: crossover, see benchmarks/results/threads.md)
+#: it, waking a helper and sharing the chunks costs about what they save (the measured
+#: crossover, benchmarks/results/threads.md)
 PARALLEL_MIN_US = 300.0
 
 _LOCAL = threading.local()
+#: how long [µs] the caller polls the chunk counter for a helper finishing its last
+#: chunk before it blocks, and an idle helper polls for its next job
+_CHUNK_WAIT_US = 60.0
+_IDLE_WAIT_US = 150.0
 
 
 def chunk_count(units: int, per_chunk: int, most: int = 64) -> int:
@@ -1407,15 +1565,15 @@ _IDLE = [-1.0, 1]
 
 def idle_cores() -> int:
     """Cores not busy with other work: the usable cores minus the other runnable tasks
-    (Linux: /proc/loadavg's instantaneous count, less the calling thread), at least 1;
-    read at most every 20 ms."""
+    (Linux: /proc/loadavg's instantaneous count, less the calling thread and this
+    process's busy helper threads), at least 1; read at most every 20 ms."""
     now = time.monotonic()
     if now - _IDLE[0] < 0.02:
         return _IDLE[1]
     try:
         with open("/proc/loadavg", "rb") as f:
             running = int(f.read().split()[3].split(b"/")[0])
-        idle = max(1, _NCPU - max(0, running - 1))
+        idle = max(1, _NCPU - max(0, running - 1 - _HELPERS.running))
     except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
         idle = _NCPU
     _IDLE[0], _IDLE[1] = now, idle
@@ -1439,32 +1597,47 @@ def thread_count(work_us: float, threads=None) -> int:
 
 
 class _Job:
-    __slots__ = ("fn", "args", "cond", "closed", "active", "error")
+    __slots__ = ("fn", "args", "number", "cond", "closed", "active", "error")
 
-    def __init__(self, fn, args):
+    def __init__(self, fn, args, number):
         self.fn = fn
         self.args = args
+        self.number = number
         self.cond = threading.Condition(threading.Lock())
         self.closed = False
         self.active = 0
         self.error = None
 
 
-def _helper(q):
+def _helper(q, slot):
+    last = 0  # the number of the last job taken; the caller writes the next's in signal[slot]
     while True:
-        job = q.get()
-        with job.cond:
-            if job.closed:  # the caller finished without this helper
-                continue
-            job.active += 1
         try:
-            job.fn(*job.args)
-        except BaseException as e:  # pragma: no cover - the kernels do not raise
-            job.error = e
-        finally:
+            job = q.get_nowait()
+        except queue.Empty:
+            if _HELPERS.idle_spins:  # poll without the GIL for a while: kernel calls come in bursts
+                _await_job(_HELPERS.signal, slot, last, _HELPERS.gate, _HELPERS.idle_spins)
+            try:
+                job = q.get_nowait()
+            except queue.Empty:
+                job = q.get()
+        last = job.number
+        _HELPERS.running += 1
+        try:
             with job.cond:
-                job.active -= 1
-                job.cond.notify_all()
+                if job.closed:  # the caller finished without this helper
+                    continue
+                job.active += 1
+            try:
+                job.fn(*job.args)
+            except BaseException as e:  # pragma: no cover - the kernels do not raise
+                job.error = e
+            finally:
+                with job.cond:
+                    job.active -= 1
+                    job.cond.notify_all()
+        finally:
+            _HELPERS.running -= 1
 
 
 class _Helpers:
@@ -1474,14 +1647,32 @@ class _Helpers:
     def __init__(self):
         self.lock = threading.Lock()
         self.queues = []
+        self.running = 0  # helpers busy (not blocked on their queues)
+        self.signal = np.zeros(8 * 64, dtype=np.int64)  # helper i's latest job at [8i] (own cache line)
+        self.gate = np.zeros(8, dtype=np.int64)  # the job whose caller is inside its kernel
+        self.jobs = 0
+        self.idle_spins = self.chunk_spins = 0  # polls per wait (0 until the kernels are compiled)
 
-    def get(self, k):
+    def calibrate(self):
+        """Polls per wait from the time 10⁵ polls take here."""
+        c = np.zeros(2, dtype=np.int64)
+        t = time.perf_counter()
+        _await_chunks(c, 1, 100000)
+        per = max((time.perf_counter() - t) / 100000, 1e-10)
+        self.chunk_spins = int(_CHUNK_WAIT_US * 1e-6 / per)
+        self.idle_spins = int(_IDLE_WAIT_US * 1e-6 / per)
+
+    def submit(self, k, job):
+        """Give ``job`` to k helpers (started on first use)."""
         while len(self.queues) < k:
+            slot = 8 * len(self.queues)
             q = queue.SimpleQueue()
-            threading.Thread(target=_helper, args=(q,), daemon=True,
+            threading.Thread(target=_helper, args=(q, slot), daemon=True,
                              name=f"planner-kernels-{len(self.queues) + 1}").start()
             self.queues.append(q)
-        return self.queues[:k]
+        for i, q in enumerate(self.queues[:k]):
+            q.put(job)
+            self.signal[8 * i] = job.number
 
 
 _HELPERS = _Helpers()
@@ -1492,26 +1683,32 @@ if hasattr(os, "register_at_fork"):  # a forked child has none of the parent's t
 def run_chunks(kernel, nchunk: int, args: tuple, threads: int) -> None:
     """Run ``kernel(counter, nchunk, *args)`` on ``threads`` threads: the calling thread
     and up to threads − 1 helpers call it, and each call claims chunks from the shared
-    counter until none are left. The caller never waits for a helper that has not started
-    (a helper busy elsewhere, or not scheduled because the cores are busy, simply gets no
-    chunks), only for chunks a helper has claimed. While another call uses the helpers,
-    this one runs on the calling thread alone, so any number of Python threads may call
-    the kernels at once."""
-    counter = np.zeros(1, dtype=np.int64)
-    full = (counter, nchunk) + args
+    counter until none are left, and returns how many are done. The caller never waits for
+    a helper that has not claimed a chunk (a helper busy elsewhere, or slow to start because
+    the cores are busy, simply gets none), only for chunks a helper is still computing.
+    While another call uses the helpers, this one runs on the calling thread alone, so any
+    number of Python threads may call the kernels at once."""
+    counter = np.zeros(4, dtype=np.int64)  # [next chunk, chunks done, -, job number]
+    full = (counter, nchunk, _HELPERS.gate) + args
     if threads <= 1 or nchunk <= 1 or not _HELPERS.lock.acquire(blocking=False):
         kernel(*full)
         return
     try:
-        job = _Job(kernel, full)
-        for q in _HELPERS.get(min(threads, nchunk) - 1):
-            q.put(job)
+        _HELPERS.jobs += 1
+        counter[3] = _HELPERS.jobs
+        job = _Job(kernel, full, _HELPERS.jobs)
+        if not _HELPERS.chunk_spins and _await_job.overloads and _await_chunks.overloads:
+            _HELPERS.calibrate()
+        _HELPERS.submit(min(threads, nchunk) - 1, job)
+        done = 0
         try:
-            kernel(*full)
+            done = kernel(*full)
+            if done < nchunk and _HELPERS.chunk_spins:  # a helper is finishing a chunk: poll, then block
+                done = nchunk if _await_chunks(counter, nchunk, _HELPERS.chunk_spins) else done
         finally:
             with job.cond:
                 job.closed = True
-                while job.active:
+                while done < nchunk and job.active:  # chunks still computed by a helper
                     job.cond.wait()
         if job.error is not None:  # pragma: no cover
             raise job.error
