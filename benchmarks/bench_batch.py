@@ -97,19 +97,6 @@ def _solve_part(args) -> float:
         return time.perf_counter() - t0
 
 
-def ceiling(problems, dt: float, cores: int) -> dict:
-    """The machine's own limit, without Dask: ``cores`` plain processes started beforehand,
-    each solving its share (interleaved) of the problems on one thread; wall = the slowest."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    parts = [(problems[k::cores], dt) for k in range(cores)]
-    with ProcessPoolExecutor(cores, mp_context=multiprocessing.get_context("spawn")) as ex:
-        list(ex.map(_solve_part, [(pp[:1], dt) for pp, _ in parts]))  # start and warm the processes
-        walls = list(ex.map(_solve_part, parts))
-    return {"wall": max(walls)}
-
-
 def batch(problems, dt: float, client) -> dict:
     t0 = time.perf_counter()
     res = planner.solve_many(problems, dt=dt, client=client)
@@ -136,11 +123,6 @@ def noop_overhead(client, n_seq: int = 200, n_bulk: int = 1000) -> dict:
     bulk = (time.perf_counter() - t0) / n_bulk
     del futs
     return {"roundtrip_ms": 1e3 * float(np.median(lat)), "bulk_ms": 1e3 * bulk}
-
-
-def best(fn, repeat: int) -> dict:
-    runs = [fn() for _ in range(repeat)]
-    return min(runs, key=lambda r: r["wall"])
 
 
 # ------------------------------------------------------------------ a real scheduler
@@ -220,7 +202,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workloads", nargs="+", default=["paper_se3", "mix"])
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "batch.md")
     args = ap.parse_args(argv)
-    from planner.batch import WarmUp, local_cluster
+    from planner.batch import WarmUp, kernel_groups, local_cluster
     from distributed import Client
 
     cores = os.cpu_count() or 1
@@ -232,52 +214,70 @@ def main(argv=None) -> int:
     rows, over = [], {}
     tmp = Path(tempfile.mkdtemp(prefix="bench-batch-"))
 
-    # embedded cluster, started once (timed), reused for the steady-state runs
+    # both clusters started once (the embedded one timed) and kept for the timed runs; the
+    # configurations take turns in every round, so that a shared machine's changing load
+    # hits them alike; best of the rounds
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
     t0 = time.perf_counter()
     cluster = local_cluster(cores)
     client = Client(cluster, set_as_default=False)
     t_start = time.perf_counter() - t0
     t0 = time.perf_counter()
-    client.register_plugin(WarmUp(), name=WarmUp.name)
+    plugin = WarmUp(kernel_groups([p for v in work.values() for p in v]))
+    client.register_plugin(plugin, name=plugin.name)
     t_warm = time.perf_counter() - t0
-    over["embedded"] = noop_overhead(client)
-    emb = {w: best(lambda: batch(work[w], args.dt, client), args.repeat) for w in args.workloads if w in work}
-    client.close()
-    cluster.close()
-
     sched_client, procs = start_scheduler(tmp)
+    pool = ProcessPoolExecutor(cores, mp_context=multiprocessing.get_context("spawn"))
+    names = [w for w in args.workloads if w in work]
+    runs: dict = {(w, c): [] for w in names for c in ("auto", "one", "ceiling", "embedded", "scheduler")}
+    loads = []
     try:
-        sched_client.register_plugin(WarmUp(), name=WarmUp.name)
+        sched_client.register_plugin(plugin, name=plugin.name)
+        list(pool.map(_solve_part, [(work[names[0]][:1], args.dt)] * cores))  # start the processes
+        over["embedded"] = noop_overhead(client)
         over["scheduler"] = noop_overhead(sched_client)
-        sch = {w: best(lambda: batch(work[w], args.dt, sched_client), args.repeat) for w in emb}
+        for rnd in range(args.repeat):
+            for w in names:
+                probs = work[w]
+                runs[w, "auto"].append(serial(probs, args.dt, None))
+                runs[w, "one"].append(serial(probs, args.dt, 1))
+                parts = [(probs[k::cores], args.dt) for k in range(cores)]
+                runs[w, "ceiling"].append({"wall": max(pool.map(_solve_part, parts))})
+                runs[w, "embedded"].append(batch(probs, args.dt, client))
+                runs[w, "scheduler"].append(batch(probs, args.dt, sched_client))
+            loads.append(os.getloadavg()[0])
+            print(f"round {rnd + 1}/{args.repeat} done, load {loads[-1]:.2f}", flush=True)
     finally:
+        pool.shutdown()
         sched_client.close()
         stop(procs)
+        client.close()
+        cluster.close()
+    bst = {k: min(v, key=lambda r: r["wall"]) for k, v in runs.items()}
 
-    for w in emb:
+    for w in names:
         probs = work[w]
-        s_def = best(lambda: serial(probs, args.dt, None), args.repeat)
-        s_one = best(lambda: serial(probs, args.dt, 1), args.repeat)
-        ceil_ = best(lambda: ceiling(probs, args.dt, cores), args.repeat)
         t0 = time.perf_counter()
         e2e = planner.solve_many(probs, dt=args.dt)  # embedded, start-up included
         t_e2e = time.perf_counter() - t0
         assert all(r.ok for r in e2e)
-        for lab, r in (("embedded", emb[w]), ("scheduler", sch[w])):
-            dj = max(abs(a - b) / abs(b) for a, b in zip(r["costs"], s_def["costs"]))
-            assert dj < 1e-9, (w, lab, dj)
+        for c in ("embedded", "scheduler"):
+            dj = max(abs(a - b) / abs(b) for a, b in zip(bst[w, c]["costs"], bst[w, "auto"]["costs"]))
+            assert dj < 1e-9, (w, c, dj)
         n = len(probs)
-        rows.append((w, "serial (automatic threads, up to %d)" % cores, s_def["wall"], None, None))
-        rows.append((w, "serial (1 thread)", s_one["wall"], None, None))
-        rows.append((w, f"ceiling: {cores} plain processes, no Dask (reference)", ceil_["wall"], None, None))
-        for lab, r, wk in (("embedded LocalCluster, %d workers" % cores, emb[w], cores),
-                           ("dask scheduler + 2 dask workers", sch[w], 2)):
+        rows.append((w, "serial (automatic threads, up to %d)" % cores, bst[w, "auto"]["wall"], None, None))
+        rows.append((w, "serial (1 thread)", bst[w, "one"]["wall"], None, None))
+        rows.append((w, f"ceiling: {cores} plain processes, no Dask (reference)", bst[w, "ceiling"]["wall"],
+                     None, None))
+        for lab, r, wk in (("embedded LocalCluster, %d workers" % cores, bst[w, "embedded"], cores),
+                           ("dask scheduler + 2 dask workers", bst[w, "scheduler"], 2)):
             outside = (r["wall"] * wk - r["task_s"]) / n
             rows.append((w, lab, r["wall"], outside, r["task_s"] / n))
         rows.append((w, "embedded, end to end (start-up included)", t_e2e, None, None))
-        print(f"{w}: serial {n / s_def['wall']:.1f}/s, 1 thread {n / s_one['wall']:.1f}/s, "
-              f"embedded {n / emb[w]['wall']:.1f}/s, scheduler {n / sch[w]['wall']:.1f}/s, "
-              f"end to end {n / t_e2e:.1f}/s", flush=True)
+        print(f"{w}: " + ", ".join(f"{r[1]} {n / r[2]:.1f}/s" for r in rows if r[0] == w), flush=True)
+    emb = names
 
     wr = writer_costs(0.05)
     load1 = os.getloadavg()
@@ -287,9 +287,11 @@ def main(argv=None) -> int:
              f"{platform.python_version()}, dask {__import__('dask').__version__}, numba "
              f"{__import__('numba').__version__}.",
              f"Load average (1, 5, 15 min) before: {load0[0]:.2f}, {load0[1]:.2f}, {load0[2]:.2f}; "
-             f"after: {load1[0]:.2f}, {load1[1]:.2f}, {load1[2]:.2f} (the machine is shared).", "",
-             f"{args.n} problems per workload, dt = {args.dt}; wall time best of {args.repeat}; the "
-             "clusters were started and warmed before the timed runs except in the end-to-end row.",
+             f"after: {load1[0]:.2f}, {load1[1]:.2f}, {load1[2]:.2f}; 1-min load after each round: "
+             + ", ".join(f"{x:.2f}" for x in loads) + " (the machine is shared).", "",
+             f"{args.n} problems per workload, dt = {args.dt}; wall time best of {args.repeat} rounds, "
+             "the configurations taking turns in each round; the clusters and the plain processes "
+             "were started and warmed before the timed runs except in the end-to-end row.",
              "", "| workload | configuration | wall [s] | plans/s | × serial | × serial 1 thread "
              "| worker time per plan [ms] | outside the solve per plan [ms] |",
              "|---|---|---:|---:|---:|---:|---:|---:|"]

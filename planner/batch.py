@@ -504,4 +504,4 @@ def solve_many(items: Iterable, method: str | None = "direct", dt: float | None 
 
 
 __all__ = ["BatchResult", "Settings", "solve_many", "iter_results", "run_item", "run_chunk", "local_cluster",
-           "warm_up", "kernel_groups", "WarmUp", "item_name", "echo", "RETRIES"]
+           "warm_up", "kernel_groups", "item_name", "echo", "RETRIES"]  # and WarmUp (built on first use)

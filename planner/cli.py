@@ -20,6 +20,7 @@ cannot be written). Errors are one line on stderr, without a traceback.
 from __future__ import annotations
 
 import argparse
+import math
 import pathlib
 import sys
 import textwrap
@@ -333,7 +334,7 @@ def _batch_commit(out: pathlib.Path, entry: _BatchEntry, res, files: dict[str, b
 def _batch_row(folder: str, ok: bool, cost=None, seconds=None, error=None) -> dict:
     return {"name": folder, "status": "ok" if ok else "failed",
             "J": "" if cost is None else f"{cost:.12g}",
-            "seconds": "" if seconds is None or seconds != seconds else f"{seconds:.4f}",
+            "seconds": "" if seconds is None or math.isnan(seconds) else f"{seconds:.4f}",
             "error": "" if error is None else " ".join(str(error).split())}
 
 

@@ -94,7 +94,7 @@ def test_scenario_paths_use_their_solver_table():
     from planner.batch import Settings, iter_results
 
     path = MODELS / "so3_forbidden.toml"
-    got = dict((i, r) for i, r, _ in iter_results([path], Settings(method=None, dt=0.05)))
+    got = {i: r for i, r, _ in iter_results([path], Settings(method=None, dt=0.05))}
     ref = planner.load_scenario(path)
     assert ref.name == "so3_forbidden" and isinstance(ref.problem, planner.Problem)
     assert got[0].ok and got[0].name == "so3_forbidden"
