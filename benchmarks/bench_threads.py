@@ -9,7 +9,7 @@ intervals, one thread against two.
     python benchmarks/bench_threads.py [--repeat 7] [--dts 0.01 0.001 0.0001] [--out FILE]
 
 Each figure is the better of two medians of ``--repeat`` solves, the three thread modes
-interleaved. The machine's load average is recorded with the results: on a shared
+interleaved solve by solve. The machine's load average is recorded with the results: on a shared
 machine "quiet" means only what else was running.
 """
 
@@ -44,14 +44,21 @@ def _median_ms(fn, repeat: int) -> float:
 
 
 def solve_times(dt: float, repeat: int) -> dict:
-    """{mode: ms}, the better of two medians of ``repeat`` solves per mode, interleaved."""
+    """{mode: ms}: each round times one solve per mode in turn, ``repeat`` rounds (so the
+    modes see the same background load); the better of two medians per mode."""
     problem = paper_se3_problem()
     planner.solve(problem, method="direct", dt=dt)  # warm-up (kernels, work arrays)
     best = {name: np.inf for name, _ in MODES}
     for _ in range(2):
-        for name, n in MODES:
-            with kernels.use_threads(n):
-                best[name] = min(best[name], _median_ms(lambda: planner.solve(problem, method="direct", dt=dt), repeat))
+        ts = {name: [] for name, _ in MODES}
+        for _ in range(repeat):
+            for name, n in MODES:
+                with kernels.use_threads(n):
+                    t = time.perf_counter()
+                    planner.solve(problem, method="direct", dt=dt)
+                    ts[name].append(time.perf_counter() - t)
+        for name in best:
+            best[name] = min(best[name], 1e3 * float(np.median(ts[name])))
     return best
 
 

@@ -9,8 +9,8 @@ on a space with rotations), static ones only; the rest uses the numpy reference 
 variable ``PLANNER_KERNELS=numpy`` forces the reference everywhere.
 
 The kernels are compiled on first use (numba caches them on disk: later processes load
-them in a fraction of a second), one signature each; :func:`prepare` says so on stderr
-and on the ``planner.kernels`` logger while it compiles. Each call picks its threads
+them in a fraction of a second), one signature each; :func:`planner.kernels.prepare` says so
+on stderr and on the ``planner.kernels`` logger while it compiles. Each call picks its threads
 from its size and the idle cores (:func:`planner.kernels.thread_count`).
 """
 

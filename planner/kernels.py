@@ -1573,7 +1573,7 @@ def idle_cores() -> int:
     try:
         with open("/proc/loadavg", "rb") as f:
             running = int(f.read().split()[3].split(b"/")[0])
-        idle = max(1, _NCPU - max(0, running - 1 - _HELPERS.running))
+        idle = max(1, _NCPU - max(0, running - 1 - sum(_HELPERS.busy)))
     except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
         idle = _NCPU
     _IDLE[0], _IDLE[1] = now, idle
@@ -1597,47 +1597,42 @@ def thread_count(work_us: float, threads=None) -> int:
 
 
 class _Job:
-    __slots__ = ("fn", "args", "number", "cond", "closed", "active", "error")
+    __slots__ = ("fn", "args", "number", "closed", "error")
 
     def __init__(self, fn, args, number):
         self.fn = fn
         self.args = args
         self.number = number
-        self.cond = threading.Condition(threading.Lock())
-        self.closed = False
-        self.active = 0
+        self.closed = False  # the caller has returned: a helper not yet started skips it
         self.error = None
 
 
 def _helper(q, slot):
+    """A helper thread: takes jobs from its queue and calls their kernel (which claims
+    chunks until none are left). Between jobs it polls without the GIL for a while
+    (:func:`_await_job`), then blocks on the queue. It does nothing else in Python, so it
+    is ready for the next call of a burst a few µs after its caller."""
     last = 0  # the number of the last job taken; the caller writes the next's in signal[slot]
+    i = slot // 8
     while True:
         try:
             job = q.get_nowait()
         except queue.Empty:
-            if _HELPERS.idle_spins:  # poll without the GIL for a while: kernel calls come in bursts
+            if _HELPERS.idle_spins:
                 _await_job(_HELPERS.signal, slot, last, _HELPERS.gate, _HELPERS.idle_spins)
             try:
                 job = q.get_nowait()
             except queue.Empty:
                 job = q.get()
         last = job.number
-        _HELPERS.running += 1
+        if job.closed:
+            continue
+        _HELPERS.busy[i] = True
         try:
-            with job.cond:
-                if job.closed:  # the caller finished without this helper
-                    continue
-                job.active += 1
-            try:
-                job.fn(*job.args)
-            except BaseException as e:  # pragma: no cover - the kernels do not raise
-                job.error = e
-            finally:
-                with job.cond:
-                    job.active -= 1
-                    job.cond.notify_all()
-        finally:
-            _HELPERS.running -= 1
+            job.fn(*job.args)
+        except BaseException as e:  # pragma: no cover - the kernels do not raise
+            job.error = e
+        _HELPERS.busy[i] = False
 
 
 class _Helpers:
@@ -1647,7 +1642,7 @@ class _Helpers:
     def __init__(self):
         self.lock = threading.Lock()
         self.queues = []
-        self.running = 0  # helpers busy (not blocked on their queues)
+        self.busy = []  # per helper: not blocked on its queue (each writes its own entry)
         self.signal = np.zeros(8 * 64, dtype=np.int64)  # helper i's latest job at [8i] (own cache line)
         self.gate = np.zeros(8, dtype=np.int64)  # the job whose caller is inside its kernel
         self.jobs = 0
@@ -1667,6 +1662,7 @@ class _Helpers:
         while len(self.queues) < k:
             slot = 8 * len(self.queues)
             q = queue.SimpleQueue()
+            self.busy.append(False)
             threading.Thread(target=_helper, args=(q, slot), daemon=True,
                              name=f"planner-kernels-{len(self.queues) + 1}").start()
             self.queues.append(q)
@@ -1681,11 +1677,12 @@ if hasattr(os, "register_at_fork"):  # a forked child has none of the parent's t
 
 
 def run_chunks(kernel, nchunk: int, args: tuple, threads: int) -> None:
-    """Run ``kernel(counter, nchunk, *args)`` on ``threads`` threads: the calling thread
-    and up to threads − 1 helpers call it, and each call claims chunks from the shared
-    counter until none are left, and returns how many are done. The caller never waits for
-    a helper that has not claimed a chunk (a helper busy elsewhere, or slow to start because
-    the cores are busy, simply gets none), only for chunks a helper is still computing.
+    """Run ``kernel(counter, nchunk, gate, *args)`` on ``threads`` threads: the calling
+    thread and up to threads − 1 helpers call it, and each call claims chunks from the
+    shared counter until none are left, and returns how many are done. The caller never
+    waits for a helper that has not claimed a chunk (a helper busy elsewhere, or slow to
+    start because the cores are busy, simply gets none), only for chunks a helper is still
+    computing.
     While another call uses the helpers, this one runs on the calling thread alone, so any
     number of Python threads may call the kernels at once."""
     counter = np.zeros(4, dtype=np.int64)  # [next chunk, chunks done, -, job number]
@@ -1703,13 +1700,13 @@ def run_chunks(kernel, nchunk: int, args: tuple, threads: int) -> None:
         done = 0
         try:
             done = kernel(*full)
-            if done < nchunk and _HELPERS.chunk_spins:  # a helper is finishing a chunk: poll, then block
+            if done < nchunk and _HELPERS.chunk_spins:  # a helper is finishing a chunk: poll
                 done = nchunk if _await_chunks(counter, nchunk, _HELPERS.chunk_spins) else done
+            while done < nchunk and job.error is None:  # a helper was preempted in a chunk
+                time.sleep(50e-6)
+                done = nchunk if _await_chunks(counter, nchunk, 1) else done
         finally:
-            with job.cond:
-                job.closed = True
-                while done < nchunk and job.active:  # chunks still computed by a helper
-                    job.cond.wait()
+            job.closed = True
         if job.error is not None:  # pragma: no cover
             raise job.error
     finally:
