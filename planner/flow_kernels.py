@@ -37,8 +37,8 @@ import numpy as np
 from numba import njit
 
 from . import kernels
-from .kernels import (_COUNT, _F1, _F2, _F3, _G, _I1, _I2, _claim, _compose, _done, _exp, _f8, _finish, _i8, _open_gate,
-                      _lie_bracket, _log_rel, _orientation_log, _position)
+from .kernels import (_COUNT, _F1, _F2, _F3, _G, _I1, _I2, _claim, _compose, _dim, _done, _exp, _f8, _finish, _i8,
+                      _lie_bracket, _log_rel, _open_gate, _orientation_log, _position)
 
 SPHERE, ORIENTATION = 0, 1
 _HELPER = {"error_model": "numpy"}
@@ -57,7 +57,7 @@ def _field(se3, so3, se2, x, z, gi, gv, ri, rv, iinv, sigma, okind, opos, center
     problem's order: okind[r] (SPHERE / ORIENTATION) and opos[r] (row in the sphere arrays
     (centers, r2, taus) or the forbidden-orientation arrays (Qs, rho2, otaus)).
     Scratch: g3 (3, n), curv, dV (n), p, d, P (position, p − c and dp/dη), work (≥ 9), phi (3)."""
-    n = iinv.shape[0]
+    n = _dim(se3, so3, se2, iinv)
     # ∇_v v, ∇_v w₂, ∇_v w₃
     for c in range(3):
         for k in range(n):
@@ -132,7 +132,7 @@ def _flow_state(se3, so3, se2, x0, z0, h, steps, gi, gv, ri, rv, iinv, sigma, ok
                 Qs, rho2, otaus, xo, zo, xs, xe, zs, th, K, L, b1, b2, g3, curv, dV, p, d, P, work, phi):
     """(xo, zo) = the flow of ``steps`` RKMK4 steps of size h from (x0, z0) (flat point,
     flat z of length 3n; xo, zo distinct from the inputs). The rest is scratch."""
-    n = iinv.shape[0]
+    n = _dim(se3, so3, se2, iinv)
     m3 = 3 * n
     for i in range(x0.shape[0]):
         xo[i] = x0[i]
@@ -189,7 +189,7 @@ def flow(counter, nchunk, gate, se3, so3, se2, X, Z, h, steps, gi, gv, ri, rv, i
     shared between threads."""
     _open_gate(counter, gate)
     B = X.shape[0]
-    n = iinv.shape[0]
+    n = _dim(se3, so3, se2, iinv)
     Pn = X.shape[1]
     xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d, P, work, phi = _scratch(Pn, n, centers.shape[1])
     Ql = Qs.copy()
@@ -237,7 +237,7 @@ def fd_jacobian(counter, nchunk, gate, se3, so3, se2, X, Z, h, steps, eps, gi, g
     see its own arrays, see :func:`flow`)."""
     _open_gate(counter, gate)
     M = h.shape[0]
-    n = iinv.shape[0]
+    n = _dim(se3, so3, se2, iinv)
     b = 4 * n
     T = M * b
     Pn = X.shape[1]

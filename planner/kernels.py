@@ -339,6 +339,18 @@ def _lie_bracket(se3, so3, se2, u, w, out):
 
 
 @njit(**_INL)
+def _dim(se3, so3, se2, V):
+    """The tangent dimension: a constant on SE(3), SO(3), SE(2) (numba drops the other
+    branches, so the loops over it have fixed trip counts: less code to compile, faster
+    code), V's columns on Rⁿ."""
+    if se3 is not None:
+        return 6
+    if so3 is not None or se2 is not None:
+        return 3
+    return V.shape[1]
+
+
+@njit(**_INL)
 def _ad_bound(se3, so3, se2, xi):
     """An upper bound of ‖ad_ξ‖₂ (SE(3): |w| + |ρ|, SO(3): |w|, SE(2): |ω| + |v|, Rⁿ: 0)."""
     if se3 is not None:
@@ -769,7 +781,7 @@ def chart_data(counter, nchunk, gate, se3, so3, se2, X, V, A, chart):
     (:func:`_chart_interval`), on the chunks of intervals this call claims."""
     _open_gate(counter, gate)
     M = chart.shape[0]
-    n = V.shape[1]
+    n = _dim(se3, so3, se2, V)
     coef = _coeffs()
     work = np.empty(16)
     J = np.empty((n, n))
@@ -818,7 +830,7 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
     forbidden orientations (Qs flat 3×3, rho2, otaus, oidx) with V = τ/(|Log(QᵀR)|² − ρ²)."""
     _open_gate(counter, gate)
     M = h.shape[0]
-    n = V.shape[1]
+    n = _dim(se3, so3, se2, V)
     Q = weights.shape[0]
     S = centers.shape[0]
     pd = centers.shape[1]
@@ -1068,7 +1080,7 @@ def clearance_grid(counter, nchunk, gate, se3, so3, se2, X, V, A, h, chart, Bhat
     sidx / oidx); chunk c's minima into mins[c]."""
     _open_gate(counter, gate)
     M = h.shape[0]
-    n = V.shape[1]
+    n = _dim(se3, so3, se2, V)
     S = centers.shape[0]
     pd = centers.shape[1]
     K = Qs.shape[0]
@@ -1124,7 +1136,7 @@ def clearance_grid(counter, nchunk, gate, se3, so3, se2, X, V, A, h, chart, Bhat
 def retract(se3, so3, se2, X, V, A, c, alpha, Xn, Vn, An):
     """x ← x·Exp(αη), v ← v + α(η' + [v, η]), v' ← v' + α(η'' + [v', η] + [v, η'])."""
     K = X.shape[0]
-    n = V.shape[1]
+    n = _dim(se3, so3, se2, V)
     eta = np.empty(n)
     deta = np.empty(n)
     br = np.empty(n)
@@ -1244,7 +1256,7 @@ def curve_states(counter, nchunk, gate, se3, so3, se2, X, V, A, h, chart, k, Bt,
     on the chunks of samples this call claims."""
     _open_gate(counter, gate)
     T = k.shape[0]
-    n = V.shape[1]
+    n = _dim(se3, so3, se2, V)
     coef = _coeffs()
     xi = np.empty(n)
     dxi = np.empty(n)
