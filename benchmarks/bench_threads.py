@@ -6,7 +6,12 @@ thread below the crossover size, else the idle cores). Also the crossover itself
 time of one energy + gradient (+ Gauss–Newton matrix) evaluation against the number of
 intervals, one thread against two.
 
-    python benchmarks/bench_threads.py [--repeat 7] [--dts 0.01 0.001 0.0001] [--out FILE]
+    python benchmarks/bench_threads.py [--repeat 7] [--dts 0.01 0.001 0.0001] [--out FILE] [--blas1]
+
+``--blas1`` repeats the solve table in a process with ``OPENBLAS_NUM_THREADS=1``: the
+banded LAPACK calls of the direct method run on OpenBLAS's own threads, which keep
+spinning on the second core for a while after each call, where the kernels' helper
+thread would run.
 
 Each figure is the better of two medians of ``--repeat`` solves, the three thread modes
 interleaved solve by solve. The machine's load average is recorded with the results: on a shared
@@ -105,6 +110,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dts", type=float, nargs="+", default=[0.01, 0.001, 0.0001])
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "threads.md")
     ap.add_argument("--no-crossover", action="store_true")
+    ap.add_argument("--blas1", action="store_true", help="also the solve table with OPENBLAS_NUM_THREADS=1")
     args = ap.parse_args(argv)
 
     planner.solve(paper_se3_problem(), dt=0.05)  # compile / load the kernels
@@ -157,6 +163,19 @@ def main(argv=None) -> int:
         f"| {cond}, dt = {dt:g} | {Mesh.build(paper_se3_problem().times, dt).num_intervals} | "
         f"{r['1 thread']:.2f} | {r['2 threads']:.2f} | {r['auto']:.2f} | {r['auto'] / r['1 thread']:.2f} |"
         for (cond, dt), r in results.items()] + [""] + lines
+    if args.blas1:
+        tmp = args.out.with_suffix(".blas1.md")
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+        cmd = [sys.executable, __file__, "--repeat", str(args.repeat), "--no-crossover", "--out", str(tmp),
+               "--dts", *map(str, args.dts)]
+        subprocess.run(cmd, env=env, check=True)
+        rows = [l for l in tmp.read_text().splitlines() if l.startswith("|")]
+        tmp.unlink()
+        lines += ["## With OPENBLAS_NUM_THREADS=1", "",
+                  "The same solves in a process whose BLAS runs on one thread (the direct method's banded "
+                  "LAPACK factorisations do not gain from BLAS threads, and OpenBLAS's threads keep spinning "
+                  "on the second core after each call, where the kernels' helper thread would run):", ""]
+        lines += rows + [""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
     print(f"wrote {args.out}")

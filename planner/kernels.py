@@ -1514,12 +1514,12 @@ def _start_child(keys):
 #: on a 2.6 GHz core, benchmarks/bench_threads.py): an interval of the chart data, of the
 #: energy alone, with its gradient, with gradient and Gauss–Newton matrix; a point of a
 #: clearance grid per obstacle; a curve sample; an entry of the banded matrix
-COST_US = {"chart": 0.5, "energy": 2.0, "gradient": 3.4, "hessian": 11.5, "clearance sample": 0.034,
+COST_US = {"chart": 0.5, "energy": 1.8, "gradient": 2.6, "hessian": 8.7, "clearance sample": 0.034,
            "curve sample": 0.43, "banded entry": 0.003}
 #: a call estimated to take less than this [µs] on one thread runs on one thread: below
 #: it, waking a helper and sharing the chunks costs about what they save (the measured
 #: crossover, benchmarks/results/threads.md)
-PARALLEL_MIN_US = 300.0
+PARALLEL_MIN_US = 200.0
 
 _LOCAL = threading.local()
 #: how long [µs] the caller polls the chunk counter for a helper finishing its last
