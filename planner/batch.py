@@ -318,7 +318,9 @@ def local_cluster(n_workers: int | None = None):
     return LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1,
                         processes=True, host="127.0.0.1", dashboard_address=None,
                         worker_dashboard_address=None, env={"NUMBA_NUM_THREADS": "1", "PLANNER_THREADS": "1"},
-                        silence_logs=logging.CRITICAL)
+                        silence_logs=logging.CRITICAL,
+                        # no dashboard reads the workers' statistical profiler: spare its 10 ms samples
+                        config={"distributed.worker.profile.enabled": False})
 
 
 class _Progress:
@@ -415,18 +417,9 @@ def iter_results(items: Iterable, settings: Settings | None = None, client=None,
             plugin = sys.modules[__name__].WarmUp(kernel_groups(items))
             client.register_plugin(plugin, name=plugin.name)
         threads, asked = _threads(client), time.monotonic()
-        pending = collections.deque()
+        pending = collections.deque(range(len(items)))
+        rejected: list[tuple[int, BatchResult]] = []  # items that cannot be sent
         bar = _Progress(len(items), progress, client)
-        for i, item in enumerate(items):
-            try:  # what cannot travel fails here, alone (Dask's message names its own graph)
-                dask_pickle.dumps(item)
-            except Exception as exc:
-                res = BatchResult(False, None, f"cannot send to the workers: {_message(exc)}",
-                                  float("nan"), item_name(i, item))
-                bar.update(res)
-                yield i, res, None
-                continue
-            pending.append(i)
         done, busy = 0, 0.0  # items finished and their seconds in the tasks (chunk sizing)
         ac = as_completed(loop=client.loop)
 
@@ -435,13 +428,35 @@ def iter_results(items: Iterable, settings: Settings | None = None, client=None,
             size = 1 if mean is None else int(CHUNK_SECONDS / max(mean, 1e-4))
             size = max(1, min(size, MAX_CHUNK, -(-len(pending) // (2 * threads))))
             idx = [pending.popleft() for _ in range(min(size, len(pending)))]
-            fut = client.submit(run_chunk, idx, [items[i] for i in idx], settings, pure=False,
-                                retries=RETRIES)
+            try:
+                fut = client.submit(run_chunk, idx, [items[i] for i in idx], settings, pure=False,
+                                    retries=RETRIES)
+            except Exception:  # an item that cannot be pickled fails alone, with the plain reason
+                good = []
+                for i in idx:
+                    try:
+                        dask_pickle.dumps(items[i])
+                        good.append(i)
+                    except Exception as exc:
+                        rejected.append((i, BatchResult(
+                            False, None, f"cannot send to the workers: {_message(exc)}",
+                            float("nan"), item_name(i, items[i]))))
+                if len(good) == len(idx):  # not the items' fault
+                    raise
+                pending.extendleft(reversed(good))
+                return
             futures[fut.key] = (fut, idx)
             ac.add(fut)
 
-        while pending and len(futures) < 2 * threads:
-            submit()
+        def fill():
+            while pending and len(futures) < 2 * threads:
+                submit()
+            while rejected:
+                i, res = rejected.pop(0)
+                bar.update(res)
+                yield i, res, None
+
+        yield from fill()
         for fut in ac:
             _, idx = futures.pop(fut.key)
             try:
@@ -453,14 +468,13 @@ def iter_results(items: Iterable, settings: Settings | None = None, client=None,
             for i, res, files, sec in rows:
                 done += 1
                 busy += sec
-            if pending:
-                if time.monotonic() - asked > 2.0:  # workers may join or leave
-                    threads, asked = _threads(client, threads), time.monotonic()
-                while pending and len(futures) < 2 * threads:
-                    submit()
+            if pending and time.monotonic() - asked > 2.0:  # workers may join or leave
+                threads, asked = _threads(client, threads), time.monotonic()
+            rejects = list(fill())
             for i, res, files, _ in rows:
                 bar.update(res)
                 yield i, res, files
+            yield from rejects
     finally:
         if bar is not None:
             bar.close()

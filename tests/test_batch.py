@@ -20,6 +20,7 @@ import pickle
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -71,7 +72,9 @@ def assert_same(traj, ref, rate=50.0):
 # ------------------------------------------------------------------ (1) embedded
 def test_embedded_default_equals_serial(capfd):
     items = [euclidean_problem(0), perturbed_se3(1)[0], euclidean_problem(1), paper_se3_problem()]
-    bad = [str(MODELS / "no_such_scenario.toml"), 42]
+    unpicklable = paper_se3_problem()
+    unpicklable.lock = threading.Lock()
+    bad = [str(MODELS / "no_such_scenario.toml"), 42, unpicklable]
     t0 = time.perf_counter()
     res = planner.solve_many(items + bad, dt=0.05, progress=True)
     wall = time.perf_counter() - t0
@@ -84,8 +87,9 @@ def test_embedded_default_equals_serial(capfd):
     assert not res[4].ok and res[4].trajectory is None and "no such file" in res[4].error
     assert res[4].name == "no_such_scenario" and "ScenarioError" in res[4].error
     assert not res[5].ok and "expected a planner.Problem or a scenario file path" in res[5].error
+    assert not res[6].ok and res[6].error.startswith("cannot send to the workers: TypeError")
     err = capfd.readouterr().err
-    assert "6/6" in err and "failed=2" in err  # the progress bar, asked for
+    assert "7/7" in err and "failed=3" in err  # the progress bar, asked for
     assert wall < 90
 
 
