@@ -97,15 +97,45 @@ def _solve_part(args) -> float:
         return time.perf_counter() - t0
 
 
-def batch(problems, dt: float, client) -> dict:
+def _spin(n: int) -> float:
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i * i
+    return time.perf_counter() - t0
+
+
+def machine_scaling(pool, cores: int, n: int = 10_000_000) -> float:
+    """How much faster ``cores`` processes of a pure-Python loop get through the same work
+    as one (the VM's own limit for any parallel work; 2.0 on two idle cores)."""
+    pool.map(_spin, [1000] * cores)
+    one = list(pool.map(_spin, [n]))[0]
+    many = max(pool.map(_spin, [n] * cores))
+    return cores * one / many
+
+
+def _cpu() -> float:
+    return time.process_time()
+
+
+def batch(problems, dt: float, client, separate_scheduler: bool) -> dict:
+    """solve_many through ``client``; CPU time [s] of this process (the client, and the
+    embedded cluster's scheduler), of a separate scheduler process, and of the workers."""
+    w0 = client.run(_cpu)
+    s0 = client.run_on_scheduler(_cpu) if separate_scheduler else 0.0
+    c0 = time.process_time()
     t0 = time.perf_counter()
     res = planner.solve_many(problems, dt=dt, client=client)
     wall = time.perf_counter() - t0
+    c1 = time.process_time()
+    s1 = client.run_on_scheduler(_cpu) if separate_scheduler else 0.0
+    w1 = client.run(_cpu)
     bad = [r.error for r in res if not r.ok]
     if bad:
         raise RuntimeError(f"{len(bad)} failed: {bad[:3]}")
     return {"wall": wall, "task_s": float(sum(r.seconds for r in res)),
-            "solve_s": float(sum(r.trajectory.info.solve_time for r in res)),
+            "client_cpu": c1 - c0, "scheduler_cpu": s1 - s0,
+            "worker_cpu": float(sum(w1[k] - w0[k] for k in w0 if k in w1)),
             "costs": [r.trajectory.cost for r in res], "results": res}
 
 
@@ -211,7 +241,7 @@ def main(argv=None) -> int:
     sizes = {k: (np.mean([len(pickle.dumps(p)) for p in v[:5]]),
                  np.mean([len(pickle.dumps(planner.solve(p, dt=args.dt))) for p in v[:5]]))
              for k, v in work.items()}
-    rows, over = [], {}
+    rows, over, cpu = [], {}, {}
     tmp = Path(tempfile.mkdtemp(prefix="bench-batch-"))
 
     # both clusters started once (the embedded one timed) and kept for the timed runs; the
@@ -232,7 +262,7 @@ def main(argv=None) -> int:
     pool = ProcessPoolExecutor(cores, mp_context=multiprocessing.get_context("spawn"))
     names = [w for w in args.workloads if w in work]
     runs: dict = {(w, c): [] for w in names for c in ("auto", "one", "ceiling", "embedded", "scheduler")}
-    loads = []
+    loads, scaling = [], []
     try:
         sched_client.register_plugin(plugin, name=plugin.name)
         list(pool.map(_solve_part, [(work[names[0]][:1], args.dt)] * cores))  # start the processes
@@ -245,8 +275,9 @@ def main(argv=None) -> int:
                 runs[w, "one"].append(serial(probs, args.dt, 1))
                 parts = [(probs[k::cores], args.dt) for k in range(cores)]
                 runs[w, "ceiling"].append({"wall": max(pool.map(_solve_part, parts))})
-                runs[w, "embedded"].append(batch(probs, args.dt, client))
-                runs[w, "scheduler"].append(batch(probs, args.dt, sched_client))
+                runs[w, "embedded"].append(batch(probs, args.dt, client, False))
+                runs[w, "scheduler"].append(batch(probs, args.dt, sched_client, True))
+            scaling.append(machine_scaling(pool, cores))
             loads.append(os.getloadavg()[0])
             print(f"round {rnd + 1}/{args.repeat} done, load {loads[-1]:.2f}", flush=True)
     finally:
@@ -275,6 +306,7 @@ def main(argv=None) -> int:
                            ("dask scheduler + 2 dask workers", bst[w, "scheduler"], 2)):
             outside = (r["wall"] * wk - r["task_s"]) / n
             rows.append((w, lab, r["wall"], outside, r["task_s"] / n))
+            cpu[w, lab] = (r["client_cpu"] / n, r["scheduler_cpu"] / n, r["worker_cpu"] / n)
         rows.append((w, "embedded, end to end (start-up included)", t_e2e, None, None))
         print(f"{w}: " + ", ".join(f"{r[1]} {n / r[2]:.1f}/s" for r in rows if r[0] == w), flush=True)
     emb = names
@@ -310,6 +342,15 @@ def main(argv=None) -> int:
         lines.append(f"Target >= 1.8x serial on {cores} cores, {w}: embedded {e:.2f}x, scheduler "
                      f"{s2:.2f}x ({'met' if min(e, s2) >= 1.8 else 'not met'}; against the "
                      f"one-thread serial loop {ref1[w] / ref[w] * e:.2f}x and {ref1[w] / ref[w] * s2:.2f}x).")
+    lines += ["", f"The VM itself: {cores} processes of a pure-Python loop do {max(scaling):.2f}x the work "
+              f"of one in the same time (best of the rounds: " + ", ".join(f"{x:.2f}" for x in scaling)
+              + f"; {cores}.00 on idle cores), the ceiling for any parallel batch here."]
+    lines += ["", "CPU time per plan in the best runs (process_time of each process) [ms]; serial one "
+              "thread: " + ", ".join(f"{w} {1e3 * ref1[w] / args.n:.1f}" for w in emb) + " (wall = CPU):", "",
+              "| workload | configuration | client (+ embedded scheduler) | scheduler process | workers |",
+              "|---|---|---:|---:|---:|"]
+    for (w, lab), (c, sc, wk) in cpu.items():
+        lines.append(f"| {w} | {lab} | {1e3 * c:.2f} | {'' if not sc else f'{1e3 * sc:.2f}'} | {1e3 * wk:.2f} |")
     lines += ["", "Per-task overhead of Dask itself (no-op task):", "",
               "| cluster | round trip, one at a time [ms] | per task, 1000 in bulk [ms] |", "|---|---:|---:|"]
     for k, v in over.items():
