@@ -35,24 +35,26 @@ def covariant_derivatives(metric, v, v1, v2, v3):
     return w2, w3, w4
 
 
-def potential_gradient(problem, x) -> np.ndarray:
-    """Σ_r grad V_r = 𝕀⁻¹ Σ dV_r in body coordinates at points x, batched."""
+def potential_gradient(problem, x, t=None) -> np.ndarray:
+    """Σ_r grad V_r = 𝕀⁻¹ Σ dV_r in body coordinates at points x (at times t since T_0 for
+    moving obstacles), batched."""
     space = problem.space
     dv = np.zeros(np.shape(x)[:-len(space.point_shape)] + (space.dim,))
     for ob in problem.obstacles:
-        dv = dv + ob.differential(space, x)
+        dv = dv + ob.differential(space, x, t)
     return space.metric.sharp(dv)
 
 
-def body_residual(problem, x, v, v1, v2, v3) -> np.ndarray:
-    """E = D⁴x + R(D²x, v)v − σ D²x + ½ Σ grad V_r, body coordinates, batched."""
+def body_residual(problem, x, v, v1, v2, v3, t=None) -> np.ndarray:
+    """E = D⁴x + R(D²x, v)v − σ D²x + ½ Σ grad V_r(x, t), body coordinates, batched (``t``:
+    the points' times since T_0, for moving obstacles)."""
     metric = problem.space.metric
     w2, _, w4 = covariant_derivatives(metric, v, v1, v2, v3)
     E = w4 - problem.sigma * w2
     if np.any(metric.curvature_tensor):
         E = E + metric.curvature(w2, v, v)
     if problem.obstacles:
-        E = E + 0.5 * potential_gradient(problem, x)
+        E = E + 0.5 * potential_gradient(problem, x, t)
     return E
 
 
@@ -76,7 +78,7 @@ def _lateral(traj, t):
     Y = con.field(space.metric)[:, 0]
     x = traj.points(t)
     v, v1, v2, v3 = traj.derivatives(t)
-    E = body_residual(traj.problem, x, v, v1, v2, v3)
+    E = body_residual(traj.problem, x, v, v1, v2, v3, np.asarray(t) - traj.problem.times[0])
     S = con.tensor(space.metric, v)[..., 0]
     return E[..., i] / Y[i], space.metric.inner(E, S), space.metric.inner(S, S)
 
@@ -139,7 +141,7 @@ def curve_energy(traj, max_step: float = 0.005) -> tuple[float, dict]:
         "velocity": 0.5 * pr.sigma * float(np.sum(wt * sp.metric.inner(v, v))),
     }
     for j, ob in enumerate(pr.obstacles):
-        terms[f"obstacle {j}"] = 0.5 * float(np.sum(wt * ob.value(sp, X)))
+        terms[f"obstacle {j}"] = 0.5 * float(np.sum(wt * ob.value(sp, X, t - pr.times[0])))
     return float(sum(terms.values())), terms
 
 
@@ -156,7 +158,7 @@ def _sample_times(traj, a, b, per_interval=4):
 def _pointwise(problem, traj, t):
     x = traj.points(t)
     v, v1, v2, v3 = traj.derivatives(t)
-    E = body_residual(problem, x, v, v1, v2, v3)
+    E = body_residual(problem, x, v, v1, v2, v3, np.asarray(t) - problem.times[0])
     return E, v, multiplier_least_squares(problem.space, E, v)
 
 

@@ -3,7 +3,7 @@
 The last resort of the relaxed start (:mod:`planner.constraint.solve`) when the shared
 push-out repair cannot clear the curve (disks that overlap, or a gap the push-out keeps
 crossing): on a grid over the waypoints' bounding box (±1.5 m), cells closer than
-``margin`` to a disk are removed, and Dijkstra's shortest path (8-neighbour edges weighted by
+``margin`` to a disk (to the segment a moving disk's centre sweeps) are removed, and Dijkstra's shortest path (8-neighbour edges weighted by
 length × (1 + κ/clearance), which keeps the path off the disks) joins each pair of
 consecutive waypoints. The polylines are smoothed, resampled by arc length at the mesh's
 knots (constant speed on each segment), the heading follows the path and blends into each
@@ -30,9 +30,22 @@ def _grid(problem, res: float, margin: float, pad: float = 1.5):
     ys = lo[1] + res * np.arange(ny)
     G = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)  # (nx, ny, 2)
     clr = np.full((nx, ny), np.inf)
+    span = float(problem.times[-1] - problem.times[0])
     for ob in problem.obstacles:
-        clr = np.minimum(clr, np.linalg.norm(G - ob.center, axis=-1) - ob.radius)
+        clr = np.minimum(clr, _swept_distance(G, ob, span) - ob.radius)
     return G, clr, lo, (nx, ny)
+
+
+def _swept_distance(G, ob, span: float) -> np.ndarray:
+    """Distance of the points G to the centre of the disk ``ob``; for a moving disk, to the
+    segment its centre sweeps over the problem's time span (the seed is a path without a
+    timing, so a moving disk blocks every place it visits: conservative, and the seed is
+    only a last resort)."""
+    if not ob.moving:
+        return np.linalg.norm(G - ob.center, axis=-1)
+    d = ob.velocity * span
+    s = np.clip(np.einsum("...i,i->...", G - ob.center, d) / float(d @ d), 0.0, 1.0)
+    return np.linalg.norm(G - ob.center - s[..., None] * d, axis=-1)
 
 
 def _graph(clr, res: float, margin: float, kappa: float):

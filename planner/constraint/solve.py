@@ -56,14 +56,12 @@ def relaxed_problem(problem: Problem) -> Problem:
 
 
 def check_problem(problem: Problem) -> None:
-    """ProblemError unless the transcription applies: static disk (Sphere) obstacles only."""
+    """ProblemError unless the transcription applies: disk (Sphere) obstacles only (static or
+    moving)."""
     for j, ob in enumerate(problem.obstacles):
         if not isinstance(ob, Sphere):
             raise ProblemError(
                 f"obstacles[{j}]: the {problem.space.name} solvers support Sphere (disk) obstacles only, got {ob!r}")
-        if ob.moving:
-            raise ProblemError(f"obstacles[{j}]: the {problem.space.name} solvers support static disks only, got a "
-                               f"moving sphere (velocity {ob.velocity.tolist()})")
 
 
 def _targets(lay: Layout, z: np.ndarray) -> np.ndarray:
@@ -82,12 +80,13 @@ def _with_obstacles(problem: Problem, obstacles) -> Problem:
 
 def _distances(problem: Problem, traj) -> np.ndarray:
     """Smallest distance of the trajectory's positions to each disk centre (16 samples per
-    knot interval)."""
+    knot interval; a moving disk's centre at each sample's time)."""
     mesh = traj.mesh
     tau = np.arange(16) / 16
     t = np.concatenate([(mesh.knots[:-1, None] + tau[None, :] * mesh.h[:, None]).reshape(-1), mesh.knots[-1:]])
     p = traj.positions(t)
-    return np.array([float(np.min(np.linalg.norm(p - ob.center, axis=-1))) for ob in problem.obstacles])
+    ts = t - problem.times[0]
+    return np.array([float(np.min(np.linalg.norm(p - ob.center_at(ts), axis=-1))) for ob in problem.obstacles])
 
 
 def _grown_start(relaxed: Problem, mesh: Mesh, tr, max_iter: int, rounds: int = 40):
@@ -100,7 +99,7 @@ def _grown_start(relaxed: Problem, mesh: Mesh, tr, max_iter: int, rounds: int = 
     rad = np.array([ob.radius for ob in relaxed.obstacles])
     r = np.minimum(rad, 0.5 * _distances(relaxed, tr))
     for _ in range(rounds):
-        grown = _with_obstacles(relaxed, [Sphere(ob.center, ri, ob.tau) for ob, ri in zip(relaxed.obstacles, r)])
+        grown = _with_obstacles(relaxed, [Sphere(ob.center, ri, ob.tau, ob.velocity) for ob, ri in zip(relaxed.obstacles, r)])
         X, V, A, _ = gauss_newton(grown, mesh, X, V, A, tol=1e-6, max_iter=max_iter, label="direct/grown")
         tr = Trajectory(grown, mesh, X, V, A)
         if np.all(r >= rad):
@@ -405,7 +404,8 @@ class ConstrainedHermite:
         tau = np.arange(samples_per_interval) / samples_per_interval
         t = np.concatenate([(mesh.knots[:-1, None] + tau[None, :] * mesh.h[:, None]).reshape(-1), mesh.knots[-1:]])
         x = curve(mesh, np.asarray(X, float), np.asarray(V, float), np.asarray(A, float), Sl, Sr, t, 0)[0]
-        return np.array([float(np.min(ob.clearance(problem.space, x))) for ob in problem.obstacles])
+        ts = t - problem.times[0]  # a moving disk's centre at each sample's time
+        return np.array([float(np.min(ob.clearance(problem.space, x, ts))) for ob in problem.obstacles])
 
     def solve(self, problem, dt=0.01, guess=None, tol=1e-9, max_iter=100, verbose=False, windings=None,
               log_segments=None, sides=None):

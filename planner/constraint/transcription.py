@@ -159,6 +159,10 @@ class Layout:
         self.h = np.ascontiguousarray(h)
         obs = problem.obstacles
         self.centers = np.ascontiguousarray(np.array([ob.center for ob in obs], float).reshape(-1, 2))
+        # a moving disk's centre at each Gauss node's time since T_0: c + ċ t, (M, G, nob, 2)
+        vel = np.array([ob.velocity for ob in obs], float).reshape(-1, 2)
+        tq = (mesh.knots[:-1, None] - problem.times[0]) + h[:, None] * GTAU[None, :]
+        self.node_centers = np.ascontiguousarray(self.centers[None, None] + tq[:, :, None, None] * vel[None, None])
         self.r2 = np.array([ob.radius**2 for ob in obs], float)
         self.taus = np.array([ob.tau for ob in obs], float)
         self.mass = float(space.mass)
@@ -209,13 +213,14 @@ _ACTIVE = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 15, 16, 17, 18, 19, 20
 @numba.njit(**_JIT)
 def _interval(k, L, h, B0, B1, IB, IB1, Aint, GWt, m, Jz, sig, cen, r2, taus, level, mu,
               terms, cons, grad, H, Gj, vv, aa, th, q, dq, dp):
-    """One knot interval: terms[k] (acceleration, velocity, obstacles) and cons[k]; with
+    """One knot interval: terms[k] (acceleration, velocity, obstacles) and cons[k]; ``cen``
+    (M, G, nob, 2): each disk's centre at each Gauss node's time (a moving disk's there); with
     ``level`` 1 also the gradient, the Gauss–Newton Hessian of the cost and the defect
     Jacobian; with ``level`` 2 the Hessian of the Lagrangian J + μᵀc (multipliers mu[k])
     instead of the Gauss–Newton one. Returns False if a Gauss node is inside (or on) an
     obstacle."""
     G = GWt.shape[0]
-    nob = cen.shape[0]
+    nob = cen.shape[2]
     hk = h[k]
     Lk = L[k]
     feasible = True
@@ -271,8 +276,8 @@ def _interval(k, L, h, B0, B1, IB, IB1, Aint, GWt, m, Jz, sig, cen, r2, taus, le
         for j in range(nob):
             acc = 0.0
             for g in range(G):
-                dx = pn[g, 0] - cen[j, 0]
-                dy = pn[g, 1] - cen[j, 1]
+                dx = pn[g, 0] - cen[k, g, j, 0]
+                dy = pn[g, 1] - cen[k, g, j, 1]
                 f = dx * dx + dy * dy - r2[j]
                 if f <= 0.0:
                     feasible = False
@@ -421,8 +426,8 @@ def _interval(k, L, h, B0, B1, IB, IB1, Aint, GWt, m, Jz, sig, cen, r2, taus, le
                 Hp[0, 1] = 0.0
                 Hp[1, 1] = 0.0
                 for j in range(nob):
-                    dx = pn[g, 0] - cen[j, 0]
-                    dy = pn[g, 1] - cen[j, 1]
+                    dx = pn[g, 0] - cen[k, g, j, 0]
+                    dy = pn[g, 1] - cen[k, g, j, 1]
                     f = dx * dx + dy * dy - r2[j]
                     cg = -w * taus[j] / (f * f)  # ∇_p (½ w τ/f) = cg (dx, dy)
                     ch = 4.0 * w * taus[j] / (f * f * f)  # Gauss–Newton part: ch d dᵀ
@@ -544,7 +549,7 @@ def evaluate(layout: Layout, z: np.ndarray, level: int = 0, mu: np.ndarray | Non
     Gj = np.empty((n, 3, NL))
     mu_ = lay.zero_mu if mu is None else np.ascontiguousarray(np.asarray(mu, float).reshape(M, 3))
     feasible = evaluate_kernel(L, lay.h, lay.B0, lay.B1, lay.IB, lay.IB1, lay.Aint, GW, lay.mass, lay.inertia,
-                               lay.sigma, lay.centers, lay.r2, lay.taus, int(level), mu_,
+                               lay.sigma, lay.node_centers, lay.r2, lay.taus, int(level), mu_,
                                terms, cons, grad, H, Gj)
     tot = terms.sum(axis=0)
     ct = {"acceleration": float(tot[0]), "velocity": float(tot[1])}
