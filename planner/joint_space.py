@@ -209,15 +209,18 @@ class JointSpace(Space):
     # ---- limits and collisions ---------------------------------------------------------------
     def collision(self, obstacles: Sequence):
         """The :class:`~planner.robot_collision.RobotCollision` of this robot against
-        ``obstacles`` (and its enabled self pairs), built once per obstacle set."""
+        ``obstacles`` (and its enabled self pairs), built once per obstacle set; with a
+        moving sphere among them a :class:`~planner.robot_collision.TimedCollision` (the
+        same queries with a time per configuration)."""
         key = tuple(id(ob) for ob in obstacles)
         hit = self._collisions.get(key)
         if hit is None or hit[0] != list(obstacles):
-            from .robot_collision import RobotCollision
+            from .robot_collision import RobotCollision, TimedCollision
 
             pairs = self.robot.self_collision_pairs if self.self_collision else ()
-            rc = RobotCollision(self.robot.model, self.robot.collision_model, list(obstacles),
-                                self_pairs=pairs, influence=self.influence)
+            kind = TimedCollision if any(ob.moving for ob in obstacles) else RobotCollision
+            rc = kind(self.robot.model, self.robot.collision_model, list(obstacles),
+                      self_pairs=pairs, influence=self.influence)
             hit = self._collisions[key] = (list(obstacles), rc)
         return hit[1]
 
@@ -229,34 +232,115 @@ class JointSpace(Space):
     def _sampled_guess(self, problem, mesh, X, V, A, seed=0, plan_time=2.0, **_):
         """A collision-free start from OMPL (RRTConnect per segment, shortcut, timed over
         the segment: :mod:`planner.seeding`) when the geodesic and the obstacle-free
-        solution collide."""
+        solution collide; with moving spheres :meth:`_moving_guess`."""
         from .seeding import sampled_seed, seed_nodal_data
 
+        if any(ob.moving for ob in problem.obstacles):
+            return self._moving_guess(problem, mesh, X, V, A, seed, plan_time)
         points = sampled_seed(problem, mesh, seed=seed, plan_time=plan_time)
         return seed_nodal_data(problem, mesh, points, verify=False)
 
+    #: [s] added on each side of the time window in which a curve meets a moving sphere
+    MOVING_WINDOW_PAD = 0.15
+
+    def _moving_guess(self, problem, mesh, X, V, A, seed=0, plan_time=2.0):
+        """A collision-free start against moving spheres: OMPL plans paths, not timed
+        motions, so each moving sphere is replaced by a static proxy — a Cylinder holding
+        every place its ball visits during a time window (the capsule swept from c(t_a) to
+        c(t_b), radius ρ) — the path is planned and timed against the proxies
+        (:func:`planner.seeding.sampled_seed`), and the timed curve is then verified against
+        the moving spheres themselves (quadrature points and a grid 8 times finer than the
+        knots, each at its time). The windows tried, in order: where the colliding curve
+        (X, V, A) comes within the influence distance of the sphere, padded by
+        :attr:`MOVING_WINDOW_PAD` (the sphere's path over the time the robot is near it);
+        then the problem's whole time span (the full sweep: conservative, every place the
+        sphere ever is). The first seed that passes the check is returned.
+
+        Raises:
+            SolverError: no proxy gives a seed clear of the moving spheres.
+        """
+        from .direct import _clear
+        from .discretisation import quadrature_times
+        from .errors import SolverDiagnostics
+        from .problem import Problem
+        from .seeding import sampled_seed, seed_nodal_data
+        from .shapes import Cylinder
+
+        tau = np.linspace(0.0, 1.0, 9)
+        x = self.transcription.points(mesh, X, V, A, tau).reshape(-1, self.nq)
+        ts = quadrature_times(problem, mesh, tau).reshape(-1)
+        clr = self.obstacle_clearances(problem.obstacles, x, ts)  # (O, S)
+        span = float(problem.times[-1] - problem.times[0])
+        pad = self.MOVING_WINDOW_PAD
+
+        def proxy(ob, ta, tb):
+            a, b = ob.center_at(ta), ob.center_at(tb)
+            axis = b - a
+            L = float(np.linalg.norm(axis))
+            z = axis / L if L > 0 else np.array([0.0, 0.0, 1.0])
+            e = np.eye(3)[int(np.argmin(np.abs(z)))]
+            xax = np.cross(e, z)
+            xax /= np.linalg.norm(xax)
+            R = np.stack([xax, np.cross(z, xax), z], axis=1)
+            return Cylinder(pin.SE3(R, 0.5 * (a + b)), ob.radius, L + 2 * ob.radius, ob.tau)
+
+        def windows(j, ob):
+            near = ts[clr[j] < self.influence]
+            if near.size == 0:
+                near = ts[[int(np.argmin(clr[j]))]]
+            return max(0.0, float(near.min()) - pad), min(span, float(near.max()) + pad)
+
+        tried = []
+        for full in (False, True):
+            obs = []
+            for j, ob in enumerate(problem.obstacles):
+                if ob.moving:
+                    ta, tb = (0.0, span) if full else windows(j, ob)
+                    obs.append(proxy(ob, ta, tb))
+                else:
+                    obs.append(ob)
+            static = Problem.__new__(Problem)
+            static.__dict__.update(problem.__dict__)
+            static.obstacles = tuple(obs)
+            static._derived = {}
+            try:
+                points = sampled_seed(static, mesh, seed=seed, plan_time=plan_time)
+                Xs, Vs, As = seed_nodal_data(static, mesh, points, verify=False)
+            except SolverError as exc:
+                tried.append(f"{'whole span' if full else 'near window'}: {exc}")
+                continue
+            if _clear(problem, mesh, Xs, Vs, As):
+                return Xs, Vs, As
+            tried.append(f"{'whole span' if full else 'near window'}: the timed seed meets a moving sphere")
+        raise SolverError("no collision-free seed against the moving spheres (" + "; ".join(tried) + ")",
+                          SolverDiagnostics(method="direct", message="moving guess repair failed"))
+
     def check_waypoints(self, waypoints, obstacles, t=None):
-        for j, ob in enumerate(obstacles):
-            if ob.moving:
-                raise ProblemError(
-                    f"obstacles[{j}]: moving obstacles are not supported on a JointSpace yet "
-                    f"(Euclidean, SE2, SO3 and SE3 support them)"
-                )
+        """ProblemError naming the first waypoint in collision and the pair (a moving
+        sphere at the waypoint's time ``t`` since T_0)."""
         rc = self.collision(obstacles)
         names = rc.pair_names()
+        moving = any(ob.moving for ob in obstacles)
         for i, q in enumerate(waypoints):
-            d = rc.distances(q)
+            ti = None if t is None else float(np.asarray(t)[i])
+            d = rc.distances(q, ti) if moving else rc.distances(q)
             if d.size and np.min(d) <= 0:
                 p = int(np.argmin(d))
                 a, b = names[p]
+                when = f" at t = {ti:.6g} s" if moving and ti is not None and "moving" in b else ""
                 raise ProblemError(
-                    f"waypoints[{i}]: in collision: {a} and {b} (signed distance {d[p]:+.4g} m)"
+                    f"waypoints[{i}]: in collision{when}: {a} and {b} (signed distance {d[p]:+.4g} m)"
                 )
 
     def obstacle_clearances(self, obstacles, x, t=None):
         x = np.asarray(x, dtype=float)
         flat = x.reshape(-1, self.nq)
-        clr = self.collision(obstacles).clearances(flat)[:, : len(obstacles)]
+        rc = self.collision(obstacles)
+        if any(ob.moving for ob in obstacles):
+            tt = np.zeros(x.shape[:-1]) if t is None else np.broadcast_to(np.asarray(t, float), x.shape[:-1])
+            clr = rc.clearances(flat, t=tt.reshape(-1))[:, : len(obstacles)]
+        else:
+            clr = rc.clearances(flat)[:, : len(obstacles)]
         return clr.T.reshape((len(obstacles),) + x.shape[:-1])
 
     def self_clearance(self, x) -> np.ndarray:

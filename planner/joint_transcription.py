@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .discretisation import GAUSS_TAU, GAUSS_WEIGHTS, gauss_newton_blocks
+from .discretisation import GAUSS_TAU, GAUSS_WEIGHTS, gauss_newton_blocks, quadrature_times
 from .evaluation import CurveEvaluation
 from .interpolation import chart_end_data, chart_velocity_acceleration
 
@@ -142,8 +142,9 @@ class JointTranscription:
         return X
 
     # ---- potentials ---------------------------------------------------------------------------
-    def _potentials(self, problem, q, om_flat, want: bool):
-        """Feasibility, energy by term, and (if ``want``) dV (P, n), PSD HV (P, n, n)."""
+    def _potentials(self, problem, q, om_flat, want: bool, t=None):
+        """Feasibility, energy by term, and (if ``want``) dV (P, n), PSD HV (P, n, n);
+        ``t`` (P,): the points' times since T_0 (moving spheres)."""
         space = self.space
         P = q.shape[0]
         n = space.nv
@@ -170,7 +171,8 @@ class JointTranscription:
         nob = len(problem.obstacles)
         pot = np.zeros(nob + 1)  # per obstacle, then self collision
         if rc.num_pairs:
-            res = rc.potentials(q, want=want, stop_at_collision=True)
+            timed = {"t": t} if any(ob.moving for ob in problem.obstacles) else {}
+            res = rc.potentials(q, want=want, stop_at_collision=True, **timed)
             if not res["feasible"]:
                 feasible = False
             else:
@@ -196,7 +198,8 @@ class JointTranscription:
         P = M_ * Q
         qf, vf, af, omf = x.reshape(P, -1), v.reshape(P, n), a.reshape(P, n), om.reshape(P)
         want = gradient or hessian
-        feasible, pterms, dV, HV = self._potentials(problem, qf, omf, want)
+        feasible, pterms, dV, HV = self._potentials(problem, qf, omf, want,
+                                                    quadrature_times(problem, mesh, tau).reshape(P))
         if not feasible:
             want = False
         dyn = self._dynamics(qf, vf, af, want, sigma)
@@ -278,4 +281,7 @@ class JointTranscription:
         tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
         x = self.points(mesh, X, V, A, tau, chart)
         rc = self.space.collision(problem.obstacles)
-        return rc.min_clearances(x.reshape(-1, self.space.nq), pairs="world")[0][: len(problem.obstacles)]
+        timed = {}
+        if any(ob.moving for ob in problem.obstacles):  # each sample at its time
+            timed["t"] = quadrature_times(problem, mesh, tau).reshape(-1)
+        return rc.min_clearances(x.reshape(-1, self.space.nq), pairs="world", **timed)[0][: len(problem.obstacles)]

@@ -115,7 +115,7 @@ from .errors import ProblemError
 from .obstacles import _positive
 from .shapes import Box, Cylinder, coal_shape
 
-__all__ = ["RobotCollision", "barrier", "convex_hull"]
+__all__ = ["RobotCollision", "TimedCollision", "barrier", "convex_hull"]
 
 
 def _cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -1713,3 +1713,284 @@ class RobotCollision:
             if hit:
                 return False, hit[0]
         return True, -1
+
+
+class TimedCollision:
+    """:class:`RobotCollision` with moving spheres: the same queries, each configuration at
+    its own time.
+
+    A moving Sphere (``velocity`` ≠ 0) has its centre c + ċ t at the time t [s since T_0]
+    of each configuration queried. The static obstacles and the self pairs go through a
+    :class:`RobotCollision` of their own (``static``: broad phase, bounds carried between
+    configurations, branch and bound — all of which assume a fixed world); the moving
+    spheres through a second one (``moving``) whose sphere placements are set, per
+    configuration, to the centre at that configuration's time before coal's queries
+    (``GeometryData.oMg``), with a per-configuration broad phase only (the robot's
+    bounding spheres against the sphere: |c_g − c(t)| − r_g − ρ − margin ≤ d, penetration
+    included), and no bounds carried between configurations (their centres differ). The
+    distance, its Jacobian −[n, p₁ × n]ᵀ J and the barrier are those of
+    :class:`RobotCollision` (the centre does not depend on q).
+
+    Results come in the problem's obstacle order (columns ``0..O−1``, then the self pairs);
+    pairs: those of ``static`` (obstacle indices mapped back), then the moving geometries ×
+    the moving spheres, robot-major. Every batched query takes ``t`` (P,) — the
+    configurations' times since T_0 — and :meth:`distances` a scalar ``t``; None means t = 0
+    (the centres as given).
+    """
+
+    def __init__(self, model, collision_model, obstacles: Sequence, self_pairs=(), influence: float = 0.2,
+                 margin: float = 0.0, self_tau: float | None = None):
+        from .obstacles import Sphere
+
+        self._args = (model, collision_model, list(obstacles), [tuple(p) for p in self_pairs])
+        self._self_tau_arg = self_tau
+        self.obstacles = list(obstacles)
+        self.model = model
+        O = len(self.obstacles)
+        self._mov = np.array([j for j, ob in enumerate(self.obstacles) if getattr(ob, "moving", False)], dtype=int)
+        self._sta = np.array([j for j in range(O) if j not in set(self._mov.tolist())], dtype=int)
+        if self_tau is None:  # as RobotCollision would choose it for all the obstacles
+            self_tau = float(np.mean([ob.tau for ob in self.obstacles])) if O else 1.0
+        self.static = RobotCollision(model, collision_model, [self.obstacles[j] for j in self._sta], self_pairs,
+                                     influence, margin, self_tau)
+        spheres = [self.obstacles[j] for j in self._mov]
+        self.moving = RobotCollision(model, collision_model, [Sphere(ob.center, ob.radius, ob.tau) for ob in spheres],
+                                     (), influence, margin, self_tau)
+        self.influence = self.static.influence
+        self.margin = self.static.margin
+        mv = self.moving
+        self._gids = [mv._gmodel.getGeometryId(f"obstacle {i} (sphere)") for i in range(len(spheres))]
+        self._c0 = np.array([ob.center for ob in spheres], dtype=float).reshape(-1, 3)
+        self._cv = np.array([ob.velocity for ob in spheres], dtype=float).reshape(-1, 3)
+        self._rho = np.array([ob.radius for ob in spheres], dtype=float)
+        self._taus = np.array([ob.tau for ob in spheres], dtype=float)
+        self._r_mg = mv._radii[mv._moving]  # bounding radii of the moving robot geometries
+        # pair bookkeeping in the problem's obstacle indices
+        names, pob = [], []
+        for (a, b), j in zip(self.static.pair_names(), self.static.pair_obstacle()):
+            if j >= 0:
+                b = f"obstacle {self._sta[j]} ({self.obstacles[self._sta[j]].kind})"
+            names.append((a, b))
+            pob.append(int(self._sta[j]) if j >= 0 else -1)
+        for (a, _), j in zip(mv.pair_names(), mv.pair_obstacle()):
+            names.append((a, f"obstacle {self._mov[j]} (moving sphere)"))
+            pob.append(int(self._mov[j]))
+        self._names = names
+        self._pair_ob = np.array(pob, dtype=int)
+        self._tau = np.concatenate([self.static.pair_tau(), mv.pair_tau()])
+        self.num_pairs = len(names)
+        self.num_world_pairs = self.static.num_world_pairs + mv.num_world_pairs
+
+    def __reduce__(self):
+        model, cm, obstacles, self_pairs = self._args
+        return (TimedCollision, (model, cm, obstacles, self_pairs, self.influence, self.margin, self._self_tau_arg))
+
+    def __repr__(self):
+        return (f"TimedCollision({len(self._mov)} moving spheres, static part {self.static!r})")
+
+    # ---- bookkeeping ---------------------------------------------------------------------
+    def pair_names(self) -> list[tuple[str, str]]:
+        return list(self._names)
+
+    def pair_obstacle(self) -> np.ndarray:
+        return self._pair_ob.copy()
+
+    def pair_tau(self) -> np.ndarray:
+        return self._tau.copy()
+
+    def centres(self, t) -> np.ndarray:
+        """The moving spheres' centres at time t [s since T_0], (n_moving, 3)."""
+        return self._c0 + (0.0 if t is None else float(t)) * self._cv
+
+    # ---- the moving spheres, one configuration at a time ------------------------------------
+    def _times(self, t, P: int) -> np.ndarray:
+        if t is None:
+            return np.zeros(P)
+        t = np.asarray(t, dtype=float).reshape(-1)
+        if t.size == 1:
+            return np.full(P, float(t[0]))
+        if t.size != P:
+            raise ProblemError(f"t: expected {P} times (one per configuration), got {t.size}")
+        return t
+
+    def _place(self, q, t, jacobians: bool = False):
+        """Forward kinematics (and joint Jacobians) at q, the geometry placements, each
+        moving sphere at its centre at t; returns the centres (S, 3) and the sphere lower
+        bounds (G_moving, S) of every moving pair's distance."""
+        mv = self.moving
+        if jacobians:
+            pin.computeJointJacobians(mv.model, mv._data, q)
+        else:
+            pin.forwardKinematics(mv.model, mv._data, q)
+        pin.updateGeometryPlacements(mv.model, mv._data, mv._gmodel, mv._gdata)
+        c = self.centres(t)
+        oMg = mv._gdata.oMg
+        eye = np.eye(3)
+        for i, gid in enumerate(self._gids):
+            oMg[gid] = pin.SE3(eye, c[i])
+        cw = mv._world_centres()[mv._moving]  # (G, 3)
+        gap = np.linalg.norm(cw[:, None, :] - c[None, :, :], axis=-1)
+        return c, gap - self._r_mg[:, None] - self._rho[None, :] - mv.margin - RobotCollision._SLACK
+
+    def _moving_distances(self, q, t) -> np.ndarray:
+        mv = self.moving
+        self._place(q, t)
+        return np.array([pin.computeDistance(mv._gmodel, mv._gdata, k).min_distance
+                         for k in range(mv.num_pairs)]) - mv.margin
+
+    def _moving_potentials(self, Q, T, want: bool):
+        """Per configuration: Σ τ b(d) per moving sphere (P, S), colliding (P,), and with
+        ``want`` dV (P, nv), H (P, nv, nv)."""
+        mv = self.moving
+        P, S, nv, D = len(Q), len(self._gids), self.model.nv, self.influence
+        terms = np.zeros((P, S))
+        coll = np.zeros(P, dtype=bool)
+        dV = np.zeros((P, nv)) if want else None
+        H = np.zeros((P, nv, nv)) if want else None
+        if S == 0 or mv.num_pairs == 0:
+            return terms, coll, dV, H
+        gm, gd, comp = mv._gmodel, mv._gdata, pin.computeDistance
+        for p in range(P):
+            _, lb = self._place(Q[p], T[p])  # forward kinematics only: most points have no near pair
+            gi, si = np.nonzero(lb < D)
+            if gi.size == 0:
+                continue
+            if want:
+                pin.computeJointJacobians(mv.model, mv._data, Q[p])
+            rows = []
+            for g, s in zip(gi.tolist(), si.tolist()):
+                k = g * S + s
+                res = comp(gm, gd, k)
+                d = res.min_distance - mv.margin
+                if d <= 0:
+                    coll[p] = True
+                    terms[p, s] = np.inf
+                    continue
+                if d >= D:
+                    continue
+                b, b1, b2 = _barrier_inside(np.array([d]), D)
+                terms[p, s] += self._taus[s] * b[0]
+                if want:
+                    w = np.empty((1, 6))
+                    w[0, :3] = res.normal
+                    w[0, 3:] = np.cross(res.getNearestPoint1(), res.normal)
+                    row = (w @ mv._data.J)[0] * mv._neg_support_first[k]
+                    rows.append((self._taus[s] * b1[0], self._taus[s] * b2[0], row))
+            if want and not coll[p]:
+                for g1, g2, row in rows:
+                    dV[p] += g1 * row
+                    H[p] += g2 * np.outer(row, row)
+        if want:
+            dV[coll] = 0.0
+            H[coll] = 0.0
+        return terms, coll, dV, H
+
+    def _moving_clearances(self, Q, T) -> np.ndarray:
+        """Exact minimum signed distance per moving sphere at each configuration (P, S), by
+        branch and bound on the sphere lower bounds of each configuration."""
+        mv = self.moving
+        P, S = len(Q), len(self._gids)
+        out = np.full((P, S), np.inf)
+        if S == 0 or mv.num_pairs == 0:
+            return out
+        gm, gd, comp = mv._gmodel, mv._gdata, pin.computeDistance
+        for p in range(P):
+            _, lb = self._place(Q[p], T[p])
+            for s in range(S):
+                best = np.inf
+                for g in np.argsort(lb[:, s]).tolist():
+                    if lb[g, s] >= best - RobotCollision._TAU:
+                        break
+                    best = min(best, comp(gm, gd, g * S + s).min_distance - mv.margin)
+                out[p, s] = best
+        return out
+
+    def _moving_hits(self, Q, T, margin: float, first: bool) -> np.ndarray:
+        """(P, S) bool: some pair of the moving sphere has d ≤ margin; with ``first`` stop
+        at the first configuration hit."""
+        mv = self.moving
+        P, S = len(Q), len(self._gids)
+        out = np.zeros((P, S), dtype=bool)
+        if S == 0 or mv.num_pairs == 0:
+            return out
+        gm, gd, comp = mv._gmodel, mv._gdata, pin.computeDistance
+        thr = float(margin) + mv.margin
+        for p in range(P):
+            _, lb = self._place(Q[p], T[p])
+            gi, si = np.nonzero(lb <= margin)
+            for g, s in zip(gi.tolist(), si.tolist()):
+                if not out[p, s] and comp(gm, gd, g * S + s).min_distance <= thr:
+                    out[p, s] = True
+            if first and out[p].any():
+                break
+        return out
+
+    def _merge(self, static_cols: np.ndarray, moving_cols: np.ndarray, fill) -> np.ndarray:
+        """(..., O + 1) in the problem's order from the static part's (..., Os + 1) and the
+        moving spheres' (..., S)."""
+        O = len(self.obstacles)
+        out = np.full(static_cols.shape[:-1] + (O + 1,), fill, dtype=static_cols.dtype)
+        out[..., self._sta] = static_cols[..., :-1]
+        out[..., O] = static_cols[..., -1]
+        out[..., self._mov] = moving_cols
+        return out
+
+    # ---- the queries of RobotCollision, with times -------------------------------------------
+    def distances(self, q, t=None) -> np.ndarray:
+        """Signed distances of every pair at q [m], the moving spheres at time t."""
+        q = self.static._q(q)
+        return np.concatenate([self.static.distances(q), self._moving_distances(q, t)])
+
+    def potentials(self, Q, want: bool = True, stop_at_collision: bool = False, t=None) -> dict:
+        """:meth:`RobotCollision.potentials` with each configuration at its time t (P,)."""
+        Q = self.static._Qs(Q)
+        T = self._times(t, len(Q))
+        out = self.static.potentials(Q, want, stop_at_collision)
+        terms, coll, dV, H = self._moving_potentials(Q, T, want)
+        out["terms"] = self._merge(out["terms"], terms, 0.0)
+        out["V"] = out["V"] + terms.sum(axis=1)
+        out["colliding"] = out["colliding"] | coll
+        out["feasible"] = bool(out["feasible"] and not coll.any())
+        if want:
+            out["dV"] = out["dV"] + dV
+            out["H"] = out["H"] + H
+            out["dV"][out["colliding"]] = 0.0
+            out["H"][out["colliding"]] = 0.0
+        return out
+
+    def clearances(self, Q, t=None) -> np.ndarray:
+        Q = self.static._Qs(Q)
+        T = self._times(t, len(Q))
+        return self._merge(self.static.clearances(Q), self._moving_clearances(Q, T), np.inf)
+
+    def min_clearances(self, Q, pairs: str = "all", t=None):
+        world, _ = self.static._pair_selection(pairs)
+        Q = self.static._Qs(Q)
+        T = self._times(t, len(Q))
+        best_s, arg_s = self.static.min_clearances(Q, pairs)
+        S = len(self._gids)
+        best_m, arg_m = np.full(S, np.inf), np.full(S, -1)
+        if world and len(Q) and self.moving.num_pairs:
+            c = self._moving_clearances(Q, T)
+            arg_m = np.argmin(c, axis=0)
+            best_m = c[arg_m, np.arange(S)]
+        return self._merge(best_s, best_m, np.inf), self._merge(arg_s, arg_m, -1)
+
+    def colliding(self, Q, margin: float = 0.0, pairs: str = "all", t=None) -> np.ndarray:
+        world, _ = self.static._pair_selection(pairs)
+        Q = self.static._Qs(Q)
+        T = self._times(t, len(Q))
+        hm = self._moving_hits(Q, T, margin, False) if world else np.zeros((len(Q), len(self._gids)), dtype=bool)
+        return self._merge(self.static.colliding(Q, margin, pairs), hm, False)
+
+    def all_clear(self, Q, margin: float = 0.0, pairs: str = "all", t=None):
+        world, _ = self.static._pair_selection(pairs)
+        Q = self.static._Qs(Q)
+        T = self._times(t, len(Q))
+        ok, i = self.static.all_clear(Q, margin, pairs)
+        if world:
+            hm = self._moving_hits(Q if ok else Q[:i], T if ok else T[:i], margin, True)
+            rows = np.flatnonzero(hm.any(axis=1))
+            if rows.size:
+                return False, int(rows[0])
+        return ok, i
