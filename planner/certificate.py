@@ -3,7 +3,8 @@
 Computed from the trajectory's own evaluation ``traj.state(t) = (x, v, v', D²x)`` only (no
 solver data), so it applies to any :class:`~planner.trajectory.Trajectory`:
 
-* the residual of D⁴x + R(D²x, ẋ)ẋ − σ D²x + ½ Σ grad V_r = 0 at interior sample points of
+* the residual of D⁴x + R(D²x, ẋ)ẋ − σ D²x + ½ Σ grad V_r(x, t) = 0 (a moving sphere's
+  potential at each sample's own time: the same equation) at interior sample points of
   every knot interval (τ = ¼, ½, ¾, never at a knot or a waypoint), with, in body
   coordinates and D = d/dt + ∇_v,
 
@@ -26,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .discretisation import GAUSS_TAU, GAUSS_WEIGHTS
-from .integrators import potential_gradient
+from .obstacles import potential_gradient_at
 from .problem import Problem
 from .errors import ProblemError
 
@@ -122,7 +123,8 @@ def _residual_samples(problem: Problem, traj: Trajectory, taus=(0.25, 0.5, 0.75)
     w3 = dw2 + con(vc, w2c)
     d4 = ddw2 + con(ac, w2c) + con(vc, dw2) + con(vc, w3)
     curv = m.curvature(w2c, vc, vc)
-    grad = potential_gradient(problem, xc)
+    # ∇V(x, t) at each sample's own time (a moving sphere's centre there)
+    grad = potential_gradient_at(space, problem.obstacles, xc, t0 - problem.times[0])
     r = d4 + curv - problem.sigma * w2c + 0.5 * grad
 
     def norm(u):
@@ -168,7 +170,7 @@ def _cost(problem: Problem, traj: Trajectory):
         "velocity": float(0.5 * problem.sigma * np.sum(om * m.inner(v, v))),
     }
     for j, ob in enumerate(problem.obstacles):
-        terms[f"obstacle {j}"] = float(0.5 * np.sum(om * ob.value(problem.space, x)))
+        terms[f"obstacle {j}"] = float(0.5 * np.sum(om * ob.value(problem.space, x, t - problem.times[0])))
     return float(sum(terms.values())), terms
 
 
@@ -179,7 +181,8 @@ def _clearance(problem: Problem, traj: Trajectory, per_interval: int = 16):
     tau = np.arange(per_interval) / per_interval
     t = np.concatenate([(mesh.knots[:-1, None] + tau[None, :] * mesh.h[:, None]).reshape(-1), mesh.knots[-1:]])
     x = traj.state(t)[0]
-    return np.array([float(np.min(ob.clearance(problem.space, x))) for ob in problem.obstacles])
+    ts = t - problem.times[0]
+    return np.array([float(np.min(ob.clearance(problem.space, x, ts))) for ob in problem.obstacles])
 
 
 @dataclass
@@ -249,9 +252,6 @@ def certify(problem: Problem, traj: Trajectory) -> Certificate:
             f"(configuration-dependent metric); check the trajectory's cost, clearance and "
             f"waypoint errors instead"
         )
-    if any(ob.moving for ob in problem.obstacles):
-        raise ProblemError("certify: the certificate does not cover moving obstacles yet (their "
-                           "potentials depend on t); check traj.clearance_profile and the cost")
     own = space.own_certificate(problem, traj)
     if own is not None:
         return own

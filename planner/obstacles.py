@@ -66,6 +66,17 @@ class Obstacle:
         return space.metric.sharp(self.differential(space, g, t))
 
 
+def potential_gradient_at(space: LieGroup, obstacles, x: np.ndarray, t=None) -> np.ndarray:
+    """Σ_r grad V_r(x, t) = 𝕀⁻¹ Σ_r dV_r(x, t) in body coordinates, batched; ``t``: the
+    points' times since T_0 (a moving sphere's centre there; broadcast against x's batch
+    shape, None = the centres as given)."""
+    shape = np.shape(x)[: np.ndim(x) - len(space.point_shape)] + (space.dim,)
+    dV = np.zeros(shape)
+    for ob in obstacles:
+        dV = dV + ob.differential(space, x, t)
+    return space.metric.sharp(dV)
+
+
 def _positive(value, name: str) -> float:
     if not np.isscalar(value) and np.ndim(value) != 0:
         raise ProblemError(f"{name}: expected a number, got {value!r}")

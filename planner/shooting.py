@@ -35,10 +35,64 @@ from .discretisation import Mesh, evaluate_curve
 from . import compiled
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .flow_kernels import shooting_jacobian_blocks
-from .integrators import body_acceleration, flow
+from .integrators import _dexpinv, body_acceleration, flow, vector_field
 from .interpolation import right_jacobian_inverse
+from .obstacles import potential_gradient_at
 from .problem import Problem
 from .trajectory import SolverInfo, Trajectory
+
+
+# ---- moving obstacles: the same equations with ∇V(x, t) -----------------------------------
+def has_moving(problem: Problem) -> bool:
+    return any(ob.moving for ob in problem.obstacles)
+
+
+def timed_vector_field(problem: Problem, x, z, t) -> np.ndarray:
+    """z' of the necessary conditions with time-dependent potentials: that of
+    :func:`planner.integrators.vector_field` with ½ Σ 𝕀⁻¹ dV_r(x, t) at the states' times t
+    (since T_0, broadcast against the batch) — the Euler–Lagrange equation of
+    ∫ ½(‖D²x‖² + σ‖ẋ‖² + Σ V_r(x, t)) dt is the static one with V evaluated at t."""
+    free = problem.derived("shooting.free problem", lambda pb: pb.without_obstacles())
+    f = vector_field(free, x, z)
+    if problem.obstacles:
+        f[..., 2, :] -= 0.5 * potential_gradient_at(problem.space, problem.obstacles, x, t)
+    return f
+
+
+def timed_rkmk4_step(problem: Problem, x, z, h, t):
+    """:func:`planner.integrators.rkmk4_step` of :func:`timed_vector_field`, the stages at
+    t, t + h/2, t + h/2, t + h (h, t scalars or (B,))."""
+    space = problem.space
+    h = np.asarray(h, dtype=float)
+    t = np.asarray(t, dtype=float)
+    hv = h[..., None] if h.ndim else h
+    hz = h[..., None, None] if h.ndim else h
+
+    def stage(theta, zs, ts):
+        xs = x if theta is None else space.compose(x, space.exp(theta))
+        vs = zs[..., 0, :]
+        K = vs if theta is None else _dexpinv(space, theta, vs)
+        return K, timed_vector_field(problem, xs, zs, ts)
+
+    K1, L1 = stage(None, z, t)
+    K2, L2 = stage(0.5 * hv * K1, z + 0.5 * hz * L1, t + 0.5 * h)
+    K3, L3 = stage(0.5 * hv * K2, z + 0.5 * hz * L2, t + 0.5 * h)
+    K4, L4 = stage(hv * K3, z + hz * L3, t + h)
+    theta = hv / 6.0 * (K1 + 2 * K2 + 2 * K3 + K4)
+    return space.compose(x, space.exp(theta)), z + hz / 6.0 * (L1 + 2 * L2 + 2 * L3 + L4)
+
+
+def timed_flow(problem: Problem, x, z, duration, steps: int, start):
+    """:func:`planner.integrators.flow` from the times ``start`` [s since T_0] (scalar or
+    (B,)): the numpy RKMK4 of :func:`timed_vector_field` when an obstacle moves (the
+    compiled flow kernels take static obstacles only), else the usual flow."""
+    if not has_moving(problem):
+        return flow(problem, x, z, duration, steps)
+    h = np.asarray(duration, dtype=float) / steps
+    t = np.asarray(start, dtype=float)
+    for i in range(steps):
+        x, z = timed_rkmk4_step(problem, x, z, h, t + i * h)
+    return x, z
 
 
 class ShootingTrajectory(Trajectory):
@@ -67,7 +121,8 @@ class ShootingTrajectory(Trajectory):
         tf = t.reshape(-1)
         k, tau = self.mesh.locate(tf)
         s = tau * self.mesh.h[k]
-        x, z = flow(self.problem, self.X[k], self.Z[k], s, self.substeps)
+        x, z = timed_flow(self.problem, self.X[k], self.Z[k], s, self.substeps,
+                          self.mesh.knots[k] - self.problem.times[0])
         a = body_acceleration(self.problem, z)
         ps = self.space.point_shape
         n = self.space.dim
@@ -123,6 +178,7 @@ class _Shooting:
         self.mesh = mesh
         self.substeps = substeps
         self.fd_step = fd_step
+        self._starts = mesh.knots[:-1] - problem.times[0]  # each interval's start since T_0
         n = self.space.dim
         M = mesh.num_intervals
         self.n, self.M = n, M
@@ -168,7 +224,7 @@ class _Shooting:
 
     def defects(self, X, Z):
         """(M, 4, n) defects of all intervals (full, including the rows that are dropped)."""
-        Y, Zf = flow(self.problem, X[:-1], Z[:-1], self.mesh.h, self.substeps)
+        Y, Zf = timed_flow(self.problem, X[:-1], Z[:-1], self.mesh.h, self.substeps, self._starts)
         dx = self.space.difference(Y, X[1:])
         return np.concatenate([dx[:, None, :], Z[1:] - Zf], axis=1)
 
@@ -178,7 +234,7 @@ class _Shooting:
         Z0 = Z[:-1]
         scale = np.concatenate([np.zeros((M, 1, n)), np.abs(Z0)], axis=1).reshape(M, b)
         eps = self.fd_step * (1.0 + scale)  # (M, b)
-        if compiled.supports(self.problem):
+        if compiled.supports(self.problem) and not has_moving(self.problem):
             A = shooting_jacobian_blocks(self.problem, X, Z, self.mesh.h, self.substeps, eps)
         else:
             A = self._flow_jacobian_reference(X, Z, eps)
@@ -204,7 +260,7 @@ class _Shooting:
         Xb = np.concatenate(Xs)
         Zb = np.concatenate(Zs)
         hb = np.tile(self.mesh.h, 2 * b)
-        Y, Zf = flow(self.problem, Xb, Zb, hb, self.substeps)
+        Y, Zf = timed_flow(self.problem, Xb, Zb, hb, self.substeps, np.tile(self._starts, 2 * b))
         X1 = np.concatenate([X[1:]] * (2 * b))
         Z1 = np.concatenate([Z[1:]] * (2 * b))
         Db = np.concatenate([space.difference(Y, X1)[:, None, :], Z1 - Zf], axis=1)

@@ -97,10 +97,9 @@ def test_bad_input_names_both():
                         obstacles=[sph])
     ok = planner.Problem(space, [0.0, 1.0], [np.zeros(2), np.array([4.0, 0.0])], np.zeros(2), np.zeros(2),
                          obstacles=[sph])
-    with pytest.raises(planner.ProblemError, match="moving obstacles"):
-        planner.solve(ok, method="shooting")
+    assert planner.solve(ok, method="shooting", dt=0.05).info.converged  # V(x, t) in the extremals
     robot = planner.Robot.from_example("double_pendulum_simple")
-    with pytest.raises(planner.ProblemError, match="moving obstacles are not supported on a JointSpace"):
-        planner.Problem(planner.JointSpace(robot), [0, 1], [np.zeros(2) + 0.1, np.zeros(2) + 0.2],
-                        np.zeros(2), np.zeros(2),
-                        obstacles=[planner.Sphere([2.0, 2.0, 2.0], 0.1, 0.1, velocity=[0.0, 0.0, 1.0])])
+    # a JointSpace takes moving spheres: checked at the waypoints' times
+    planner.Problem(planner.JointSpace(robot), [0, 1], [np.zeros(2) + 0.1, np.zeros(2) + 0.2],
+                    np.zeros(2), np.zeros(2),
+                    obstacles=[planner.Sphere([2.0, 2.0, 2.0], 0.1, 0.1, velocity=[0.0, 0.0, 1.0])])

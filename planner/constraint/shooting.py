@@ -36,7 +36,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from ..discretisation import Mesh
-from ..errors import SolverDiagnostics, SolverError
+from ..errors import ProblemError, SolverDiagnostics, SolverError
 from ..problem import Problem
 from ..trajectory import SolverInfo, Trajectory
 from .conditions import curve_energy
@@ -317,6 +317,10 @@ def solve_constrained_shooting(problem: Problem, dt: float = 0.02, guess=None, s
     """
     t0 = time.perf_counter()
     check_problem(problem)
+    for j, ob in enumerate(problem.obstacles):
+        if ob.moving:  # the compiled normal extremals take each disk's fixed centre
+            raise ProblemError(f"obstacles[{j}]: the {problem.space.name} shooting method takes static disks only, "
+                               f"got a moving sphere (velocity {ob.velocity.tolist()}); use method='direct'")
     if guess is None:
         guess = solve_constrained(problem, dt=dt)
     T = problem.times

@@ -1,0 +1,332 @@
+"""Moving spheres on the Unicycle and on a robot's joint space, and the necessary-condition
+methods (certificate, shooting, the paper's method) with time-dependent potentials.
+
+- Unicycle: the constrained transcription's disk centres at each Gauss node's time (cost
+  against an independent quadrature of the curve, derivatives against central
+  differences), a crossing disk avoided at 1 kHz where the frozen-disk solution collides,
+  a waypoint inside the moving disk named with the obstacle, the constrained certificate;
+- JointSpace (UR5): :class:`~planner.robot_collision.TimedCollision` against a
+  RobotCollision with the sphere placed at c(t) configuration by configuration, the
+  Galerkin gradient against central differences, a sphere crossing the tool's path avoided
+  at 1 kHz where the frozen-sphere solution collides (the guess repaired against the moving
+  sphere), the waypoint check at the waypoints' times;
+- Rⁿ and SE(3): the certificate's residual with ∇V(x, t) small for converged solutions
+  (and large if the sphere is taken as frozen), shooting agreeing with direct, the paper's
+  method converging to the same curve to first order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import planner
+from planner.constraint.transcription import GTAU, GW, Layout, curve, evaluate
+from planner.direct import _clear, _retract
+from planner.discretisation import Mesh, evaluate_curve
+from planner.integrators import vector_field
+from planner.joint_space import JointSpace
+from planner.robot_collision import RobotCollision, TimedCollision
+from planner.shooting import timed_vector_field
+from planner import kernels
+
+T1K = np.linspace(0.0, 2.0, 2001)
+
+
+# ---- Unicycle -----------------------------------------------------------------------------
+def _unicycle_crossing(velocity=(0.0, 2.0)):
+    space = planner.Unicycle(mass=1.0, inertia=0.5)
+    W = [np.zeros(3), np.array([4.0, 0.0, 0.0])]
+    v0 = np.array([2.0, 0.0, 0.0])
+    sph = planner.Sphere([2.0, -2.0], 0.5, tau=0.1, velocity=list(velocity))
+    return space, W, v0, sph
+
+
+@pytest.fixture(scope="module")
+def uni_small():
+    sp = planner.Unicycle(1.3, 0.7)
+    obs = [planner.Sphere([1.0, -0.6], 0.3, 0.4, velocity=[0.2, 0.5]), planner.Sphere([0.3, 0.6], 0.2, 0.2)]
+    pr = planner.Problem(sp, [0.0, 0.6, 1.2], [np.array([0.0, 0.0, 0.2]), np.array([1.0, 0.3, 0.5]),
+                                               np.array([2.0, 1.0, 0.9])],
+                         [1.5, 0, 0.3], [1.2, 0, -0.4], sigma=0.7, obstacles=obs)
+    lay = Layout(pr, Mesh.build(pr.times, 0.2))
+    rng = np.random.default_rng(0)
+    K = lay.K
+    X = np.linspace(pr.waypoints[0], pr.waypoints[-1], K) + 0.05 * rng.normal(size=(K, 3))
+    V = np.array([1.5, 0.1, 0.3]) + 0.2 * rng.normal(size=(K, 3))
+    A, S = 0.3 * rng.normal(size=(K, 3)), 0.3 * rng.normal(size=(K, 3))
+    z = lay.pack(X, V, A, S, S + 0.1)
+    mu = rng.normal(size=(lay.M, 3))
+    return pr, lay, z, mu
+
+
+def test_unicycle_moving_disk_cost_is_the_quadrature_at_the_moving_centre(uni_small):
+    """The kernel's obstacle terms equal ½ Σ h w τ / f(x(t), t) at the Gauss nodes of the
+    transcription's own curve (:func:`curve`), each disk's centre c + ċ (t − T_0)."""
+    pr, lay, z, _ = uni_small
+    ev = evaluate(lay, z, 0)
+    assert ev.feasible
+    mesh = lay.mesh
+    t = mesh.knots[:-1, None] + mesh.h[:, None] * GTAU[None, :]
+    X, V, A, Sl, Sr = lay.unpack(z)
+    x = curve(mesh, X, V, A, Sl, Sr, t, 0)[0]
+    w = mesh.h[:, None] * GW[None, :]
+    for j, ob in enumerate(pr.obstacles):
+        ref = 0.5 * float(np.sum(w * ob.value(pr.space, x, t - pr.times[0])))
+        assert ev.cost_terms[f"obstacle {j}"] == pytest.approx(ref, rel=1e-11)
+    # the moving disk's term differs from the frozen one's
+    still = planner.Sphere(pr.obstacles[0].center, 0.3, 0.4)
+    frozen = 0.5 * float(np.sum(w * still.value(pr.space, x)))
+    assert abs(ev.cost_terms["obstacle 0"] - frozen) > 1e-3 * frozen
+
+
+def test_unicycle_moving_disk_kernel_derivatives_fd(uni_small):
+    """Gradient and the Lagrangian's Hessian of the kernel with a moving disk against central
+    differences (the centres do not depend on the unknowns: the same formulas)."""
+    pr, lay, z, mu = uni_small
+    e1, e2 = evaluate(lay, z, 1, mu), evaluate(lay, z, 2, mu)
+    assert e1.feasible
+    h = 1e-6
+    g = np.zeros(lay.nz)
+    np.add.at(g, lay.idx.reshape(-1), e1.gradient.reshape(-1))
+    gfd = np.zeros(lay.nz)
+    for i in range(lay.nz):
+        zp, zm = z.copy(), z.copy()
+        zp[i] += h
+        zm[i] -= h
+        gfd[i] = (evaluate(lay, zp, 0).cost - evaluate(lay, zm, 0).cost) / (2 * h)
+    assert np.max(np.abs(g - gfd)) < 1e-6 * (1 + np.max(np.abs(g)))
+    L = lay.local(z)
+    for k in (0, lay.M // 2, lay.M - 1):
+        Hfd = np.zeros((24, 24))
+        for a in range(24):
+            ev = []
+            for sgn in (1, -1):
+                z2 = z.copy()
+                z2[lay.idx[k]] = L[k]
+                z2[lay.idx[k, a]] += sgn * h
+                ev.append(evaluate(lay, z2, 1))
+            Hfd[:, a] = ((ev[0].gradient[k] + ev[0].jacobian[k].T @ mu[k])
+                         - (ev[1].gradient[k] + ev[1].jacobian[k].T @ mu[k])) / (2 * h)
+        assert np.max(np.abs(Hfd - e2.hessian[k])) < 1e-6 * (1 + np.max(np.abs(e2.hessian[k])))
+
+
+@pytest.fixture(scope="module")
+def uni_moving():
+    space, W, v0, sph = _unicycle_crossing()
+    pb = planner.Problem(space, [0.0, 2.0], W, v0, v0, obstacles=[sph])
+    return pb, planner.solve(pb, dt=0.01)
+
+
+def test_unicycle_moving_disk_is_avoided_where_the_frozen_solution_collides(uni_moving):
+    pb, traj = uni_moving
+    space, sph = pb.space, pb.obstacles[0]
+    assert np.min(traj.clearance_profile(T1K)) > 0
+    assert np.min(traj.clearance()) > 0
+    still = planner.Sphere(sph.center, sph.radius, sph.tau)  # the disk frozen at t = T_0
+    frozen_pb = planner.Problem(space, pb.times, pb.waypoints, pb.v0, pb.vT, obstacles=[still])
+    frozen = planner.solve(frozen_pb, dt=0.01)
+    assert np.min(space.obstacle_clearances([sph], frozen.points(T1K), T1K)) < -0.4
+    # the constrained certificate with V(x, t): second order in dt (the curve passes 12 mm
+    # from the disk, where ∇V is steep), and far from stationary if the disk is frozen
+    c = planner.certify(pb, traj)
+    assert c.max_relative_residual < 0.1 and c.constraint_violation < 1e-9
+    finer = planner.certify(pb, planner.solve(pb, dt=0.005))
+    assert finer.max_relative_residual < 0.3 * c.max_relative_residual
+    assert planner.certify(frozen_pb, traj).max_relative_residual > 0.5
+
+
+def test_unicycle_waypoint_inside_the_moving_disk_and_shooting():
+    space, W, v0, _ = _unicycle_crossing()
+    sph = planner.Sphere([4.0, -2.0], 0.5, tau=0.1, velocity=[0.0, 1.0])  # at (4, 0) at t = 2
+    with pytest.raises(planner.ProblemError, match=r"waypoints\[1\]: inside obstacle 0 at t = 2"):
+        planner.Problem(space, [0.0, 2.0], W, v0, v0, obstacles=[sph])
+    pb = planner.Problem(space, [0.0, 1.0], W, v0, v0, obstacles=[sph])  # there only at t = 2
+    with pytest.raises(planner.ProblemError, match="does not handle moving obstacles"):
+        planner.solve(pb, method="shooting")
+
+
+# ---- JointSpace ---------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ur5():
+    return planner.Robot.from_example("ur5")
+
+
+Q0 = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])  # elbow up, tool down
+Q1 = Q0 + np.array([1.6, 0, 0, 0, 0, 0])  # the base turned: the tool sweeps an arc at z = 0.29 m
+
+
+def _falling_sphere(**kw):
+    """A ball falling through the tool's path, where the tool is at t = 1 s."""
+    return planner.Sphere([0.36, 0.52, 0.59], 0.08, 1e-3, velocity=[0.0, 0.0, -0.3], **kw)
+
+
+def test_timed_collision_is_the_static_one_at_each_time(ur5):
+    """Every batched query of TimedCollision equals RobotCollision's with the sphere placed
+    at c(t) configuration by configuration (a box and self pairs alongside)."""
+    box = planner.Box(pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.1])), [2.0, 2.0, 0.05], tau=1e-4)
+    sph = _falling_sphere()
+    pairs = ur5.self_collision_pairs
+    tc = TimedCollision(ur5.model, ur5.collision_model, [box, sph], self_pairs=pairs)
+    rng = np.random.default_rng(0)
+    Q = Q0 + 0.8 * rng.uniform(-1, 1, (20, 6))
+    T = rng.uniform(0.0, 2.0, 20)
+    refs = [RobotCollision(ur5.model, ur5.collision_model, [box, planner.Sphere(sph.center_at(t), 0.08, 1e-3)],
+                           self_pairs=pairs) for t in T]
+    clr = np.array([rc.clearances(q[None])[0] for rc, q in zip(refs, Q)])
+    assert np.allclose(tc.clearances(Q, t=T), clr, atol=1e-12)
+    best, arg = tc.min_clearances(Q, t=T)
+    assert np.allclose(best, clr.min(axis=0), atol=1e-12) and np.all(arg == clr.argmin(axis=0))
+    pot = tc.potentials(Q, want=True, t=T)
+    ref = [rc.potentials(q[None], want=True) for rc, q in zip(refs, Q)]
+    ok = ~np.array([r["colliding"][0] for r in ref])
+    assert np.all(pot["colliding"] == ~ok) and ok.sum() >= 5 and np.sum(pot["terms"][ok, 1] > 0) >= 3
+    assert np.allclose(pot["terms"][ok], np.array([r["terms"][0] for r in ref])[ok], rtol=1e-10, atol=1e-14)
+    dV = np.array([r["dV"][0] for r in ref])[ok]
+    H = np.array([r["H"][0] for r in ref])[ok]
+    assert np.allclose(pot["dV"][ok], dV, rtol=1e-7, atol=1e-9 * np.max(np.abs(dV)))
+    assert np.allclose(pot["H"][ok], H, rtol=1e-6, atol=1e-8 * np.max(np.abs(H)))
+    col = np.array([rc.colliding(q[None], 0.01)[0] for rc, q in zip(refs, Q)])
+    assert np.all(tc.colliding(Q, 0.01, t=T) == col)
+    first = int(np.flatnonzero(col.any(axis=1))[0])
+    assert tc.all_clear(Q, 0.01, t=T) == (False, first)
+    d = tc.distances(Q[3], T[3])
+    assert np.isclose(np.min(d), min(clr[3])) and tc.num_pairs == d.size == len(tc.pair_names())
+    assert "moving sphere" in tc.pair_names()[-1][1]
+
+
+def test_joint_space_gradient_with_a_moving_sphere_fd(ur5):
+    space = JointSpace(ur5, self_collision=False, influence=0.3)
+    sph = planner.Sphere([0.44, 0.64, 0.45], 0.08, 1e-3, velocity=[0.0, 0.0, -0.15])  # beside the tool at t = 1
+    times = np.array([0.0, 2.0])
+    W = np.array([Q0, Q1])
+    pb = planner.Problem(space, times, W, np.zeros(6), np.zeros(6), sigma=0.3, obstacles=[sph])
+    mesh = Mesh.build(times, 0.1)
+    rng = np.random.default_rng(3)
+    X = np.array([Q0 + s * (Q1 - Q0) for s in (mesh.knots / 2.0)]) + 0.02 * rng.normal(size=(mesh.knots.size, 6))
+    X[mesh.waypoint_knots] = W
+    V, A = 0.05 * rng.normal(size=X.shape), 0.05 * rng.normal(size=X.shape)
+    free = pb.without_obstacles()
+
+    def grad(problem):
+        ev = evaluate_curve(problem, mesh, X, V, A, derivatives=True)
+        g = np.empty(X.shape[0] * 3 * 6)
+        kernels.assemble_gradient(ev.gradient, np.ones(g.size, dtype=bool), g)
+        return ev, g
+
+    ev, g = grad(pb)
+    assert ev.feasible and ev.cost_terms["obstacle 0"] > 0  # the sphere acts
+    g_obs = g - grad(free)[1]  # the moving sphere's part of the gradient
+
+    def J_obs(data):
+        return evaluate_curve(pb, mesh, *data).cost - evaluate_curve(free, mesh, *data).cost
+
+    for _ in range(3):
+        c = rng.normal(size=g.size)
+        eps = 1e-6
+        fd = (J_obs(_retract(space, X, V, A, c, eps)) - J_obs(_retract(space, X, V, A, c, -eps))) / (2 * eps)
+        assert fd == pytest.approx(g_obs @ c, rel=1e-5)
+
+
+@pytest.fixture(scope="module")
+def ur5_moving(ur5):
+    space = JointSpace(ur5, self_collision=False)
+    z = np.zeros(6)
+    pb = planner.Problem(space, [0.0, 2.0], [Q0, Q1], z, z, obstacles=[_falling_sphere()])
+    return pb, planner.solve(pb, dt=0.1)
+
+
+def test_joint_space_moving_sphere_is_avoided_where_the_frozen_solution_collides(ur5_moving):
+    pb, traj = ur5_moving
+    space, sph = pb.space, pb.obstacles[0]
+    assert np.min(traj.clearance_profile(T1K)) > 0
+    assert np.min(traj.clearance()) > 0
+    still = planner.Sphere(sph.center, sph.radius, sph.tau)  # frozen at t = T_0
+    frozen = planner.solve(planner.Problem(space, pb.times, pb.waypoints, pb.v0, pb.vT, obstacles=[still]), dt=0.1)
+    assert np.min(space.obstacle_clearances([sph], frozen.points(T1K), T1K)) < -0.02
+
+
+def test_joint_space_guess_repair_against_the_moving_sphere(ur5_moving):
+    """The obstacle-free solution meets the falling sphere; the repair's timed seed is clear
+    of it at the quadrature points and on the fine grid, each at its time."""
+    pb, _ = ur5_moving
+    mesh = Mesh.build(pb.times, 0.1)
+    free = planner.solve(pb.without_obstacles(), dt=0.1)
+    assert not _clear(pb, mesh, free.X, free.V, free.A)
+    X, V, A = pb.space.guess_repair(pb, mesh, free.X, free.V, free.A)
+    assert _clear(pb, mesh, X, V, A)
+    assert np.all(X[mesh.waypoint_knots] == pb.waypoints)
+
+
+def test_joint_space_waypoint_inside_the_moving_sphere_is_named(ur5):
+    space = JointSpace(ur5, self_collision=False)
+    z = np.zeros(6)
+    at_end = planner.Sphere([-0.127, 0.622, 0.89], 0.08, 1e-3, velocity=[0.0, 0.0, -0.3])  # at the tool at t = 2
+    with pytest.raises(planner.ProblemError,
+                       match=r"waypoints\[1\]: in collision at t = 2 s: \w+ and obstacle 0 \(moving sphere\)"):
+        planner.Problem(space, [0.0, 2.0], [Q0, Q1], z, z, obstacles=[at_end])
+    planner.Problem(space, [0.0, 4.0], [Q0, Q1], z, z, obstacles=[at_end])  # gone by t = 4
+    with pytest.raises(planner.ProblemError, match="is not available on"):
+        planner.solve(planner.Problem(space, [0.0, 4.0], [Q0, Q1], z, z, obstacles=[at_end]), method="shooting")
+
+
+# ---- certificate, shooting and the paper's method with V(x, t) ---------------------------
+def _crossing(name):
+    if name == "R2":
+        space = planner.Euclidean(2)
+        W = [np.zeros(2), np.array([4.0, 0.0])]
+        sph = planner.Sphere([2.0, -2.0], 0.5, tau=0.1, velocity=[0.0, 2.0])
+        v0 = np.zeros(2)
+    else:
+        space = planner.SE3(pin.Inertia(1.2, np.zeros(3), np.diag([0.3, 0.4, 0.5])))
+        W = [pin.SE3.Identity(), pin.SE3(np.eye(3), np.array([4.0, 0.0, 0.0]))]
+        sph = planner.Sphere([2.0, -2.0, 0.3], 0.5, tau=0.1, velocity=[0.0, 2.0, 0.0])
+        v0 = np.zeros(6)
+    return planner.Problem(space, [0.0, 2.0], W, v0, v0, obstacles=[sph])
+
+
+def test_timed_vector_field_is_the_static_one_at_the_moving_centre():
+    pb = _crossing("SE3")
+    sph = pb.obstacles[0]
+    rng = np.random.default_rng(1)
+    x = pb.space.exp(rng.normal(size=(4, 6)))
+    z = rng.normal(size=(4, 3, 6))
+    t = rng.uniform(0, 2, 4)
+    f = timed_vector_field(pb, x, z, t)
+    for i in range(4):
+        still = pb.with_times(pb.times)
+        still.obstacles = (planner.Sphere(sph.center_at(t[i]), sph.radius, sph.tau),)
+        assert np.allclose(f[i], vector_field(still, x[i], z[i]), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["R2", "SE3"])
+def test_certificate_and_shooting_with_a_moving_sphere(name):
+    pb = _crossing(name)
+    direct = planner.solve(pb, dt=0.01, tol=1e-10)
+    cd = planner.certify(pb, direct)
+    assert np.min(cd.clearance) > 0
+    assert np.max(cd.residual / cd.residual_scale) < 5e-3
+    shoot = planner.solve(pb, method="shooting", dt=0.01, guess=direct)
+    assert shoot.info.converged
+    cs = planner.certify(pb, shoot)
+    assert np.max(cs.residual / cs.residual_scale) < 1e-4
+    assert shoot.cost == pytest.approx(direct.cost, rel=1e-8)
+    gap = np.max(np.abs(pb.space.configuration(shoot.points(T1K)) - pb.space.configuration(direct.points(T1K))))
+    assert gap < 1e-6
+    assert np.min(shoot.clearance_profile(T1K)) > 0
+    # taken as frozen at t = T_0 the same curve is far from stationary: the time matters
+    frozen = planner.Problem(pb.space, pb.times, pb.waypoints, pb.v0, pb.vT,
+                             obstacles=[planner.Sphere(pb.obstacles[0].center, 0.5, 0.1)])
+    cf = planner.certify(frozen, shoot)
+    assert np.max(cf.residual / cf.residual_scale) > 0.1
+
+
+def test_paper_method_with_a_moving_sphere():
+    pb = _crossing("R2")
+    direct = planner.solve(pb, dt=0.01)
+    paper = planner.solve(pb, method="paper", dt=0.01)
+    assert paper.info.converged
+    gap = np.max(np.abs(paper.points(T1K) - direct.points(T1K)))
+    assert gap < 0.03  # first order (symplectic Euler): 0.015 at dt = 0.01
+    assert np.min(paper.clearance_profile(T1K)) > 0
