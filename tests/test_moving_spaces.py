@@ -330,3 +330,15 @@ def test_paper_method_with_a_moving_sphere():
     gap = np.max(np.abs(paper.points(T1K) - direct.points(T1K)))
     assert gap < 0.03  # first order (symplectic Euler): 0.015 at dt = 0.01
     assert np.min(paper.clearance_profile(T1K)) > 0
+
+
+def test_robot_animation_moves_the_sphere(ur5_moving):
+    from planner.viz.robot import animate_robot
+
+    _, traj = ur5_moving
+    scene = animate_robot(traj, fps=20)
+    ts, Ts, _ = scene._clips["/meshcat/obstacles/0"]
+    robot_clip = next(k for k in scene._clips if k.startswith("/meshcat/robot"))
+    np.testing.assert_array_equal(ts, scene._clips[robot_clip][0])  # one timeline
+    np.testing.assert_allclose(Ts[:, :3, 3], traj.problem.obstacles[0].center_at(ts), atol=1e-12)
+    assert any(c.get("path") == "/meshcat/obstacles/0_track" for c in scene.commands())

@@ -7,7 +7,8 @@ world placements ``oMg`` that ``pin.forwardKinematics`` + ``pin.updateGeometryPl
 give at each frame; all nodes share the scene's one timeline (real time, looping).
 
 Also drawn: the world shapes of the problem (:class:`planner.shapes.Box`,
-:class:`~planner.shapes.Cylinder`, 3-D :class:`planner.Sphere`) semi-transparent red, the
+:class:`~planner.shapes.Cylinder`, 3-D :class:`planner.Sphere`; a moving sphere keyframed
+on the robot's timeline, with the track of its centre) semi-transparent red, the
 path of the end-effector frame (the frame of the last joint farthest from it, e.g. the
 UR5's ``tool0``, the Panda's ``panda_hand_tcp``) as a dark polyline, and that frame's pose
 at each waypoint as a small axes triad. Lengths in m, meshcat world frame = the robot's
@@ -185,6 +186,10 @@ def animate_robot(traj, scene: Scene | None = None, body: str = "auto", fps: flo
             continue  # fixed to the world: its placement is set once
         scene.set_animation(node, tk - tk[0], oMg[:, i], fps=fps, loop=loop)
         moving += 1
+    # moving spheres on the robot's timeline (centre c + ċ (t − T_0)), with their track
+    from planner.viz.animate import _animate_moving_obstacles
+
+    _animate_moving_obstacles(scene, traj, tk, False, fps, loop)
     # the camera behind the robot's base, to its right, looking at its workspace
     origins = oMg[:, :, :3, 3].reshape(-1, 3)
     pts = np.concatenate([origins, oMf[:, :3, 3], np.zeros((1, 3))])
