@@ -20,7 +20,10 @@ Metrics:
 
 Obstacles (Sphere, Box, Cylinder) act on every collision geometry of the robot through
 coal's signed distances (:mod:`planner.robot_collision`), and the robot's SRDF-enabled
-self-collision pairs are kept apart the same way. Bounded joints carry a barrier that
+self-collision pairs are kept apart the same way. A Sphere with a ``velocity`` is met at
+each configuration's time (:class:`~planner.robot_collision.TimedCollision`: quadrature
+points, the fine-grid checks, the waypoints at their times), and a colliding start is
+repaired against it (:meth:`JointSpace._moving_guess`). Bounded joints carry a barrier that
 keeps them strictly inside their position limits
 (:func:`planner.joint_transcription.limit_barrier`).
 """

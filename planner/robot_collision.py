@@ -99,6 +99,13 @@ Batched queries (P configurations Q at once)
     inside a cylinder (it may return −DBL_MAX or an over-deep penetration); bounds there
     follow geometry, not coal.
 
+Moving spheres
+    :class:`TimedCollision` takes spheres with a ``velocity`` too: every query gets a time
+    per configuration, the static obstacles and self pairs go through the pipeline above
+    and the moving spheres are placed at their centre at each configuration's time before
+    coal's queries (per-configuration sphere bounds only: nothing carried between
+    configurations, whose sphere centres differ).
+
 An instance owns its pin.Data and pin.GeometryData (not thread-safe; one per process or
 thread). It pickles by its constructor arguments (rebuilt on unpickling).
 """

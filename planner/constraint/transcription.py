@@ -23,8 +23,12 @@ and every knot interval carries a defect
 
 so that the cost, the obstacle terms and the defects each couple two neighbouring knots:
 the KKT matrix of the SQP (:mod:`planner.constraint.sqp`) is banded.
-J = ∫ ½(‖D²x‖² + σ‖v‖² + Σ V_r) with D²x = (vx' − ω vy, vy' + ω vx, ω') and
+J = ∫ ½(‖D²x‖² + σ‖v‖² + Σ V_r(x, t)) with D²x = (vx' − ω vy, vy' + ω vx, ω') and
 ‖·‖² = m x² + m y² + J θ² (the flat metric of R² × S¹) is integrated by the same rule.
+
+A disk obstacle V = τ/(|p − c(t)|² − ρ²) may move (c(t) = c + ċ (t − T_0)): its centre is
+taken at each Gauss node's time (``Layout.node_centers``, fixed by the mesh), so the
+derivatives in the unknowns are the static formulas at that centre.
 
 :func:`evaluate` returns the cost by term, the defects and, per interval, the gradient
 (24), the Gauss–Newton Hessian of the cost (24×24), the Hessian of the Lagrangian
