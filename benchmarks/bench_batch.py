@@ -41,11 +41,10 @@ from pathlib import Path
 import numpy as np
 
 import planner
-from planner.examples import paper_se3_problem
 
 
 def perturbed_paper_se3(n: int, seed: int = 2024, scale: float = 0.15) -> list[planner.Problem]:
-    base = paper_se3_problem()
+    base = planner.bundled("se3_two_spheres").problem
     rng = np.random.default_rng(seed)
     out = []
     while len(out) < n:

@@ -22,11 +22,10 @@ import numpy as np
 
 import planner
 from planner import kernels
-from planner.examples import paper_se3_problem
 
 
 def measure(dt: float, repeat: int) -> dict:
-    problem = paper_se3_problem()
+    problem = planner.bundled("se3_two_spheres").problem
     times = []
     traj = None
     for _ in range(repeat):
@@ -59,7 +58,7 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    planner.solve(paper_se3_problem(), dt=0.05)  # warm-up (imports, caches)
+    planner.solve(planner.bundled("se3_two_spheres").problem, dt=0.05)  # warm-up (imports, caches)
     rows = []
     print(f"{'dt':>8} {'intervals':>9} {'median [s]':>11} {'per interval [us]':>18} {'peak [MiB]':>11} {'its':>4} {'J':>14}")
     for dt in args.dts:

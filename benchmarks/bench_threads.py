@@ -33,7 +33,6 @@ import numpy as np
 import planner
 from planner import compiled, kernels
 from planner.discretisation import GAUSS_TAU, GAUSS_WEIGHTS, Mesh
-from planner.examples import paper_se3_problem
 
 MODES = (("1 thread", 1), ("2 threads", 2), ("auto", None))
 SPIN = "while True:\n    pass\n"
@@ -51,7 +50,7 @@ def _median_ms(fn, repeat: int) -> float:
 def solve_times(dt: float, repeat: int) -> dict:
     """{mode: ms}: each round times one solve per mode in turn, ``repeat`` rounds (so the
     modes see the same background load); the better of two medians per mode."""
-    problem = paper_se3_problem()
+    problem = planner.bundled("se3_two_spheres").problem
     planner.solve(problem, method="direct", dt=dt)  # warm-up (kernels, work arrays)
     best = {name: np.inf for name, _ in MODES}
     for _ in range(2):
@@ -70,7 +69,7 @@ def solve_times(dt: float, repeat: int) -> dict:
 def crossover(repeat: int) -> list:
     """Per-call time of the Gauss–Newton evaluation (energy, gradient, matrix) and of the
     gradient-only one on the converged curve at several sizes: (M, t1, t2) rows [µs]."""
-    problem = paper_se3_problem()
+    problem = planner.bundled("se3_two_spheres").problem
     rows = []
     for dt in (0.04, 0.02, 0.01, 0.007, 0.005, 0.003, 0.002, 0.001):
         traj = planner.solve(problem, method="direct", dt=dt)
@@ -113,7 +112,7 @@ def main(argv=None) -> int:
     ap.add_argument("--blas1", action="store_true", help="also the solve table with OPENBLAS_NUM_THREADS=1")
     args = ap.parse_args(argv)
 
-    planner.solve(paper_se3_problem(), dt=0.05)  # compile / load the kernels
+    planner.solve(planner.bundled("se3_two_spheres").problem, dt=0.05)  # compile / load the kernels
     load0 = os.getloadavg()
     lines = []
     if not args.no_crossover:
@@ -145,7 +144,7 @@ def main(argv=None) -> int:
             else:
                 r = solve_times(dt, rep)
             results[cond, dt] = r
-            M = Mesh.build(paper_se3_problem().times, dt).num_intervals
+            M = Mesh.build(planner.bundled("se3_two_spheres").problem.times, dt).num_intervals
             print(f"{cond:>6} dt={dt:<7g} ({M:>5d} intervals): " +
                   "  ".join(f"{name} {ms:9.2f} ms" for name, ms in r.items()) +
                   f"  auto/1 {r['auto'] / r['1 thread']:.2f}", flush=True)
@@ -160,7 +159,7 @@ def main(argv=None) -> int:
              "the direct method, better of two medians.", "",
              "| case | intervals | 1 thread [ms] | 2 threads [ms] | auto [ms] | auto / 1 thread |",
              "|---|---:|---:|---:|---:|---:|"] + [
-        f"| {cond}, dt = {dt:g} | {Mesh.build(paper_se3_problem().times, dt).num_intervals} | "
+        f"| {cond}, dt = {dt:g} | {Mesh.build(planner.bundled('se3_two_spheres').problem.times, dt).num_intervals} | "
         f"{r['1 thread']:.2f} | {r['2 threads']:.2f} | {r['auto']:.2f} | {r['auto'] / r['1 thread']:.2f} |"
         for (cond, dt), r in results.items()] + [""] + lines
     if args.blas1:

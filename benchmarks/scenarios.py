@@ -1,9 +1,9 @@
 """Benchmark scenarios.
 
-* ``paper_se3``: the paper's SE(3) example (J = M = I), :func:`planner.examples.paper_se3_problem`.
-* ``paper_se3_hector``: the same with the hector quadrotor's inertia.
-* ``so3_forbidden``: SO(3) with a forbidden orientation, :func:`planner.examples_so3.so3_forbidden_problem`.
-* ``unicycle``: the paper's unicycle, :func:`planner.examples_unicycle.paper_unicycle_problem`.
+* ``paper_se3``: the paper's SE(3) example (J = M = I), ``models/se3_two_spheres.toml``.
+* ``paper_se3_hector``: the same with the hector quadrotor's inertia, ``models/se3_hector.toml``.
+* ``so3_forbidden``: SO(3) with a forbidden orientation, ``models/so3_forbidden.toml``.
+* ``unicycle``: the paper's unicycle, ``models/unicycle.toml``.
 * ``se3_blocked``: SE(3), identity inertia, where the obstacle is really in the way: the
   geodesic from (−2, 0, 0) to (2, 0, 0) in 2 s (rest to rest, a quarter turn about the x
   axis, so the screw motion's path is the straight segment) passes 0.05 m from the centre
@@ -23,8 +23,6 @@ import numpy as np
 import pinocchio as pin
 
 import planner
-from planner.examples import hector_inertia, paper_se3_problem
-from planner.examples_so3 import so3_forbidden_problem
 
 
 def se3_blocked_problem() -> planner.Problem:
@@ -39,9 +37,7 @@ def se3_blocked_problem() -> planner.Problem:
 def unicycle_problem():
     """The paper's unicycle, or None (with the reason) if planner.unicycle is not usable."""
     try:
-        from planner.examples_unicycle import paper_unicycle_problem
-
-        return paper_unicycle_problem(), ""
+        return planner.bundled("unicycle").problem, ""
     except Exception as exc:  # pragma: no cover - depends on the other engineer's work
         return None, f"planner.unicycle not usable: {exc}"
 
@@ -61,7 +57,7 @@ def waypoint_chain(n: int, spacing: float = 0.2) -> planner.Problem:
 def obstacle_field(k: int) -> planner.Problem:
     """The paper's example with ``k`` ≥ 2 spheres: its two, plus k − 2 small spheres of
     radius 0.1 m on a deterministic grid far (> 1.5 m) from the paper's optimal path."""
-    base = paper_se3_problem()
+    base = planner.bundled("se3_two_spheres").problem
     obs = list(base.obstacles)
     if k > 2:
         rng = np.random.default_rng(1234)
@@ -78,9 +74,9 @@ def main_scenarios() -> dict:
     """name -> (problem or None, reason if None)."""
     uni, why = unicycle_problem()
     return {
-        "paper_se3": (paper_se3_problem(), ""),
-        "paper_se3_hector": (paper_se3_problem(hector_inertia()), ""),
-        "so3_forbidden": (so3_forbidden_problem(), ""),
+        "paper_se3": (planner.bundled("se3_two_spheres").problem, ""),
+        "paper_se3_hector": (planner.bundled("se3_hector").problem, ""),
+        "so3_forbidden": (planner.bundled("so3_forbidden").problem, ""),
         "unicycle": (uni, why),
         "se3_blocked": (se3_blocked_problem(), ""),
     }

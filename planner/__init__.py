@@ -20,7 +20,7 @@ from .certificate import Certificate, certify
 from .solve import solve
 from .trajectory import Trajectory
 from .unicycle import Unicycle, UnicycleTrajectory, unicycle_residual
-from .scenario import load_scenario
+from .scenario import Scenario, bundled, load_scenario
 from .batch import BatchResult, solve_many
 
 __all__ = [
@@ -51,6 +51,8 @@ __all__ = [
     "ProblemError",
     "SolverError",
     "load_scenario",
+    "bundled",
+    "Scenario",
     "BatchResult",
     "solve_many",
 ]

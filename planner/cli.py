@@ -55,42 +55,12 @@ class Demo:
     guess: Callable[[Any], Any] | None = None
 
 
-def _se3():
-    from planner.examples import paper_se3_problem
-
-    return paper_se3_problem()
-
-
-def _hector():
-    from planner.examples import hector_inertia, paper_se3_problem
-
-    return paper_se3_problem(hector_inertia())
-
-
-def _so3():
-    from planner.examples_so3 import so3_forbidden_problem
-
-    return so3_forbidden_problem()
-
-
-def _unicycle():
-    from planner.examples_unicycle import paper_unicycle_problem
-
-    return paper_unicycle_problem()
-
-
-def _planar():
-    from planner.examples_unicycle import paper_planar_body_problem
-
-    return paper_planar_body_problem()
-
-
 def _bundled(name: str) -> Callable[[], Any]:
     """The problem of the bundled scenario file ``models/<name>.toml``."""
     def build():
-        from planner.scenario import load_scenario, models_dir
+        from planner.scenario import bundled
 
-        return load_scenario(models_dir() / f"{name}.toml").problem
+        return bundled(name).problem
 
     return build
 
@@ -111,15 +81,16 @@ def ur5_via_guess(problem, dt: float = 0.1):
 
 
 DEMOS: dict[str, Demo] = {d.name: d for d in (
-    Demo("se3_two_spheres", "the paper's SE(3) example: J = M = I, two spheres, T = 1.87 s", _se3),
+    Demo("se3_two_spheres", "the paper's SE(3) example: J = M = I, two spheres, T = 1.87 s",
+         _bundled("se3_two_spheres")),
     Demo("se3_hector", "the same data with the hector quadrotor's inertia, drawn with its mesh",
-         _hector, body="hector"),
+         _bundled("se3_hector"), body="hector"),
     Demo("so3_forbidden_orientation", "an attitude on SO(3) (non-symmetric inertia) avoiding a "
-         "forbidden orientation cone", _so3),
+         "forbidden orientation cone", _bundled("so3_forbidden")),
     Demo("unicycle", "the paper's unicycle (knife edge, vy = 0) between two disks "
-         "(nearest admissible data)", _unicycle, dt=0.05, fast_dt=0.08),
+         "(nearest admissible data)", _bundled("unicycle"), dt=0.05, fast_dt=0.08),
     Demo("planar_body", "a free rigid body on SE(2) on the unicycle's data (no velocity "
-         "constraint)", _planar),
+         "constraint)", _bundled("planar_body")),
     Demo("panda_bookshelf", "the Panda reaching from its ready pose into MotionBenchMaker's tall "
          "bookshelf (models/panda_bookshelf_tall.toml)", _bundled("panda_bookshelf_tall"),
          dt=0.01, fast_dt=0.1),
@@ -167,10 +138,7 @@ def _output_options(p: argparse.ArgumentParser) -> None:
 
 
 def _run_demo(demo: Demo, args) -> int:
-    try:
-        problem = demo.build()
-    except ImportError as exc:
-        raise _Unavailable(f"demo {demo.name}: its example module is not available yet ({exc})") from None
+    problem = demo.build()
     dt = args.dt if args.dt is not None else (demo.fast_dt if args.fast else demo.dt)
     out = args.out if args.out is not None else pathlib.Path("out") / demo.name
     options = dict(demo.options)

@@ -15,7 +15,7 @@ zero (``init="zero"``) or are read from a given Trajectory. Observed: on the pap
 example both inits converge (3-7 iterations) and the result is first-order accurate
 (max point gap to the shooting extremal 0.068 at dt = 0.02, 0.033 at dt = 0.01,
 0.016 at dt = 0.005); on the SO(3) forbidden-orientation example
-(:func:`planner.examples_so3.so3_forbidden_problem`, 3 s, clearance 0.009 rad) it does not
+(``models/so3_forbidden.toml``, 3 s, clearance 0.009 rad) it does not
 converge from any of these inits (zero: the flow blows up; direct: Newton stalls at end
 errors 0.9-6), where multiple shooting converges in 2 iterations.
 """

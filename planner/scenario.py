@@ -179,6 +179,20 @@ def bundled_scenarios() -> dict[str, pathlib.Path]:
     return {p.stem: p for p in sorted(d.glob("*.toml"))} if d.is_dir() else {}
 
 
+def bundled(name: str) -> Scenario:
+    """The bundled scenario ``models/<name>.toml``, loaded (e.g. ``bundled("se3_two_spheres")``,
+    the paper's SE(3) example; ``.problem`` is its :class:`planner.Problem`).
+
+    Raises:
+        ScenarioError: no bundled scenario of that name (the message lists them).
+    """
+    b = bundled_scenarios()
+    if name not in b:
+        raise ScenarioError(f"bundled scenario {name!r} not found; bundled scenarios: "
+                            f"{', '.join(b) or 'none'}")
+    return load_scenario(b[name])
+
+
 def resolve_scenario(name_or_path: str | pathlib.Path) -> pathlib.Path:
     """A path as given if it exists, else the bundled scenario of that name."""
     p = pathlib.Path(name_or_path)

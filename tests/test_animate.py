@@ -15,14 +15,14 @@ READY = "window.plannerViz && window.plannerViz.ready && window.plannerViz"
 
 @pytest.fixture(scope="module")
 def se3_traj():
-    from planner.examples import paper_se3_problem
+    from paper_data import paper_se3_problem
 
     return planner.solve(paper_se3_problem(), dt=0.05)
 
 
 @pytest.fixture(scope="module")
 def so3_traj():
-    from planner.examples_so3 import so3_forbidden_problem
+    from paper_data import so3_forbidden_problem
 
     return planner.solve(so3_forbidden_problem(), dt=0.05)
 
@@ -69,7 +69,7 @@ def test_scenes_for_every_space(se3_traj, so3_traj, se2_traj):
 
 
 def test_unicycle_is_drawn_as_a_wheel():
-    eu = pytest.importorskip("planner.examples_unicycle")
+    import paper_data as eu
     from planner.viz.animate import _is_unicycle
 
     assert _is_unicycle(eu.paper_unicycle_problem().space)

@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 import planner
-from planner.examples import paper_se3_problem
+from paper_data import paper_se3_problem
 
 pytest.importorskip("distributed")
 
@@ -287,8 +287,8 @@ def test_cli_batch_ctrl_c_keeps_finished_results(tmp_path):
 
 # --------------------------------------------------------------- (4) pickling
 def _space_problems() -> dict[str, tuple[planner.Problem, float]]:
-    from planner.examples_unicycle import paper_planar_body_problem, paper_unicycle_problem
-    from planner.examples_so3 import so3_forbidden_problem
+    from paper_data import paper_planar_body_problem, paper_unicycle_problem
+    from paper_data import so3_forbidden_problem
 
     return {"Euclidean": (euclidean_problem(0), 0.05), "SO3": (so3_forbidden_problem(), 0.05),
             "SE2": (paper_planar_body_problem(), 0.05), "SE3": (paper_se3_problem(), 0.05),

@@ -7,8 +7,8 @@ import pytest
 import planner
 from planner.certificate import Certificate, certify
 from planner.direct import solve_direct
-from planner.examples import paper_se3_problem
-from planner.examples_so3 import so3_forbidden_problem
+from paper_data import paper_se3_problem
+from paper_data import so3_forbidden_problem
 from planner.shooting import ShootingTrajectory, solve_shooting
 
 

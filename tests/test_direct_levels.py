@@ -5,7 +5,7 @@ import numpy as np
 import planner
 from planner import compiled
 from planner.direct import _coarse_meshes, solve_direct
-from planner.examples import paper_se3_problem
+from paper_data import paper_se3_problem
 
 
 def test_ladder_levels_are_ten_times_apart_down_to_the_requested_step():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import planner
-from planner.examples import paper_se3_problem
+from paper_data import paper_se3_problem
 
 
 @pytest.fixture(scope="module")

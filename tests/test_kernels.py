@@ -10,7 +10,7 @@ import planner
 from planner import compiled, kernels
 from planner.direct import _Layout, _retract_reference, geodesic_guess, internal_waypoints
 from planner.discretisation import GAUSS_TAU, GAUSS_WEIGHTS, Mesh, _evaluate_reference, fine_clearance
-from planner.examples import hector_inertia, paper_se3_problem
+from paper_data import hector_inertia, paper_se3_problem
 
 
 def _spaces():

@@ -6,8 +6,8 @@ import pytest
 
 import planner
 from planner.certificate import certify
-from planner.examples import paper_se3_problem
-from planner.examples_so3 import so3_forbidden_problem, so3_free_problem
+from paper_data import paper_se3_problem
+from paper_data import so3_forbidden_problem, so3_free_problem
 from planner.paper_method import solve_paper
 from planner.shooting import solve_shooting
 

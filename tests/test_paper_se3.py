@@ -6,7 +6,7 @@ import pinocchio as pin
 import pytest
 
 import planner
-from planner.examples import hector_inertia, paper_se3_problem
+from paper_data import hector_inertia, paper_se3_problem
 
 
 @pytest.fixture(scope="module")

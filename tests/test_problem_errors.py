@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 
 import planner
-from planner.examples import paper_se3_problem, rot_y
+from paper_data import paper_se3_problem, rot_y
 
 
 def se3_args(**over):

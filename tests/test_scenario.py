@@ -49,19 +49,47 @@ def _same_problem(a, b):
 
 
 def test_bundled_scenarios_are_the_papers_examples():
-    from planner.examples import hector_inertia, paper_se3_problem
-    from planner.examples_so3 import so3_forbidden_problem
+    """The bundled files hold the paper's printed data (and the documented fixes)."""
+    import paper_data as eu
+    from planner.groups import so3_exp
 
     b = bundled_scenarios()
     assert {"se3_two_spheres", "se3_hector", "so3_forbidden", "unicycle", "planar_body"} <= set(b)
-    _same_problem(load_scenario(b["se3_two_spheres"]).problem, paper_se3_problem())
-    _same_problem(load_scenario(b["se3_hector"]).problem, paper_se3_problem(hector_inertia()))
-    _same_problem(load_scenario(b["so3_forbidden"]).problem, so3_forbidden_problem())
-    eu = pytest.importorskip("planner.examples_unicycle")
-    _same_problem(load_scenario(b["unicycle"]).problem, eu.paper_unicycle_problem())
-    _same_problem(load_scenario(b["planar_body"]).problem, eu.paper_planar_body_problem())
+    se3 = load_scenario(b["se3_two_spheres"]).problem
+    s3 = np.sqrt(3.0)
+    R1 = np.array([[s3 / 2, 0, -0.5], [0, 1, 0], [0.5, 0, s3 / 2]])      # as printed
+    R2 = np.array([[-0.5, 0, -s3 / 2], [0, 1, 0], [s3 / 2, 0, -0.5]])
+    np.testing.assert_allclose(se3.waypoints[1][:3, :3], R1, atol=1e-15)
+    np.testing.assert_allclose(se3.waypoints[2][:3, :3], R2, atol=1e-15)
+    np.testing.assert_allclose(se3.waypoints[3][:3, 3], [-2.5, 4.75, 1.5])
+    np.testing.assert_allclose(se3.vT, [5, -4, -2, -1, -1, 4])
+    assert [(o.tau, o.radius) for o in se3.obstacles] == [(1.7, 1.0), (1.1, np.sqrt(2))]
+    hector = load_scenario(b["se3_hector"]).problem
+    _same_problem(hector, eu.paper_se3_problem(eu.hector_inertia()))
+    so3 = load_scenario(b["so3_forbidden"]).problem
+    Q = so3_exp(np.array([0.861831524355, 0.17216653149, 0.106936743419])) @ so3_exp(np.array([0, 0, 0.12]))
+    np.testing.assert_allclose(so3.obstacles[0].Q, Q, atol=1e-12)
+    d = eu.paper_unicycle_printed()
+    for name in ("unicycle", "planar_body"):
+        pr = load_scenario(b[name]).problem
+        np.testing.assert_allclose(pr.times, d["times"])
+        wps = np.array(d["waypoints"])
+        wps[1, :2] = (0.9, 0.9)                       # moved out of disk 2
+        np.testing.assert_allclose(pr.space.to_user_points(pr.waypoints), wps, atol=1e-15)
+        np.testing.assert_allclose(pr.v0, [1, 0, 1])  # vy of the printed velocities set to 0
+        np.testing.assert_allclose(pr.vT, [1, 0, -1])
+        assert [(tuple(o.center), o.radius, o.tau) for o in pr.obstacles] == d["obstacles"]
+    assert type(load_scenario(b["unicycle"]).problem.space) is planner.Unicycle
     for path in b.values():  # every bundled file loads, with a description
         assert load_scenario(path).description
+
+
+def test_bundled_by_name():
+    sc = planner.bundled("se3_two_spheres")
+    assert isinstance(sc, planner.Scenario) and sc.name == "se3_two_spheres"
+    assert len(sc.problem.times) == 4
+    with pytest.raises(ScenarioError, match="bundled scenarios: .*se3_two_spheres"):
+        planner.bundled("nope")
 
 
 def test_solver_and_view_options():

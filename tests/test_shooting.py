@@ -7,8 +7,8 @@ import pytest
 
 import planner
 from planner.direct import solve_direct
-from planner.examples import hector_inertia, paper_se3_problem
-from planner.examples_so3 import so3_forbidden_problem, so3_free_problem
+from paper_data import hector_inertia, paper_se3_problem
+from paper_data import so3_forbidden_problem, so3_free_problem
 from planner.groups import so3_exp
 from planner.integrators import flow, potential_gradient, vector_field
 from planner.shooting import ShootingTrajectory, solve_shooting

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import planner
-from planner.examples import paper_se3_problem
+from paper_data import paper_se3_problem
 
 
 def test_user_guess_is_accepted_and_gives_the_same_answer():

@@ -59,7 +59,7 @@ def test_finite_difference_derivative_matches_the_closed_form():
 def test_obstacles_and_lie_groups_lower_j():
     """The paper's SE(3) example with its spheres: optimised interior time, lower J, still
     clear and through the waypoints."""
-    from planner.examples import paper_se3_problem
+    from paper_data import paper_se3_problem
 
     pb = paper_se3_problem()
     before = planner.solve(pb, dt=0.02)

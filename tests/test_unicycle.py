@@ -12,7 +12,7 @@ from planner.constraint.solve import relaxed_problem
 from planner.constraint.transcription import Layout, evaluate
 from planner.discretisation import Mesh
 from planner.errors import ProblemError, SolverError
-from planner.examples_unicycle import (
+from paper_data import (
     build_printed_problem,
     paper_planar_body_problem,
     paper_unicycle_printed,

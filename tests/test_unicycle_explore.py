@@ -6,7 +6,7 @@ import pytest
 
 import planner
 from planner.certificate import UnicycleCertificate
-from planner.examples_unicycle import paper_unicycle_problem
+from paper_data import paper_unicycle_problem
 from planner.unicycle import UnicycleTrajectory, unicycle_residual
 
 
