@@ -31,6 +31,7 @@ from .discretisation import Mesh, fine_clearance
 from .errors import ProblemError, SolverError
 from .groups import so3_left_jacobian_inv
 from .problem import Problem
+from .progress import report
 from .trajectory import Trajectory
 
 
@@ -195,8 +196,8 @@ def explore(
         except (SolverError, ProblemError) as exc:
             alt = Alternative(cls, np.inf, f"dropped: {str(exc).splitlines()[0][:80]}", description=cls.describe(space.homotopy))
         cache[cls] = alt
-        if verbose:
-            print(f"[explore] {alt.description}: J = {alt.cost:.6g} ({alt.status})")
+        report("explore", report_solves, f"[explore] {alt.description}: J = {alt.cost:.6g} ({alt.status})",
+               cost=alt.cost, verbose=verbose)
         return alt.cost
 
     default = HomotopyClass(tuple([0] * n_seg))

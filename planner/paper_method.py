@@ -31,6 +31,7 @@ from .discretisation import Mesh
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .integrators import body_acceleration, symplectic_euler_step
 from .problem import Problem
+from .progress import report
 from .trajectory import SolverInfo, Trajectory
 
 
@@ -99,7 +100,7 @@ def solve_paper(
     Args:
         dt: step [s] (each segment gets round(T_i/dt) ≥ 2 equal steps).
         max_iter: Newton iteration limit.
-        verbose: print one line per iteration.
+        verbose: print one line per iteration (:func:`planner.progress.report`).
         tol: convergence when max |end conditions| ≤ tol.
         init: "direct" (coarse direct solution), "zero", or a Trajectory.
         fd_step: central-difference step for the Jacobian.
@@ -149,8 +150,8 @@ def solve_paper(
                 break
             U, F, res = Un, Fn, rn
             hist.append(res)
-            if verbose:
-                print(f"[paper] it {it:3d}  max end error = {res:.3e}  alpha = {alpha:g}")
+            report("paper", it, f"[paper] it {it:3d}  max end error = {res:.3e}  alpha = {alpha:g}",
+                   residual=res, alpha=alpha, verbose=verbose)
             converged = res <= tol
         else:
             it = max_iter

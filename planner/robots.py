@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import importlib.metadata
+import logging
 import os
 import pickle
 import sys
@@ -40,6 +41,10 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ProblemError
+
+#: the URDF parser's messages on a model that loads are WARNING records of this logger
+#: (shown on stderr unless the application configures logging)
+logger = logging.getLogger(__name__)
 
 __all__ = ["EXAMPLES", "ExampleRobot", "Robot", "example_robot_data_dir"]
 
@@ -346,7 +351,7 @@ def _load_urdf(
         detail = f"{error}" + (f"\n{text}" if text else "")
         raise ProblemError(f"urdf: cannot load {urdf}: {detail}") from error
     if text:
-        print(text, file=sys.stderr)
+        logger.warning("urdf: %s: the parser reported:\n%s", urdf, text)
     model, collision_model, visual_model = models
     return model, collision_model, visual_model
 

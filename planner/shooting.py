@@ -38,6 +38,7 @@ from .flow_kernels import shooting_jacobian_blocks
 from .integrators import body_acceleration, flow
 from .interpolation import right_jacobian_inverse
 from .problem import Problem
+from .progress import report
 from .trajectory import SolverInfo, Trajectory
 
 
@@ -279,7 +280,7 @@ def solve_shooting(
         tol: convergence when the max defect ≤ tol, or when Newton stalls at rounding level
             (no further decrease, max defect ≤ 1e-9·(1 + max |z|)).
         max_iter: Newton iteration limit.
-        verbose: print one line per iteration.
+        verbose: print one line per iteration (:func:`planner.progress.report`).
         substeps: RKMK4 steps per knot interval.
         fd_step: relative central-difference step for the flow Jacobians.
 
@@ -352,8 +353,8 @@ def solve_shooting(
         X, Z, D, res = Xn, Zn, Dn, rn
         res_hist.append(res)
         cost_hist.append(float(evaluate_curve(problem, mesh, X, Z[:, 0], body_acceleration(problem, Z)).cost))
-        if verbose:
-            print(f"[shooting] it {it:3d}  max defect = {res:.3e}  alpha = {alpha:g}  J = {cost_hist[-1]:.10g}")
+        report("shooting", it, f"[shooting] it {it:3d}  max defect = {res:.3e}  alpha = {alpha:g}  "
+               f"J = {cost_hist[-1]:.10g}", cost=cost_hist[-1], residual=res, alpha=alpha, verbose=verbose)
     else:
         it = max_iter
     scale = 1.0 + float(np.max(np.abs(Z)))

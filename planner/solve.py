@@ -19,6 +19,7 @@ from .explore import explore as _explore
 from .explore_seeds import explore_seeds
 from .paper_method import solve_paper
 from .problem import Problem
+from .progress import callback_scope
 from .shooting import solve_shooting
 from .timing import optimize_waypoint_times
 from .trajectory import Trajectory
@@ -62,6 +63,7 @@ def solve(
     dt: float = 0.01,
     explore: bool = False,
     optimize_times: bool = False,
+    callback: Callable[..., object] | None = None,
     **options,
 ) -> Trajectory:
     """Solve a planning problem.
@@ -79,7 +81,12 @@ def solve(
         optimize_times: also choose the interior waypoint times (first and last fixed,
             order kept) that minimise J (:mod:`planner.timing`); ``traj.waypoint_times``
             holds them and ``traj.cost`` is J there.
-        **options: passed to the method (``guess``, ``tol``, ``max_iter``, ``verbose``, ...).
+        callback: ``callback(info)`` once per solver iteration, with a
+            :class:`planner.progress.Iteration` (solver, iteration, cost, residual, step,
+            alpha); nested solves (explore, optimised times) report too. The reports also
+            go to the ``"planner"`` logger at INFO (:mod:`planner.progress`).
+        **options: passed to the method (``guess``, ``tol``, ``max_iter``, ``verbose``
+            (print one line per iteration), ...).
 
     Returns:
         A :class:`~planner.trajectory.Trajectory` that meets :func:`check_result`.
@@ -104,18 +111,19 @@ def solve(
             f"method: {method!r} does not handle moving obstacles yet (its necessary conditions "
             f"are those of static potentials); use method='direct'"
         )
-    if optimize_times:
-        if explore:
-            raise ProblemError("optimize_times: cannot be combined with explore=True yet")
-        traj = optimize_waypoint_times(problem, dt=dt, **options)
-        if method != "direct":
-            traj = METHODS[method](traj.problem, dt=dt, guess=traj, **options)
-        return check_result(traj.problem, traj, method)
-    if explore and space.sampled_homotopies:  # robots: local minima from distinct seeds
-        traj = explore_seeds(problem, dt=dt, **options)
-    elif explore:
-        traj = _explore(problem, method=method, dt=dt, solver=solve, **options)
-    else:
-        own = space.solver_for(method)
-        traj = (own or METHODS[method])(problem, dt=dt, **options)
+    if optimize_times and explore:
+        raise ProblemError("optimize_times: cannot be combined with explore=True yet")
+    with callback_scope(callback):
+        if optimize_times:
+            traj = optimize_waypoint_times(problem, dt=dt, **options)
+            if method != "direct":
+                traj = METHODS[method](traj.problem, dt=dt, guess=traj, **options)
+            return check_result(traj.problem, traj, method)
+        if explore and space.sampled_homotopies:  # robots: local minima from distinct seeds
+            traj = explore_seeds(problem, dt=dt, **options)
+        elif explore:
+            traj = _explore(problem, method=method, dt=dt, solver=solve, **options)
+        else:
+            own = space.solver_for(method)
+            traj = (own or METHODS[method])(problem, dt=dt, **options)
     return check_result(problem, traj, method)

@@ -37,6 +37,7 @@ from scipy.sparse.linalg import splu
 
 from ..discretisation import Mesh
 from ..errors import SolverDiagnostics, SolverError
+from ..progress import report
 from ..problem import Problem
 from ..trajectory import SolverInfo, Trajectory
 from .conditions import curve_energy
@@ -376,8 +377,8 @@ def solve_constrained_shooting(problem: Problem, dt: float = 0.02, guess=None, s
         F, Jm = evaluate(Y, True)
         fnorm = float(np.max(np.abs(F)))
         history.append(fnorm)
-        if verbose:
-            print(f"[unicycle shooting] it {it:2d} max defect = {fnorm:.3e}")
+        report("unicycle shooting", it, f"[unicycle shooting] it {it:2d} max defect = {fnorm:.3e}",
+               residual=fnorm, verbose=verbose)
         if not np.isfinite(fnorm):
             break
         if fnorm < tol * scale:

@@ -40,6 +40,7 @@ import numpy as np
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from ..errors import SolverDiagnostics, SolverError
+from ..progress import report
 from ..trajectory import SolverInfo
 from .transcription import NL, Layout, evaluate
 
@@ -356,9 +357,9 @@ def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = 
                 st.ev = evaluate(lay, st.z, 1 if pending else 2, st.mu)
                 st.full = False
                 history.append(st.ev.cost)
-                if verbose:
-                    print(f"[{label}] it {it:3d}  J = {st.ev.cost:.12g}  |c| = {np.max(np.abs(st.ev.defects)):.2e}  "
-                          f"continuation, beta = {beta:g}")
+                c_now = float(np.max(np.abs(st.ev.defects)))
+                report(label, it, f"[{label}] it {it:3d}  J = {st.ev.cost:.12g}  |c| = {c_now:.2e}  "
+                       f"continuation, beta = {beta:g}", cost=st.ev.cost, residual=c_now, verbose=verbose)
                 continue
             beta *= 0.25
             if beta < 1e-6:
@@ -373,10 +374,10 @@ def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = 
             break
         cmax = float(np.max(np.abs(st.ev.defects)))
         history.append(st.ev.cost)
-        if verbose:
-            print(f"[{label}] it {it:3d}  J = {st.ev.cost:.12g}  |c| = {cmax:.2e}  step = {st.step:.2e}  "
-                  f"alpha = {alpha:g}  {'newton' if exact else 'gauss-newton'}  rho = {st.rho:.2g}"
-                  + ("  (corrector)" if pending else ""))
+        report(label, it, f"[{label}] it {it:3d}  J = {st.ev.cost:.12g}  |c| = {cmax:.2e}  step = {st.step:.2e}  "
+               f"alpha = {alpha:g}  {'newton' if exact else 'gauss-newton'}  rho = {st.rho:.2g}"
+               + ("  (corrector)" if pending else ""), cost=st.ev.cost, residual=cmax, step=st.step,
+               alpha=alpha, verbose=verbose)
         if pending:
             continue
         defect_hist.append(cmax)
