@@ -1,22 +1,51 @@
-"""A free rigid body on SE(2) on the unicycle's data (no velocity constraint).
+"""A free rigid body on SE(2) on the unicycle's data, beside the unicycle.
 
-planner.examples_unicycle.paper_planar_body_problem(): SE2(mass=1, inertia=2), the same
-waypoints, end velocities and disks as the unicycle demo, so the two can be compared
-side by side: without the knife-edge constraint the body may slide sideways, and J is
-much lower. The animation shows a flat box with a heading arrow.
+models/planar_body.toml: SE2(mass = 1, inertia = 2) through the waypoints, end velocities
+and disks of models/unicycle.toml, without the knife-edge constraint. Solving both shows
+what the constraint costs: the free body slides sideways (vy ≠ 0) and reaches a lower J.
+Prints J by term, clearances and the certificate of the free body, both J and the
+largest lateral velocity of each; writes animation.html, plot_*.png and trajectory.npz
+into --out.
 
-    python demos/planar_body.py [--out DIR] [--fast] [--live] [--open]
+    python demos/planar_body.py [--out DIR] [--fast] [--open]
 """
 
-from __future__ import annotations
-
+import argparse
+import pathlib
 import sys
+import webbrowser
 
-from planner.cli import demo_main
+import numpy as np
+
+import planner
+from planner.viz.animate import animate
+from planner.viz.plots import save_figures
 
 
 def main(argv: list[str] | None = None) -> int:
-    return demo_main("planar_body", argv, __doc__)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/planar_body"))
+    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.08 s)")
+    parser.add_argument("--open", action="store_true", help="open the animation in a browser")
+    args = parser.parse_args(argv)
+    dt = 0.08 if args.fast else 0.02
+
+    body = planner.bundled("planar_body").problem        # space: planner.SE2(1, 2)
+    traj = planner.solve(body, dt=dt)
+    print(traj.summary())
+    print(planner.certify(body, traj))
+    wheel = planner.solve(planner.bundled("unicycle").problem, dt=dt)
+    for name, tr in (("free body", traj), ("unicycle", wheel)):
+        vy = tr.sample(1000.0)["v"][:, 1]                # body twist (vx, vy, ω)
+        print(f"{name:>9s}: J = {tr.cost:.6g}, largest lateral velocity |vy| = {np.abs(vy).max():.3g} m/s")
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    page = animate(traj, title=f"A free planar body: J = {traj.cost:.5g}").write_html(args.out / "animation.html")
+    files = [page, traj.save_npz(args.out / "trajectory.npz"), *save_figures(traj, args.out, prefix="plot_")]
+    print("wrote", ", ".join(map(str, files)))
+    if args.open:
+        webbrowser.open(page.resolve().as_uri())
+    return 0
 
 
 if __name__ == "__main__":

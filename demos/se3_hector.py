@@ -1,23 +1,55 @@
 """The paper's SE(3) data flown by the hector quadrotor.
 
-The body's spatial inertia is the hector quadrotor's (planner.examples.hector_inertia():
-example-robot-data's hector_description/quadrotor_base.urdf read by Pinocchio,
-m = 1.477 kg), so the metric, and the optimal path, differ from the paper's J = M = I.
-The animation draws the quadrotor's mesh. Prints J by term, clearances, certificate and
-solve time; writes animation.html, plot_*.png, trajectory.npz/.csv, report.txt.
+models/se3_hector.toml is the paper's example (models/se3_two_spheres.toml) with the body's
+spatial inertia read by Pinocchio from example-robot-data's
+hector_description/quadrotor_base.urdf (m = 1.477 kg), so the metric, and the optimal
+motion, differ from the paper's J = M = I. The script solves both, prints J by term and
+the clearances of the hector's motion and how far it departs from the paper's, and draws the
+quadrotor's mesh in animation.html; plot_*.png and trajectory.npz go into --out too.
 
-    python demos/se3_hector.py [--out DIR] [--fast] [--live] [--open]
+    python demos/se3_hector.py [--out DIR] [--fast] [--open]
 """
 
-from __future__ import annotations
-
+import argparse
+import pathlib
 import sys
+import webbrowser
 
-from planner.cli import demo_main
+import numpy as np
+import pinocchio as pin
+
+import planner
+from planner.viz.animate import animate
+from planner.viz.plots import save_figures
 
 
 def main(argv: list[str] | None = None) -> int:
-    return demo_main("se3_hector", argv, __doc__)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/se3_hector"))
+    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.05 s)")
+    parser.add_argument("--open", action="store_true", help="open the animation in a browser")
+    args = parser.parse_args(argv)
+    dt = 0.05 if args.fast else 0.01
+
+    hector = planner.bundled("se3_hector").problem
+    print("inertia (6x6, linear then angular):\n", np.round(hector.space.metric.inertia, 4))
+    traj = planner.solve(hector, dt=dt)
+    paper = planner.solve(planner.bundled("se3_two_spheres").problem, dt=dt)   # J = M = I
+    print(traj.summary())
+    print(planner.certify(hector, traj))
+    t = np.linspace(traj.t0, traj.tf, 400)
+    gap = np.linalg.norm(traj.positions(t) - paper.positions(t), axis=1)        # [m]
+    turn = [np.linalg.norm(pin.log3(paper(s).rotation.T @ traj(s).rotation)) for s in t]   # [rad]
+    print(f"the hector's motion departs from the paper's by up to {gap.max():.2g} m and "
+          f"{max(turn):.3f} rad (J = {traj.cost:.6g} against {paper.cost:.6g})")
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    page = animate(traj, body="hector", title=f"hector: J = {traj.cost:.5g}").write_html(args.out / "animation.html")
+    files = [page, traj.save_npz(args.out / "trajectory.npz"), *save_figures(traj, args.out, prefix="plot_")]
+    print("wrote", ", ".join(map(str, files)))
+    if args.open:
+        webbrowser.open(page.resolve().as_uri())
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,24 +1,57 @@
 """An attitude on SO(3) avoiding a forbidden orientation.
 
-planner.examples_so3.so3_forbidden_problem(): rotational inertia diag(1, 2, 3) plus
-off-diagonal terms (a non-bi-invariant metric), σ = 0.3, waypoints at 0, 1, 2, 3 s, and a
-ForbiddenOrientation Q with an exclusion cone of 0.25 rad placed on the obstacle-free
-path. The animation shows the body (box of its inertia) with its axes, the trace of its
-x axis, the forbidden attitude as a red ghost and a cone along Q·e_x; plot_attitude.png
-shows the axes on the unit sphere and the angle to Q over time.
+models/so3_forbidden.toml: rotational inertia diag(1, 2, 3) plus off-diagonal terms (so the
+metric is not bi-invariant), σ = 0.3, waypoints at 0, 1, 2, 3 s, and a forbidden
+orientation Q with an exclusion cone of 0.25 rad (τ = 0.02) placed just off the
+obstacle-free path. The script solves with and without the obstacle, prints J by term,
+the clearance [rad], the certificate and how far the obstacle deflects the attitude, and
+writes animation.html (the body's x axis tracing its path past the cone), plot_*.png and
+trajectory.npz into --out.
 
-    python demos/so3_forbidden_orientation.py [--out DIR] [--fast] [--live] [--open]
+    python demos/so3_forbidden_orientation.py [--out DIR] [--fast] [--open]
 """
 
-from __future__ import annotations
-
+import argparse
+import pathlib
 import sys
+import webbrowser
 
-from planner.cli import demo_main
+import numpy as np
+import pinocchio as pin
+
+import planner
+from planner.viz.animate import animate
+from planner.viz.plots import save_figures
 
 
 def main(argv: list[str] | None = None) -> int:
-    return demo_main("so3_forbidden_orientation", argv, __doc__)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/so3_forbidden_orientation"))
+    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.05 s)")
+    parser.add_argument("--open", action="store_true", help="open the animation in a browser")
+    args = parser.parse_args(argv)
+    dt = 0.05 if args.fast else 0.01
+
+    problem = planner.bundled("so3_forbidden").problem
+    space = problem.space
+    free = planner.Problem(space, problem.times, [space.to_user_point(w) for w in problem.waypoints],
+                           problem.v0, problem.vT, sigma=problem.sigma)       # the same, no obstacle
+    traj, free_traj = planner.solve(problem, dt=dt), planner.solve(free, dt=dt)
+    print(traj.summary())
+    print(planner.certify(problem, traj))
+    t = np.linspace(traj.t0, traj.tf, 301)
+    turn = max(np.linalg.norm(pin.log3(free_traj(s).T @ traj(s))) for s in t)   # attitudes: 3x3
+    print(f"the cone deflects the attitude by up to {turn:.3f} rad; J = {traj.cost:.6g} "
+          f"(without it {free_traj.cost:.6g})")
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    page = animate(traj, title=f"SO(3), forbidden orientation: J = {traj.cost:.5g}").write_html(
+        args.out / "animation.html")
+    files = [page, traj.save_npz(args.out / "trajectory.npz"), *save_figures(traj, args.out, prefix="plot_")]
+    print("wrote", ", ".join(map(str, files)))
+    if args.open:
+        webbrowser.open(page.resolve().as_uri())
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,24 +1,51 @@
 """The paper's unicycle example (section 4): a knife edge (vy = 0) between two disks.
 
-planner.examples_unicycle.paper_unicycle_problem() on planner.Unicycle (m = 1, J = 2,
-σ = 0.5, τ₁ = 1.7, τ₂ = 0.9), with the nearest admissible data: the printed end
-velocities have a lateral component (set to 0) and the printed waypoint (1.5, 1.5) lies
-inside the second disk (moved to (0.9, 0.9)). The animation shows a wheel with a heading
-arrow; plot_path.png the path among the disks and θ(t). Prints J by term, clearances,
-max |vy| and the multiplier range, and the solve time.
+models/unicycle.toml: planner.Unicycle (m = 1, J = 2), σ = 0.5, τ₁ = 1.7, τ₂ = 0.9, with the
+nearest admissible data (the printed end velocities have a lateral component, set to 0;
+the printed waypoint (1.5, 1.5) lies inside the second disk, moved to (0.9, 0.9); the
+file says why). The direct method solves it as SQP with the constraint; multiple shooting
+then refines it on the constrained necessary conditions. Prints J by term, clearances,
+the largest lateral velocity, the certificate and the solve times; writes animation.html
+(a wheel with a heading arrow), plot_*.png and trajectory.npz into --out.
 
-    python demos/unicycle.py [--out DIR] [--fast] [--live] [--open]
+    python demos/unicycle.py [--out DIR] [--fast] [--open]
 """
 
-from __future__ import annotations
-
+import argparse
+import pathlib
 import sys
+import webbrowser
 
-from planner.cli import demo_main
+import numpy as np
+
+import planner
+from planner.viz.animate import animate
+from planner.viz.plots import save_figures
 
 
 def main(argv: list[str] | None = None) -> int:
-    return demo_main("unicycle", argv, __doc__)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/unicycle"))
+    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.08 s)")
+    parser.add_argument("--open", action="store_true", help="open the animation in a browser")
+    args = parser.parse_args(argv)
+
+    problem = planner.bundled("unicycle").problem                 # space: planner.Unicycle
+    direct = planner.solve(problem, method="direct", dt=0.08 if args.fast else 0.05)
+    traj = planner.solve(problem, method="shooting", guess=direct)    # the extremal, refined
+    print(traj.summary())
+    print(planner.certify(problem, traj))
+    vy = traj.sample(1000.0)["v"][:, 1]                            # body twist (vx, vy, ω)
+    print(f"largest lateral velocity |vy| = {np.abs(vy).max():.1e} m/s; J = {traj.cost:.6g} "
+          f"(direct {direct.cost:.6g}, {direct.info.solve_time:.2f} s)")
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    page = animate(traj, title=f"The paper's unicycle: J = {traj.cost:.5g}").write_html(args.out / "animation.html")
+    files = [page, traj.save_npz(args.out / "trajectory.npz"), *save_figures(traj, args.out, prefix="plot_")]
+    print("wrote", ", ".join(map(str, files)))
+    if args.open:
+        webbrowser.open(page.resolve().as_uri())
+    return 0
 
 
 if __name__ == "__main__":

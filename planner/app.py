@@ -1,4 +1,4 @@
-"""The case pipeline shared by the command line, the demos and batch runs: solve a
+"""The case pipeline of the command line (``demo``, ``solve``) and batch runs: solve a
 problem, write its report, certificate, trajectory, plots and animation into a folder.
 
 :func:`run_case` solves and writes; :func:`write_outputs` writes a solved trajectory's

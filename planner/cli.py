@@ -14,7 +14,8 @@ Exit codes: 0 success, 2 bad input (malformed scenario file, ProblemError, bad c
 line), 3 the solver failed (SolverError), 1 anything else (e.g. an output folder that
 cannot be written). Errors are one line on stderr, without a traceback.
 
-:func:`run_case` is the pipeline shared by the CLI and the scripts in ``demos/``.
+:func:`planner.app.run_case` is the pipeline of ``demo`` and ``solve``; the scripts in
+``demos/`` are short API examples of the same cases.
 """
 
 from __future__ import annotations
@@ -104,17 +105,6 @@ DEMOS: dict[str, Demo] = {d.name: d for d in (
          options={"optimize_times": True, "min_duration": 0.2}),
 )}
 DEFAULT_DEMO = "se3_two_spheres"
-
-
-def demo_main(name: str, argv: list[str] | None, doc: str | None = None) -> int:
-    """``main(argv)`` of a script in ``demos/``: parse the demo options and run demo ``name``."""
-    demo = DEMOS[name]
-    parser = argparse.ArgumentParser(
-        prog=f"demos/{name}.py", description=doc or demo.description,
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    _demo_options(parser, default_out=f"out/{name}")
-    args = parser.parse_args(argv)
-    return _guard(lambda: _run_demo(demo, args))
 
 
 def _demo_options(p: argparse.ArgumentParser, default_out: str | None) -> None:

@@ -1,4 +1,5 @@
-"""Every demo runs headless with --fast into a temporary folder and writes its outputs."""
+"""Every paper demo runs headless with --fast into a temporary folder, prints its report
+and writes its outputs."""
 
 from __future__ import annotations
 
@@ -9,8 +10,6 @@ import pytest
 
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
 NAMES = ["se3_two_spheres", "se3_hector", "so3_forbidden_orientation", "unicycle", "planar_body"]
-NEEDS = {"so3_forbidden_orientation": "planner.examples_so3", "unicycle": "planner.examples_unicycle",
-         "planar_body": "planner.examples_unicycle"}
 
 
 def load(name):
@@ -22,16 +21,15 @@ def load(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_demo_fast(name, tmp_path, capsys):
-    if name in NEEDS and importlib.util.find_spec(NEEDS[name]) is None:
-        pytest.skip(f"{NEEDS[name]} does not exist yet")
-    assert load(name).main(["--fast", "-q", "--out", str(tmp_path)]) == 0
+    assert load(name).main(["--fast", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert f"== {name} ==" in out and "J = " in out and "clearance to obstacle 0" in out
-    assert "wall time (solve)" in out and "certificate" in out
-    for f in ("animation.html", "trajectory.npz", "trajectory.csv", "plot_clearance.png",
-              "plot_profiles.png", "plot_convergence.png", "report.txt"):
+    assert "J = " in out and "clearance to obstacle 0" in out and "solve time" in out
+    assert "certificate" in out and "wrote " in out
+    for f in ("animation.html", "trajectory.npz", "plot_clearance.png", "plot_profiles.png",
+              "plot_convergence.png"):
         assert (tmp_path / f).stat().st_size > 0, f
     assert (tmp_path / ("plot_attitude.png" if name.startswith("so3") else "plot_path.png")).exists()
+    assert len(DEMOS.joinpath(f"{name}.py").read_text().splitlines()) <= 60  # a short script
 
 
 def test_demo_help(capsys):
