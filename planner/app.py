@@ -16,29 +16,19 @@ from typing import Any
 import numpy as np
 
 def _save_trajectory(traj, out: pathlib.Path, rate: float = 100.0) -> list[pathlib.Path]:
-    """trajectory.npz and trajectory.csv, by the trajectory's own writers when it has them."""
-    npz, csv_path = out / "trajectory.npz", out / "trajectory.csv"
-    if hasattr(traj, "save_npz") and hasattr(traj, "save_csv"):
-        return [traj.save_npz(npz, rate), traj.save_csv(csv_path, rate)]
-    s = traj.sample(rate)
-    np.savez(npz, knots=np.asarray(traj.times), t=s["t"], x=s["x"], v=s["v"], w2=s["w2"], q=s["q"],
-             cost=traj.cost)
-    n, nq = s["v"].shape[-1], s["q"].shape[-1]
-    header = ["t"] + [f"q{i}" for i in range(nq)] + [f"v{i}" for i in range(n)] + [f"w2_{i}" for i in range(n)]
-    data = np.column_stack([s["t"], s["q"], s["v"], s["w2"]])
-    np.savetxt(csv_path, data, delimiter=",", header=",".join(header), comments="", fmt="%.12g")
-    return [npz, csv_path]
+    """trajectory.npz and trajectory.csv (:meth:`planner.Trajectory.save_npz`, ``save_csv``)."""
+    return [traj.save_npz(out / "trajectory.npz", rate), traj.save_csv(out / "trajectory.csv", rate)]
 
 
 def certificate_lines(problem, traj) -> list[str]:
     """A short summary of :func:`planner.certificate.certify`, if it applies."""
-    from planner.certificate import UnicycleCertificate, certify
+    from planner.certificate import certify
 
     try:
         c = certify(problem, traj)
     except Exception as exc:  # e.g. a trajectory type the certificate does not handle
         return [f"  certificate: not available for this trajectory ({type(exc).__name__}: {exc})"]
-    if isinstance(c, UnicycleCertificate):
+    if problem.space.velocity_constraint is not None:  # the constrained conditions' certificate
         return [
             f"  certificate: max residual of the constrained necessary conditions {c.max_residual:.2e} "
             f"(relative {c.max_relative_residual:.2e}), constraint violation {c.constraint_violation:.1e}",
@@ -57,7 +47,7 @@ def _times_text(times) -> str:
 def timing_lines(traj) -> list[str]:
     """After ``solve(..., optimize_times=True)``: the given and optimised waypoint times,
     J at both and the optimiser's counts (nothing otherwise)."""
-    notes = (getattr(traj.info, "notes", None) or {}).get("timing")
+    notes = traj.info.notes.get("timing")
     if not notes:
         return []
     j0, j1 = notes["initial_cost"], traj.cost
@@ -73,7 +63,7 @@ def moving_obstacle_lines(traj, rate: float = 1000.0) -> list[str]:
     """One line per moving obstacle: its velocity and the closest approach (checked at
     ``rate`` [Hz] against the moving centre)."""
     obs = traj.problem.obstacles
-    moving = [j for j, ob in enumerate(obs) if getattr(ob, "moving", False)]
+    moving = [j for j, ob in enumerate(obs) if ob.moving]
     if not moving:
         return []
     t = np.linspace(traj.t0, traj.tf, max(int(np.ceil((traj.tf - traj.t0) * rate)), 1) + 1)

@@ -250,7 +250,9 @@ def _tiny_problem(kernel_id: int):
 def kernel_groups(items) -> tuple[int, ...]:
     """The compiled kernels' groups (``Space.kernel_id``) the Problems among ``items`` use;
     SE(3) when there are none (scenario files are read on the workers)."""
-    ids = {getattr(type(getattr(it, "space", None)), "kernel_id", None) for it in items}
+    from .problem import Problem
+
+    ids = {it.space.kernel_id for it in items if isinstance(it, Problem)}
     ids = tuple(sorted(i for i in ids if i in (0, 1, 2, 3)))
     return ids or (3,)
 

@@ -228,7 +228,6 @@ class LieGroup(Space):
     dim: int
     point_shape: tuple[int, ...]
     name: str = "group"
-    kernel_id: int | None = None  # compiled kernels (planner.kernels): none for a generic group
     #: indices of the tangent coordinates that move the position (for Sphere obstacles)
     position_dim: int = 0
     #: index slice of the angular (so(3)) tangent coordinates, or None
@@ -403,6 +402,7 @@ class Euclidean(LieGroup):
 
     name = "Euclidean"
     kernel_id = 0  # planner.kernels.EUCLIDEAN
+    group_kind = "Euclidean"
     closed_form_bracket = staticmethod(_bracket_zero)
 
     def __init__(self, dim: int):
@@ -460,6 +460,7 @@ class SO3(LieGroup):
 
     name = "SO3"
     kernel_id = 1  # planner.kernels.SO3
+    group_kind = "SO3"
     homotopy = "rotation"
     closed_form_bracket = staticmethod(_bracket_so3)
     closed_form_right_jacobian_inv = staticmethod(so3_right_jacobian_inv)
@@ -528,6 +529,7 @@ class SE2(LieGroup):
 
     name = "SE2"
     kernel_id = 2  # planner.kernels.SE2 (inherited by the Unicycle)
+    group_kind = "SE2"
     homotopy = "winding"
     unwrapped_heading = True
     closed_form_bracket = staticmethod(_bracket_se2)
@@ -644,6 +646,7 @@ class SE3(LieGroup):
 
     name = "SE3"
     kernel_id = 3  # planner.kernels.SE3
+    group_kind = "SE3"
     homotopy = "rotation"
     closed_form_bracket = staticmethod(_bracket_se3)
     closed_form_right_jacobian_inv = staticmethod(se3_right_jacobian_inv)

@@ -110,13 +110,12 @@ import math
 import pathlib
 import tomllib
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from .errors import ProblemError
 
-SPACES = ("SE3", "SO3", "SE2", "Unicycle", "Euclidean")
 SOLVER_KEYS = ("method", "dt", "tol", "max_iter", "optimize_times", "min_duration")
 
 
@@ -307,52 +306,75 @@ class _Reader:
 
 
 def _space(r: _Reader, d: dict):
+    """The ``[space]`` table: (the space, its :class:`_Kind`)."""
+    sp = r.table(d, "space", "[space]", required=True)
+    kind = KINDS[r.choice(sp, "type", "[space].type", tuple(KINDS))]
+    return kind.space(r, sp), kind
+
+
+def _se3_space(r: _Reader, sp: dict):
+    import pinocchio as pin
+
     import planner
 
-    sp = r.table(d, "space", "[space]", required=True)
-    kind = r.choice(sp, "type", "[space].type", SPACES + tuple(SPACE_READERS))
-    if kind in SPACE_READERS:
-        return SPACE_READERS[kind](r, sp)
-    if kind == "SE3":
-        r.unknown(sp, ("type", "urdf", "mass", "com", "rotational_inertia"), "[space]")
-        if "urdf" in sp:
-            if any(k in sp for k in ("mass", "com", "rotational_inertia")):
-                r.fail("[space]", "give either urdf or mass/com/rotational_inertia, not both",
-                       has_got=False)
-            return planner.SE3(_urdf_inertia(r, sp["urdf"], "[space].urdf"))
+    r.unknown(sp, ("type", "urdf", "mass", "com", "rotational_inertia"), "[space]")
+    if "urdf" in sp:
         if any(k in sp for k in ("mass", "com", "rotational_inertia")):
-            import pinocchio as pin
-
-            m = r.number(sp, "mass", "[space].mass", default=1.0, positive=True)
-            c = r.vector(sp.get("com", [0, 0, 0]), "[space].com", 3)
-            I = sp.get("rotational_inertia", [1.0, 1.0, 1.0])
-            if isinstance(I, list) and I and all(isinstance(x, (int, float)) for x in I):
-                I = np.diag(r.vector(I, "[space].rotational_inertia", 3))
-            else:
-                I = r.matrix3(I, "[space].rotational_inertia")
-            return _wrap(r, lambda: planner.SE3(pin.Inertia(m, c, I)))
+            r.fail("[space]", "give either urdf or mass/com/rotational_inertia, not both",
+                   has_got=False)
+        return planner.SE3(_urdf_inertia(r, sp["urdf"], "[space].urdf"))
+    if not any(k in sp for k in ("mass", "com", "rotational_inertia")):
         return planner.SE3()
-    if kind == "SO3":
-        r.unknown(sp, ("type", "inertia"), "[space]")
-        if "inertia" not in sp:
-            return planner.SO3()
-        J = sp["inertia"]
-        if isinstance(J, list) and J and all(isinstance(x, (int, float)) for x in J):
-            J = np.diag(r.vector(J, "[space].inertia", 3))
-        else:
-            J = r.matrix3(J, "[space].inertia")
-        return _wrap(r, lambda: planner.SO3(J))
-    if kind in ("SE2", "Unicycle"):
-        r.unknown(sp, ("type", "mass", "inertia", "urdf"), "[space]")
-        if "urdf" in sp:
-            I6 = _urdf_inertia(r, sp["urdf"], "[space].urdf")
-            m, J = float(I6.mass), float(I6.inertia[2, 2])
-        else:
-            m = r.number(sp, "mass", "[space].mass", default=1.0, positive=True)
-            J = r.number(sp, "inertia", "[space].inertia", default=1.0, positive=True)
-        if kind == "SE2":
-            return planner.SE2(m, J)
-        return _wrap(r, lambda: planner.Unicycle(m, J))
+    m = r.number(sp, "mass", "[space].mass", default=1.0, positive=True)
+    c = r.vector(sp.get("com", [0, 0, 0]), "[space].com", 3)
+    I = sp.get("rotational_inertia", [1.0, 1.0, 1.0])
+    if isinstance(I, list) and I and all(isinstance(x, (int, float)) for x in I):
+        I = np.diag(r.vector(I, "[space].rotational_inertia", 3))
+    else:
+        I = r.matrix3(I, "[space].rotational_inertia")
+    return _wrap(r, lambda: planner.SE3(pin.Inertia(m, c, I)))
+
+
+def _so3_space(r: _Reader, sp: dict):
+    import planner
+
+    r.unknown(sp, ("type", "inertia"), "[space]")
+    if "inertia" not in sp:
+        return planner.SO3()
+    J = sp["inertia"]
+    if isinstance(J, list) and J and all(isinstance(x, (int, float)) for x in J):
+        J = np.diag(r.vector(J, "[space].inertia", 3))
+    else:
+        J = r.matrix3(J, "[space].inertia")
+    return _wrap(r, lambda: planner.SO3(J))
+
+
+def _planar_mass(r: _Reader, sp: dict) -> tuple[float, float]:
+    """(mass [kg], inertia about the vertical axis [kg m²]) of an SE2/Unicycle table."""
+    r.unknown(sp, ("type", "mass", "inertia", "urdf"), "[space]")
+    if "urdf" in sp:
+        I6 = _urdf_inertia(r, sp["urdf"], "[space].urdf")
+        return float(I6.mass), float(I6.inertia[2, 2])
+    return (r.number(sp, "mass", "[space].mass", default=1.0, positive=True),
+            r.number(sp, "inertia", "[space].inertia", default=1.0, positive=True))
+
+
+def _se2_space(r: _Reader, sp: dict):
+    import planner
+
+    return planner.SE2(*_planar_mass(r, sp))
+
+
+def _unicycle_space(r: _Reader, sp: dict):
+    import planner
+
+    m, J = _planar_mass(r, sp)
+    return _wrap(r, lambda: planner.Unicycle(m, J))
+
+
+def _euclidean_space(r: _Reader, sp: dict):
+    import planner
+
     r.unknown(sp, ("type", "dim"), "[space]")
     n = sp.get("dim", 3)
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
@@ -395,47 +417,56 @@ def _urdf_inertia(r: _Reader, spec: Any, name: str):
         raise ScenarioError(f"{r.path}: {name}: cannot read the URDF {path}: {exc}") from None
 
 
-def _velocity(r: _Reader, space, v: Any, name: str) -> np.ndarray:
-    if space.name == "SE3":
-        if isinstance(v, dict):
-            r.unknown(v, ("linear", "angular"), name)
-            lin = r.vector(v.get("linear", [0, 0, 0]), f"{name}.linear", 3)
-            ang = r.vector(v.get("angular", [0, 0, 0]), f"{name}.angular", 3)
-            return np.concatenate([lin, ang])
-        return r.vector(v, name + " (linear, angular)", 6)
+def _twist(r: _Reader, space, v: Any, name: str) -> np.ndarray:
+    """An SE(3) body twist: a table { linear, angular } or a 6-list (linear, angular)."""
+    if isinstance(v, dict):
+        r.unknown(v, ("linear", "angular"), name)
+        lin = r.vector(v.get("linear", [0, 0, 0]), f"{name}.linear", 3)
+        ang = r.vector(v.get("angular", [0, 0, 0]), f"{name}.angular", 3)
+        return np.concatenate([lin, ang])
+    return r.vector(v, name + " (linear, angular)", 6)
+
+
+def _tangent(r: _Reader, space, v: Any, name: str) -> np.ndarray:
+    """A velocity as a list of ``space.dim`` numbers."""
     return r.vector(v, name, space.dim)
 
 
-def _waypoint(r: _Reader, space, w: Any, name: str):
-    import pinocchio as pin
-
+def _waypoint(r: _Reader, kind: "_Kind", space, w: Any, name: str):
+    """(t, point) of a ``[[waypoints]]`` table."""
     if not isinstance(w, dict):
         r.fail(name, "expected a table", w)
-    from .groups import SE2
-
     t = r.number(w, "t", f"{name}.t")
-    reader = _point_reader(space)
-    if reader is not None:
-        return t, reader(r, space, w, name, ("t",))
-    kind = "SE2" if isinstance(space, SE2) else space.name
-    if kind == "SE3":
-        r.unknown(w, ("t", "position", "rotation", "rpy", "axis_angle", "rotation_vector"), name)
-        p = r.vector(w.get("position", [0, 0, 0]), f"{name}.position", 3)
-        return t, pin.SE3(r.rotation(w, name), p)
-    if kind == "SO3":
-        r.unknown(w, ("t", "rotation", "rpy", "axis_angle", "rotation_vector"), name)
-        return t, r.rotation(w, name, required=True)
-    if kind == "SE2":
-        r.unknown(w, ("t", "position", "theta"), name)
-        if "position" not in w:
-            r.fail(f"{name}.position", "missing (expected [x, y])", has_got=False)
-        p = r.vector(w["position"], f"{name}.position", 2)
-        th = r.number(w, "theta", f"{name}.theta", default=0.0)
-        return t, np.array([p[0], p[1], th])
-    r.unknown(w, ("t", "position"), name)
+    return t, kind.point(r, space, w, name, ("t",))
+
+
+def _se3_point(r: _Reader, space, w: dict, name: str, extra: tuple):
+    import pinocchio as pin
+
+    r.unknown(w, extra + ("position", "rotation", "rpy", "axis_angle", "rotation_vector"), name)
+    p = r.vector(w.get("position", [0, 0, 0]), f"{name}.position", 3)
+    return pin.SE3(r.rotation(w, name), p)
+
+
+def _so3_point(r: _Reader, space, w: dict, name: str, extra: tuple):
+    r.unknown(w, extra + ("rotation", "rpy", "axis_angle", "rotation_vector"), name)
+    return r.rotation(w, name, required=True)
+
+
+def _planar_point(r: _Reader, space, w: dict, name: str, extra: tuple):
+    r.unknown(w, extra + ("position", "theta"), name)
+    if "position" not in w:
+        r.fail(f"{name}.position", "missing (expected [x, y])", has_got=False)
+    p = r.vector(w["position"], f"{name}.position", 2)
+    th = r.number(w, "theta", f"{name}.theta", default=0.0)
+    return np.array([p[0], p[1], th])
+
+
+def _euclidean_point(r: _Reader, space, w: dict, name: str, extra: tuple):
+    r.unknown(w, extra + ("position",), name)
     if "position" not in w:
         r.fail(f"{name}.position", f"missing (expected a list of {space.dim} numbers)", has_got=False)
-    return t, r.vector(w["position"], f"{name}.position", space.dim)
+    return r.vector(w["position"], f"{name}.position", space.dim)
 
 
 def _obstacle(r: _Reader, space, o: Any, name: str):
@@ -578,20 +609,12 @@ def _joint_point(r: _Reader, space, w: dict, name: str, extra: tuple) -> np.ndar
         raise ScenarioError(f"{r.path}: {exc}") from None
 
 
-def _point_reader(space):
-    """The reader of a waypoint table for ``space``'s class (None: the built-in spaces)."""
-    from .joint_space import JointSpace
-
-    readers = {JointSpace: _joint_point}
-    return next((readers[c] for c in type(space).__mro__ if c in readers), None)
-
-
-def _queries(r: _Reader, space, raw: Any) -> tuple[list, list]:
+def _queries(r: _Reader, kind: "_Kind", space, raw: Any) -> tuple[list, list]:
     """``[[queries]]``: alternative final waypoints (``q``, optional ``frame_pose``)."""
     if not isinstance(raw, list):
         r.fail("[[queries]]", "expected an array of tables", raw)
-    reader = _point_reader(space)
-    if raw and reader is None:
+    reader = kind.point
+    if raw and not kind.queries:
         r.fail("[[queries]]", 'alternative final waypoints are read for [space] type = "Robot" only',
                has_got=False)
     qs, poses = [], []
@@ -652,8 +675,27 @@ def _cylinder(r: _Reader, o: dict, name: str, tau: float):
     return _wrap(r, lambda: Cylinder(pose, rad, length, tau))
 
 
-#: [space] type -> reader(r, table) of the spaces beyond the built-in SPACES
-SPACE_READERS = {"Robot": _robot_space}
+@dataclass(frozen=True)
+class _Kind:
+    """How the tables of one ``[space] type`` read: the space, a point, a velocity."""
+
+    space: Callable[..., Any]      # (r, [space] table) -> Space
+    point: Callable[..., Any]      # (r, space, table, name, keys allowed besides) -> point
+    velocity: Callable[..., np.ndarray] = _tangent   # (r, space, value, name) -> (dim,)
+    queries: bool = False          # [[queries]] (alternative final waypoints) allowed
+
+
+#: [space] type -> how its tables read
+KINDS: dict[str, _Kind] = {
+    "SE3": _Kind(_se3_space, _se3_point, _twist),
+    "SO3": _Kind(_so3_space, _so3_point),
+    "SE2": _Kind(_se2_space, _planar_point),
+    "Unicycle": _Kind(_unicycle_space, _planar_point),
+    "Euclidean": _Kind(_euclidean_space, _euclidean_point),
+    "Robot": _Kind(_robot_space, _joint_point, queries=True),
+}
+#: the [space] types
+SPACES = tuple(KINDS)
 #: [[obstacles]] type -> reader(r, table, name, tau) of the world shapes (robots)
 OBSTACLE_READERS = {"box": _box, "cylinder": _cylinder}
 
@@ -671,24 +713,24 @@ def parse_scenario(data: dict, path: str | pathlib.Path = "<scenario>") -> Scena
     for k, v in (("name", name), ("description", desc)):
         if not isinstance(v, str):
             r.fail(k, "expected a string", v)
-    space = _space(r, data)
+    space, kind = _space(r, data)
     pr = r.table(data, "problem", "[problem]")
     r.unknown(pr, ("sigma", "v0", "vT"), "[problem]")
     sigma = r.number(pr, "sigma", "[problem].sigma", default=0.0, nonneg=True)
     zero = np.zeros(space.dim)
-    v0 = _velocity(r, space, pr["v0"], "[problem].v0") if "v0" in pr else zero
-    vT = _velocity(r, space, pr["vT"], "[problem].vT") if "vT" in pr else zero
+    v0 = kind.velocity(r, space, pr["v0"], "[problem].v0") if "v0" in pr else zero
+    vT = kind.velocity(r, space, pr["vT"], "[problem].vT") if "vT" in pr else zero
     wps = data.get("waypoints")
     if not isinstance(wps, list) or len(wps) < 2:
         r.fail("[[waypoints]]", "expected at least 2 [[waypoints]] tables",
                wps if wps is not None else "nothing")
-    tw = [_waypoint(r, space, w, f"[[waypoints]][{i}]") for i, w in enumerate(wps)]
+    tw = [_waypoint(r, kind, space, w, f"[[waypoints]][{i}]") for i, w in enumerate(wps)]
     times = [t for t, _ in tw]
     for i in range(1, len(times)):
         if times[i] <= times[i - 1]:
             r.fail(f"[[waypoints]][{i}].t", f"expected times in increasing order (> {times[i - 1]})",
                    times[i])
-    queries, query_poses = _queries(r, space, data.get("queries", []))
+    queries, query_poses = _queries(r, kind, space, data.get("queries", []))
     obs_raw = data.get("obstacles", [])
     if not isinstance(obs_raw, list):
         r.fail("[[obstacles]]", "expected an array of tables", obs_raw)

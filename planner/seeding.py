@@ -306,9 +306,8 @@ class SegmentPath:
 
 def _check_space(problem):
     space = problem.space
-    if getattr(space, "transcription", None) is None or not hasattr(space, "collision"):
-        name = getattr(space, "name", space)
-        raise ProblemError(f"seeding: needs a robot problem (a JointSpace), got {name!r}")
+    if not space.supports_world_shapes:  # a robot's collision geometry
+        raise ProblemError(f"seeding: needs a robot problem (a JointSpace), got {space.name!r}")
     return space
 
 

@@ -61,10 +61,10 @@ class WorldShape(Obstacle):
         return self.placement[:3, 3].copy()
 
     def check_space(self, space, name):
-        if not getattr(space, "supports_world_shapes", False):
+        if not space.supports_world_shapes:
             raise ProblemError(
                 f"{name}: a {type(self).__name__} acts on a robot's collision geometry; "
-                f"{getattr(space, 'name', type(space).__name__)} is a free body"
+                f"{space.name} is a free body"
             )
 
     def _free_body(self, *_args, **_kwargs):

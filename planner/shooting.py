@@ -300,7 +300,7 @@ def solve_shooting(
     elif not isinstance(guess, Trajectory):
         raise ProblemError(f"guess: expected a planner Trajectory, got {type(guess).__name__}")
     else:
-        if guess.space.name != problem.space.name or guess.space.dim != problem.space.dim:
+        if guess.space.group_kind != problem.space.group_kind or guess.space.dim != problem.space.dim:
             raise ProblemError(f"guess: trajectory is on {guess.space.name}, problem on {problem.space.name}")
         guess_name = "given"
     X, Z = initial_states(problem, mesh, guess)

@@ -25,6 +25,11 @@ What a space can do beyond that is declared, not sniffed:
 - ``supports_world_shapes``: Box and Cylinder act on it (a robot's collision geometry).
 - ``supports_certificate`` / ``supports_shooting``: :func:`planner.certify` and
   ``method="shooting"`` / ``"paper"`` apply.
+- ``kernel_id``: the group of the compiled kernels (:mod:`planner.kernels`), or None (no
+  compiled path); a class attribute, so subclasses inherit it (the Unicycle SE(2)'s).
+- ``group_kind``: the Lie group the points are elements of, ``"Euclidean"``, ``"SO3"``,
+  ``"SE2"`` or ``"SE3"`` (inherited likewise: the Unicycle's is ``"SE2"``), or None (a
+  robot's joint space); the drawings and plots choose by it.
 """
 
 from __future__ import annotations
@@ -57,6 +62,8 @@ class Space:
     supports_world_shapes: bool = False
     supports_certificate: bool = True
     supports_shooting: bool = True
+    kernel_id: int | None = None
+    group_kind: str | None = None
     #: relative resolution of the energy's evaluation with obstacles beyond floating-point
     #: rounding (a robot's distances come from GJK/EPA on convex hulls, accurate to about
     #: 1e-9 relative); the direct method's rounding-floor stop uses it

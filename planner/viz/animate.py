@@ -98,21 +98,14 @@ def equivalent_box(mass: float, inertia: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def space_kind(space) -> str:
-    """'SE3', 'SO3', 'SE2' (also for subclasses such as Unicycle) or 'Euclidean'."""
-    from planner.groups import SE2, SE3, SO3, Euclidean
-
-    for cls, kind in ((SE3, "SE3"), (SO3, "SO3"), (SE2, "SE2"), (Euclidean, "Euclidean")):
-        if isinstance(space, cls):
-            return kind
-    return space.name
+    """'SE3', 'SO3', 'SE2' (also for subclasses such as Unicycle) or 'Euclidean': the
+    space's declared ``group_kind`` (its name for other spaces)."""
+    return space.group_kind or space.name
 
 
 def _is_unicycle(space) -> bool:
-    try:
-        from planner.unicycle import Unicycle
-    except ImportError:
-        return type(space).__name__ == "Unicycle"
-    return isinstance(space, Unicycle)
+    """A planar space with a velocity constraint (the knife edge) is drawn as a wheel."""
+    return space.group_kind == "SE2" and space.velocity_constraint is not None
 
 
 def _poses(space, x: np.ndarray, z: float = 0.0) -> np.ndarray:

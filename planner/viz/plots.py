@@ -295,7 +295,7 @@ def plot_clearance(traj, show: bool = False, compare: dict | None = None):
         C = traj.clearance_profile(t)
         for j, ob in enumerate(obs):
             k = int(np.argmin(C[j]))
-            what = f"moving {ob.kind}, {_speed_text(ob)}" if getattr(ob, "moving", False) else ob.kind
+            what = f"moving {ob.kind}, {_speed_text(ob)}" if ob.moving else ob.kind
             (line,) = ax.plot(t, C[j], lw=2, label=f"obstacle {j} ({what}), min {C[j][k]:.3g} {ob.unit}")
             ax.plot(t[k], C[j][k], "o", color=line.get_color())
             for label, other in (compare or {}).items():
@@ -360,7 +360,7 @@ def plot_profiles(traj, show: bool = False):
 def plot_convergence(traj, show: bool = False):
     """The solver's cost history J_k (and J_k − J_final on a log scale), with its notes."""
     info = traj.info
-    hist = np.asarray(getattr(info, "cost_history", []) or [], dtype=float)
+    hist = np.asarray(info.cost_history or [], dtype=float)
     fig = _figure(show, figsize=(7, 4))
     ax = fig.add_subplot()
     if hist.size:
@@ -380,7 +380,7 @@ def plot_convergence(traj, show: bool = False):
         ax.text(0.5, 0.5, "no cost history", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel("iteration")
     ax.set_title(f"convergence: {info.method}, {info.iterations} iterations, residual {info.residual:.2e}")
-    notes = getattr(info, "notes", None) or {}
+    notes = info.notes or {}
     if notes:
         txt = "\n".join(f"{k}: {_short(v)}" for k, v in list(notes.items())[:8])
         ax.text(0.02, 0.02, txt, transform=ax.transAxes, fontsize=7, va="bottom",
@@ -413,7 +413,7 @@ def timing_sweep(traj, line=(-0.25, 0.0, 0.25, 0.5, 0.75, 1.0, 1.25), points: in
     from planner.errors import ProblemError, SolverError
     from planner.timing import retimed_guess
 
-    notes = (getattr(traj.info, "notes", None) or {}).get("timing")
+    notes = (traj.info.notes or {}).get("timing")
     if not notes:
         raise ValueError("timing_sweep: the trajectory was not solved with optimize_times=True")
     T0 = np.asarray(notes["initial_times"], dtype=float)
@@ -642,7 +642,7 @@ def figures(traj, show: bool = False) -> dict[str, Any]:
     out["clearance"] = plot_clearance(traj, show)
     out["profiles"] = plot_profiles(traj, show)
     out["convergence"] = plot_convergence(traj, show)
-    if (getattr(traj.info, "notes", None) or {}).get("timing"):
+    if (traj.info.notes or {}).get("timing"):
         out["timing"] = plot_timing(traj, show)
     return out
 
