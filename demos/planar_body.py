@@ -18,8 +18,7 @@ import webbrowser
 import numpy as np
 
 import planner
-from planner.viz.animate import animate
-from planner.viz.plots import save_figures
+from planner.viz.results import write_results
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,12 +38,11 @@ def main(argv: list[str] | None = None) -> int:
         vy = tr.sample(1000.0)["v"][:, 1]                # body twist (vx, vy, ω)
         print(f"{name:>9s}: J = {tr.cost:.6g}, largest lateral velocity |vy| = {np.abs(vy).max():.3g} m/s")
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    page = animate(traj, title=f"A free planar body: J = {traj.cost:.5g}").write_html(args.out / "animation.html")
-    files = [page, traj.save_npz(args.out / "trajectory.npz"), *save_figures(traj, args.out, prefix="plot_")]
+    # animation.html (meshcat, self-contained), trajectory.npz (100 Hz samples), plot_*.png
+    files = write_results(traj, args.out, title=f"A free planar body: J = {traj.cost:.5g}")
     print("wrote", ", ".join(map(str, files)))
     if args.open:
-        webbrowser.open(page.resolve().as_uri())
+        webbrowser.open(files[0].resolve().as_uri())
     return 0
 
 

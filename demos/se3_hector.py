@@ -19,8 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 import planner
-from planner.viz.animate import animate
-from planner.viz.plots import save_figures
+from planner.viz.results import write_results
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,12 +42,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"the hector's motion departs from the paper's by up to {gap.max():.2g} m and "
           f"{max(turn):.3f} rad (J = {traj.cost:.6g} against {paper.cost:.6g})")
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    page = animate(traj, body="hector", title=f"hector: J = {traj.cost:.5g}").write_html(args.out / "animation.html")
-    files = [page, traj.save_npz(args.out / "trajectory.npz"), *save_figures(traj, args.out, prefix="plot_")]
+    # animation.html (meshcat, self-contained), trajectory.npz (100 Hz samples), plot_*.png
+    files = write_results(traj, args.out, title=f"hector: J = {traj.cost:.5g}", body="hector")
     print("wrote", ", ".join(map(str, files)))
     if args.open:
-        webbrowser.open(page.resolve().as_uri())
+        webbrowser.open(files[0].resolve().as_uri())
     return 0
 
 

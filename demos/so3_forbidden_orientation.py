@@ -20,8 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 import planner
-from planner.viz.animate import animate
-from planner.viz.plots import save_figures
+from planner.viz.results import write_results
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,13 +43,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"the cone deflects the attitude by up to {turn:.3f} rad; J = {traj.cost:.6g} "
           f"(without it {free_traj.cost:.6g})")
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    page = animate(traj, title=f"SO(3), forbidden orientation: J = {traj.cost:.5g}").write_html(
-        args.out / "animation.html")
-    files = [page, traj.save_npz(args.out / "trajectory.npz"), *save_figures(traj, args.out, prefix="plot_")]
+    # animation.html (meshcat, self-contained), trajectory.npz (100 Hz samples), plot_*.png
+    files = write_results(traj, args.out, title=f"SO(3), forbidden orientation: J = {traj.cost:.5g}")
     print("wrote", ", ".join(map(str, files)))
     if args.open:
-        webbrowser.open(page.resolve().as_uri())
+        webbrowser.open(files[0].resolve().as_uri())
     return 0
 
 

@@ -19,8 +19,7 @@ import webbrowser
 import numpy as np
 
 import planner
-from planner.viz.animate import animate
-from planner.viz.plots import save_figures
+from planner.viz.results import write_results
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,12 +38,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"largest lateral velocity |vy| = {np.abs(vy).max():.1e} m/s; J = {traj.cost:.6g} "
           f"(direct {direct.cost:.6g}, {direct.info.solve_time:.2f} s)")
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    page = animate(traj, title=f"The paper's unicycle: J = {traj.cost:.5g}").write_html(args.out / "animation.html")
-    files = [page, traj.save_npz(args.out / "trajectory.npz"), *save_figures(traj, args.out, prefix="plot_")]
+    # animation.html (meshcat, self-contained), trajectory.npz (100 Hz samples), plot_*.png
+    files = write_results(traj, args.out, title=f"The paper's unicycle: J = {traj.cost:.5g}")
     print("wrote", ", ".join(map(str, files)))
     if args.open:
-        webbrowser.open(page.resolve().as_uri())
+        webbrowser.open(files[0].resolve().as_uri())
     return 0
 
 

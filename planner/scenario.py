@@ -109,8 +109,9 @@ import functools
 import math
 import pathlib
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -432,7 +433,7 @@ def _tangent(r: _Reader, space, v: Any, name: str) -> np.ndarray:
     return r.vector(v, name, space.dim)
 
 
-def _waypoint(r: _Reader, kind: "_Kind", space, w: Any, name: str):
+def _waypoint(r: _Reader, kind: _Kind, space, w: Any, name: str):
     """(t, point) of a ``[[waypoints]]`` table."""
     if not isinstance(w, dict):
         r.fail(name, "expected a table", w)
@@ -609,7 +610,7 @@ def _joint_point(r: _Reader, space, w: dict, name: str, extra: tuple) -> np.ndar
         raise ScenarioError(f"{r.path}: {exc}") from None
 
 
-def _queries(r: _Reader, kind: "_Kind", space, raw: Any) -> tuple[list, list]:
+def _queries(r: _Reader, kind: _Kind, space, raw: Any) -> tuple[list, list]:
     """``[[queries]]``: alternative final waypoints (``q``, optional ``frame_pose``)."""
     if not isinstance(raw, list):
         r.fail("[[queries]]", "expected an array of tables", raw)
@@ -807,5 +808,5 @@ def load_scenario(path: str | pathlib.Path) -> Scenario:
     return parse_scenario(data, path)
 
 
-__all__ = ["Scenario", "ScenarioError", "load_scenario", "parse_scenario", "bundled_scenarios",
+__all__ = ["Scenario", "ScenarioError", "bundled", "load_scenario", "parse_scenario", "bundled_scenarios",
            "resolve_scenario", "models_dir"]

@@ -92,7 +92,7 @@ def paper_unicycle_printed() -> dict:
         in planner's (vx, vy, ω) order.
     """
     v0p, vTp = (1.0, 1.0, 1.0), (-1.0, 1.0, 1.0)
-    reorder = lambda a: (a[1], a[2], a[0])  # noqa: E731  (ω, vx, vy) -> (vx, vy, ω)
+    reorder = lambda a: (a[1], a[2], a[0])  # (ω, vx, vy) -> (vx, vy, ω)
     return {
         "mass": 1.0, "inertia": 2.0, "sigma": 0.5, "h": 0.01,
         "obstacles": [((0.0, 0.0), 1.0, 1.7), ((2.0, 2.0), float(np.sqrt(2.0)), 0.9)],
@@ -122,7 +122,7 @@ def printed_problem_errors() -> list[planner.ProblemError]:
     fixed = dict(d, v0=tuple(ok.v0), vT=tuple(ok.vT),
                  waypoints=[tuple(w) for w in ok.space.to_user_points(ok.waypoints)])
     errors = []
-    for change in (dict(v0=d["v0"]), dict(vT=d["vT"]), dict(waypoints=d["waypoints"])):
+    for change in ({"v0": d["v0"]}, {"vT": d["vT"]}, {"waypoints": d["waypoints"]}):
         try:
             _printed_build({**fixed, **change})
         except planner.ProblemError as exc:

@@ -51,6 +51,7 @@ def _same_problem(a, b):
 def test_bundled_scenarios_are_the_papers_examples():
     """The bundled files hold the paper's printed data (and the documented fixes)."""
     import paper_data as eu
+
     from planner.groups import so3_exp
 
     b = bundled_scenarios()
