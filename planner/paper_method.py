@@ -15,7 +15,7 @@ zero (``init="zero"``) or are read from a given Trajectory. Observed: on the pap
 example both inits converge (3-7 iterations) and the result is first-order accurate
 (max point gap to the shooting extremal 0.068 at dt = 0.02, 0.033 at dt = 0.01,
 0.016 at dt = 0.005); on the SO(3) forbidden-orientation example
-(:func:`planner.examples_so3.so3_forbidden_problem`, 3 s, clearance 0.009 rad) it does not
+(``models/so3_forbidden.toml``, 3 s, clearance 0.009 rad) it does not
 converge from any of these inits (zero: the flow blows up; direct: Newton stalls at end
 errors 0.9-6), where multiple shooting converges in 2 iterations.
 """
@@ -31,6 +31,7 @@ from .discretisation import Mesh
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .integrators import body_acceleration, symplectic_euler_step
 from .problem import Problem
+from .progress import report
 from .trajectory import SolverInfo, Trajectory
 
 
@@ -118,7 +119,7 @@ def solve_paper(
     Args:
         dt: step [s] (each segment gets round(T_i/dt) ≥ 2 equal steps).
         max_iter: Newton iteration limit.
-        verbose: print one line per iteration.
+        verbose: print one line per iteration (:func:`planner.progress.report`).
         tol: convergence when max |end conditions| ≤ tol.
         init: "direct" (coarse direct solution), "zero", or a Trajectory.
         fd_step: central-difference step for the Jacobian.
@@ -168,8 +169,8 @@ def solve_paper(
                 break
             U, F, res = Un, Fn, rn
             hist.append(res)
-            if verbose:
-                print(f"[paper] it {it:3d}  max end error = {res:.3e}  alpha = {alpha:g}")
+            report("paper", it, f"[paper] it {it:3d}  max end error = {res:.3e}  alpha = {alpha:g}",
+                   residual=res, alpha=alpha, verbose=verbose)
             converged = res <= tol
         else:
             it = max_iter

@@ -39,6 +39,7 @@ from .integrators import _dexpinv, body_acceleration, flow, vector_field
 from .interpolation import right_jacobian_inverse
 from .obstacles import potential_gradient_at
 from .problem import Problem
+from .progress import report
 from .trajectory import SolverInfo, Trajectory
 
 
@@ -335,7 +336,7 @@ def solve_shooting(
         tol: convergence when the max defect ≤ tol, or when Newton stalls at rounding level
             (no further decrease, max defect ≤ 1e-9·(1 + max |z|)).
         max_iter: Newton iteration limit.
-        verbose: print one line per iteration.
+        verbose: print one line per iteration (:func:`planner.progress.report`).
         substeps: RKMK4 steps per knot interval.
         fd_step: relative central-difference step for the flow Jacobians.
 
@@ -355,7 +356,7 @@ def solve_shooting(
     elif not isinstance(guess, Trajectory):
         raise ProblemError(f"guess: expected a planner Trajectory, got {type(guess).__name__}")
     else:
-        if guess.space.name != problem.space.name or guess.space.dim != problem.space.dim:
+        if guess.space.group_kind != problem.space.group_kind or guess.space.dim != problem.space.dim:
             raise ProblemError(f"guess: trajectory is on {guess.space.name}, problem on {problem.space.name}")
         guess_name = "given"
     X, Z = initial_states(problem, mesh, guess)
@@ -408,8 +409,8 @@ def solve_shooting(
         X, Z, D, res = Xn, Zn, Dn, rn
         res_hist.append(res)
         cost_hist.append(float(evaluate_curve(problem, mesh, X, Z[:, 0], body_acceleration(problem, Z)).cost))
-        if verbose:
-            print(f"[shooting] it {it:3d}  max defect = {res:.3e}  alpha = {alpha:g}  J = {cost_hist[-1]:.10g}")
+        report("shooting", it, f"[shooting] it {it:3d}  max defect = {res:.3e}  alpha = {alpha:g}  "
+               f"J = {cost_hist[-1]:.10g}", cost=cost_hist[-1], residual=res, alpha=alpha, verbose=verbose)
     else:
         it = max_iter
     scale = 1.0 + float(np.max(np.abs(Z)))
