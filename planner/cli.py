@@ -42,28 +42,22 @@ EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_SOLVER = 0, 1, 2, 3
 # ------------------------------------------------------------------------- demos
 @dataclass
 class Demo:
-    """A demo case: how to build its problem and how to solve and draw it."""
+    """A demo: a bundled scenario file (its problem, ``[solver]`` and ``[view]`` tables) and
+    what the demo changes when it runs it."""
 
     name: str
+    #: the bundled scenario file ``models/<scenario>.toml``
+    scenario: str
     description: str
-    build: Callable[[], Any]
-    body: str = "auto"
-    dt: float = 0.01
+    #: the knot spacing of ``--fast`` [s]
     fast_dt: float = 0.05
-    options: dict = field(default_factory=dict)
+    #: the knot spacing [s] (None: the file's ``[solver].dt``)
+    dt: float | None = None
+    #: solver options over the file's ``[solver]`` table
+    solver: dict = field(default_factory=dict)
     #: problem -> a collision-free initial trajectory (``guess=`` of planner.solve), for
     #: problems whose straight path collides
     guess: Callable[[Any], Any] | None = None
-
-
-def _bundled(name: str) -> Callable[[], Any]:
-    """The problem of the bundled scenario file ``models/<name>.toml``."""
-    def build():
-        from planner.scenario import bundled
-
-        return bundled(name).problem
-
-    return build
 
 
 def ur5_via_guess(problem, dt: float = 0.1):
@@ -82,27 +76,25 @@ def ur5_via_guess(problem, dt: float = 0.1):
 
 
 DEMOS: dict[str, Demo] = {d.name: d for d in (
-    Demo("se3_two_spheres", "the paper's SE(3) example: J = M = I, two spheres, T = 1.87 s",
-         _bundled("se3_two_spheres")),
-    Demo("se3_hector", "the same data with the hector quadrotor's inertia, drawn with its mesh",
-         _bundled("se3_hector"), body="hector"),
-    Demo("so3_forbidden_orientation", "an attitude on SO(3) (non-symmetric inertia) avoiding a "
-         "forbidden orientation cone", _bundled("so3_forbidden")),
-    Demo("unicycle", "the paper's unicycle (knife edge, vy = 0) between two disks "
-         "(nearest admissible data)", _bundled("unicycle"), dt=0.05, fast_dt=0.08),
-    Demo("planar_body", "a free rigid body on SE(2) on the unicycle's data (no velocity "
-         "constraint)", _bundled("planar_body")),
-    Demo("panda_bookshelf", "the Panda reaching from its ready pose into MotionBenchMaker's tall "
-         "bookshelf (models/panda_bookshelf_tall.toml)", _bundled("panda_bookshelf_tall"),
-         dt=0.01, fast_dt=0.1),
-    Demo("ur5_table", "a UR5 over a table, around a post (models/ur5_table.toml; seeded through "
-         "a via configuration)", _bundled("ur5_table"), dt=0.02, fast_dt=0.1,
-         options={"tol": 1e-6}, guess=ur5_via_guess),
-    Demo("se3_moving_sphere", "a rigid body passing behind a sphere that crosses its path at "
-         "2.5 m/s (models/se3_moving_sphere.toml)", _bundled("se3_moving_sphere")),
-    Demo("timing", "optimal waypoint times: the hector quadrotor through four unevenly spaced "
-         "gates, J before and after (models/timing.toml)", _bundled("timing"), body="hector",
-         options={"optimize_times": True, "min_duration": 0.2}),
+    Demo("se3_two_spheres", "se3_two_spheres",
+         "the paper's SE(3) example: J = M = I, two spheres, T = 1.87 s"),
+    Demo("se3_hector", "se3_hector",
+         "the same data with the hector quadrotor's inertia, drawn with its mesh"),
+    Demo("so3_forbidden_orientation", "so3_forbidden",
+         "an attitude on SO(3) (non-symmetric inertia) avoiding a forbidden orientation cone"),
+    Demo("unicycle", "unicycle", "the paper's unicycle (knife edge, vy = 0) between two disks "
+         "(nearest admissible data)", fast_dt=0.08),
+    Demo("planar_body", "planar_body",
+         "a free rigid body on SE(2) on the unicycle's data (no velocity constraint)"),
+    Demo("panda_bookshelf", "panda_bookshelf_tall", "the Panda reaching from its ready pose into "
+         "MotionBenchMaker's tall bookshelf (models/panda_bookshelf_tall.toml)", fast_dt=0.1),
+    Demo("ur5_table", "ur5_table", "a UR5 over a table, around a post (models/ur5_table.toml; "
+         "seeded through a via configuration)", fast_dt=0.1, dt=0.02, solver={"tol": 1e-6},
+         guess=ur5_via_guess),
+    Demo("se3_moving_sphere", "se3_moving_sphere", "a rigid body passing behind a sphere that "
+         "crosses its path at 2.5 m/s (models/se3_moving_sphere.toml)"),
+    Demo("timing", "timing", "optimal waypoint times: the hector quadrotor through four unevenly "
+         "spaced gates, J before and after (models/timing.toml)"),
 )}
 DEFAULT_DEMO = "se3_two_spheres"
 
@@ -112,7 +104,8 @@ def _demo_options(p: argparse.ArgumentParser, default_out: str | None) -> None:
                    help="output folder (default: %(default)s)" if default_out else
                    "output folder (default: out/NAME)")
     p.add_argument("--dt", type=float, default=None, help="knot spacing [s] (default: the demo's)")
-    p.add_argument("--method", default="direct", help="solver method: direct, shooting, paper (default: %(default)s)")
+    p.add_argument("--method", default=None,
+                   help="solver method: direct, shooting, paper (default: the scenario's, direct)")
     p.add_argument("--fast", action="store_true", help="coarse knots for a quick check")
     _output_options(p)
 
@@ -128,15 +121,18 @@ def _output_options(p: argparse.ArgumentParser) -> None:
 
 
 def _run_demo(demo: Demo, args) -> int:
-    problem = demo.build()
+    from planner.scenario import bundled
+
+    sc = bundled(demo.scenario)
     dt = args.dt if args.dt is not None else (demo.fast_dt if args.fast else demo.dt)
+    method, dt, options = scenario_settings(sc, args.method, dt, False, demo.solver)
     out = args.out if args.out is not None else pathlib.Path("out") / demo.name
-    options = dict(demo.options)
     if demo.guess is not None:
-        options["guess"] = demo.guess(problem)
-    run_case(problem, out, demo.name, body=demo.body, method=args.method, dt=dt,
+        options["guess"] = demo.guess(sc.problem)
+    run_case(sc.problem, out, demo.name, body=sc.view.get("body", "auto"), method=method, dt=dt,
              options=options, html=not args.no_html, plots=not args.no_plots, live=args.live,
-             open_browser=args.open, show=args.show, verbose=not args.quiet)
+             open_browser=args.open, show=args.show, verbose=not args.quiet,
+             fps=float(sc.view.get("fps", 30.0)))
     return EXIT_OK
 
 

@@ -120,7 +120,7 @@ def test_cli_demos_are_registered(capsys):
     from planner.cli import DEMOS
 
     assert {"se3_moving_sphere", "timing"} <= set(DEMOS)
-    assert DEMOS["timing"].options["optimize_times"] is True
+    assert planner.bundled(DEMOS["timing"].scenario).solver["optimize_times"] is True
     with pytest.raises(SystemExit):
         main(["demo", "--help"])
     helptext = capsys.readouterr().out
