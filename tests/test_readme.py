@@ -33,3 +33,11 @@ def test_readme_moving_timing_and_robot_examples_run():
     t = np.linspace(timed.t0, timed.tf, 1001)
     assert np.min(timed.clearance_profile(t)) > 0
     exec(compile(blocks[3], "README-robots", "exec"), {})
+
+
+def test_readme_bundled_example_runs():
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    (block,) = [b for b in blocks if "planner.bundled(" in b]
+    ns: dict = {}
+    exec(compile(block, "README-bundled", "exec"), ns)
+    assert ns["scene"].name == "so3_forbidden" and min(ns["traj"].clearance()) > 0
