@@ -207,6 +207,15 @@ def _dae_object(path: pathlib.Path, intrinsic: np.ndarray, uid: str) -> dict[str
     return data
 
 
+def _coal_primitives() -> dict:
+    """coal.NODE_TYPE of the primitive shapes drawn as meshcat primitives -> their name."""
+    import coal
+
+    T = coal.NODE_TYPE
+    return {T.GEOM_BOX: "Box", T.GEOM_SPHERE: "Sphere", T.GEOM_CYLINDER: "Cylinder",
+            T.GEOM_CAPSULE: "Capsule", T.GEOM_CONE: "Cone"}
+
+
 def _add_pinocchio_geometry(scene: "Scene", name: str, gobj: Any, color: int | None,
                             opacity: float) -> bool:
     """Draw one ``pinocchio.GeometryObject`` (mesh file or primitive) at node ``name``.
@@ -216,7 +225,9 @@ def _add_pinocchio_geometry(scene: "Scene", name: str, gobj: Any, color: int | N
     """
     import warnings
 
-    geom, kind = gobj.geometry, type(gobj.geometry).__name__
+    geom = gobj.geometry
+    node = geom.getNodeType()  # coal's own tag of the shape (GEOM_BOX, ..., BV_* for meshes)
+    kind = _coal_primitives().get(node, str(node))
     rgba = list(gobj.meshColor)
     mat = _phong(color if color is not None else _rgba_to_int(rgba),
                  opacity if color is not None else float(rgba[3]))
