@@ -99,11 +99,6 @@ def solve(
             f"method: {method!r} is not available on {space.name} (its necessary conditions are "
             f"not implemented for a configuration-dependent metric); use method='direct'"
         )
-    if method != "direct" and space.velocity_constraint is not None and any(ob.moving for ob in problem.obstacles):
-        raise ProblemError(
-            f"method: {method!r} on {space.name} does not handle moving obstacles yet (its compiled "
-            f"normal extremals take static disks); use method='direct'"
-        )
     if optimize_times:
         if explore:
             raise ProblemError("optimize_times: cannot be combined with explore=True yet")

@@ -137,14 +137,23 @@ def test_unicycle_moving_disk_is_avoided_where_the_frozen_solution_collides(uni_
     assert planner.certify(frozen_pb, traj).max_relative_residual > 0.5
 
 
-def test_unicycle_waypoint_inside_the_moving_disk_and_shooting():
+def test_unicycle_waypoint_inside_the_moving_disk_is_named():
     space, W, v0, _ = _unicycle_crossing()
     sph = planner.Sphere([4.0, -2.0], 0.5, tau=0.1, velocity=[0.0, 1.0])  # at (4, 0) at t = 2
     with pytest.raises(planner.ProblemError, match=r"waypoints\[1\]: inside obstacle 0 at t = 2"):
         planner.Problem(space, [0.0, 2.0], W, v0, v0, obstacles=[sph])
-    pb = planner.Problem(space, [0.0, 1.0], W, v0, v0, obstacles=[sph])  # there only at t = 2
-    with pytest.raises(planner.ProblemError, match="does not handle moving obstacles"):
-        planner.solve(pb, method="shooting")
+    planner.Problem(space, [0.0, 1.0], W, v0, v0, obstacles=[sph])  # there only at t = 2
+
+
+def test_unicycle_shooting_with_a_moving_disk_agrees_with_direct(uni_moving):
+    """The normal extremals with ∇V(p, t) (the disk's centre at each RK stage's time)."""
+    pb, direct = uni_moving
+    shoot = planner.solve(pb, method="shooting", guess=direct)
+    assert shoot.cost == pytest.approx(direct.cost, rel=1e-9)
+    assert np.max(np.abs(shoot.points(T1K) - direct.points(T1K))) < 1e-8
+    assert np.min(shoot.clearance()) > 0 and np.min(shoot.clearance_profile(T1K)) > 0
+    c = planner.certify(pb, shoot)
+    assert c.max_relative_residual < 1e-6 and c.constraint_violation < 1e-9
 
 
 # ---- JointSpace ---------------------------------------------------------------------------

@@ -36,7 +36,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from ..discretisation import Mesh
-from ..errors import ProblemError, SolverDiagnostics, SolverError
+from ..errors import SolverDiagnostics, SolverError
 from ..problem import Problem
 from ..trajectory import SolverInfo, Trajectory
 from .conditions import curve_energy
@@ -48,6 +48,16 @@ _JIT = dict(cache=True, nogil=True)
 
 @numba.njit(**_JIT)
 def _rhs(y, m, Jz, sig, cen, r2, taus, out):
+    """The normal extremals' vector field at y with static disks (:func:`_rhs_t` at t = 0
+    without velocities)."""
+    _rhs_t(y, 0.0, m, Jz, sig, cen, np.zeros_like(cen), r2, taus, out)
+
+
+@numba.njit(**_JIT)
+def _rhs_t(y, tt, m, Jz, sig, cen, vel, r2, taus, out):
+    """The vector field at state y and time tt [s since T_0]: disk j centred at
+    cen[j] + tt·vel[j] (a moving disk's potential enters only through its gradient at
+    (p, t): the same equations)."""
     th = y[2]
     u, u1, u2, r, r1, r2_, lam = y[3], y[4], y[5], y[6], y[7], y[8], y[9]
     c = np.cos(th)
@@ -55,8 +65,8 @@ def _rhs(y, m, Jz, sig, cen, r2, taus, out):
     gx = 0.0
     gy = 0.0
     for j in range(cen.shape[0]):
-        dx = y[0] - cen[j, 0]
-        dy = y[1] - cen[j, 1]
+        dx = y[0] - cen[j, 0] - tt * vel[j, 0]
+        dy = y[1] - cen[j, 1] - tt * vel[j, 1]
         f = dx * dx + dy * dy - r2[j]
         w = -2.0 * taus[j] / (f * f)
         gx += w * dx
@@ -78,9 +88,9 @@ def _rhs(y, m, Jz, sig, cen, r2, taus, out):
 
 
 @numba.njit(**_JIT)
-def _rk4(y, h, steps, m, Jz, sig, cen, r2, taus, grid):
-    """``steps`` RK4 steps of size h from y (in place); the states into grid[0..steps] if
-    grid has rows."""
+def _rk4(y, t0, h, steps, m, Jz, sig, cen, vel, r2, taus, grid):
+    """``steps`` RK4 steps of size h from y at time t0 [s since T_0] (in place); the states
+    into grid[0..steps] if grid has rows."""
     k1 = np.empty(NSTATE)
     k2 = np.empty(NSTATE)
     k3 = np.empty(NSTATE)
@@ -90,16 +100,17 @@ def _rk4(y, h, steps, m, Jz, sig, cen, r2, taus, grid):
     if keep:
         grid[0] = y
     for n in range(steps):
-        _rhs(y, m, Jz, sig, cen, r2, taus, k1)
+        tn = t0 + n * h
+        _rhs_t(y, tn, m, Jz, sig, cen, vel, r2, taus, k1)
         for i in range(NSTATE):
             t[i] = y[i] + 0.5 * h * k1[i]
-        _rhs(t, m, Jz, sig, cen, r2, taus, k2)
+        _rhs_t(t, tn + 0.5 * h, m, Jz, sig, cen, vel, r2, taus, k2)
         for i in range(NSTATE):
             t[i] = y[i] + 0.5 * h * k2[i]
-        _rhs(t, m, Jz, sig, cen, r2, taus, k3)
+        _rhs_t(t, tn + 0.5 * h, m, Jz, sig, cen, vel, r2, taus, k3)
         for i in range(NSTATE):
             t[i] = y[i] + h * k3[i]
-        _rhs(t, m, Jz, sig, cen, r2, taus, k4)
+        _rhs_t(t, tn + h, m, Jz, sig, cen, vel, r2, taus, k4)
         for i in range(NSTATE):
             y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         if keep:
@@ -107,33 +118,35 @@ def _rk4(y, h, steps, m, Jz, sig, cen, r2, taus, grid):
 
 
 @numba.njit(**_JIT)
-def flows(Y0, durations, steps, m, Jz, sig, cen, r2, taus, jac, eps, Phi, dPhi):
-    """Φ_j(Y0[j]) over durations[j] (``steps`` RK4 steps each) and, with ``jac``, the
-    Jacobians dPhi[j] (10×10) by central differences of step eps·(1 + |y_i|)."""
+def flows(Y0, starts, durations, steps, m, Jz, sig, cen, vel, r2, taus, jac, eps, Phi, dPhi):
+    """Φ_j(Y0[j]) from time starts[j] [s since T_0] over durations[j] (``steps`` RK4 steps
+    each) and, with ``jac``, the Jacobians dPhi[j] (10×10) by central differences of step
+    eps·(1 + |y_i|)."""
     J = Y0.shape[0]
     none = np.empty((0, NSTATE))
     for j in range(J):  # serial: safe under concurrent callers (solve_many's threads)
         h = durations[j] / steps
         y = Y0[j].copy()
-        _rk4(y, h, steps, m, Jz, sig, cen, r2, taus, none)
+        _rk4(y, starts[j], h, steps, m, Jz, sig, cen, vel, r2, taus, none)
         Phi[j] = y
         if jac:
             for i in range(NSTATE):
                 e = eps * (1.0 + abs(Y0[j, i]))
                 yp = Y0[j].copy()
                 yp[i] += e
-                _rk4(yp, h, steps, m, Jz, sig, cen, r2, taus, none)
+                _rk4(yp, starts[j], h, steps, m, Jz, sig, cen, vel, r2, taus, none)
                 ym = Y0[j].copy()
                 ym[i] -= e
-                _rk4(ym, h, steps, m, Jz, sig, cen, r2, taus, none)
+                _rk4(ym, starts[j], h, steps, m, Jz, sig, cen, vel, r2, taus, none)
                 for a in range(NSTATE):
                     dPhi[j, a, i] = (yp[a] - ym[a]) / (2.0 * e)
 
 
 @numba.njit(**_JIT)
-def dense(grid, knots, h, t, m, Jz, sig, cen, r2, taus, out, dout):
+def dense(grid, knots, h, t, t_ref, m, Jz, sig, cen, vel, r2, taus, out, dout):
     """States at times t (and their derivatives): one RK4 step from the last grid point
-    before t. grid (J, steps+1, 10), knots (J+1,), h (J,) the substeps."""
+    before t. grid (J, steps+1, 10), knots (J+1,), h (J,) the substeps; t_ref = T_0 (the
+    disks' time origin)."""
     J = grid.shape[0]
     steps = grid.shape[1] - 1
     y = np.empty(NSTATE)
@@ -143,11 +156,12 @@ def dense(grid, knots, h, t, m, Jz, sig, cen, r2, taus, out, dout):
         j = min(max(j, 0), J - 1)
         k = int(np.floor((t[n] - knots[j]) / h[j] + 1e-12))
         k = min(max(k, 0), steps - 1)
-        dt = t[n] - (knots[j] + k * h[j])
+        tk = knots[j] + k * h[j]
+        dt = t[n] - tk
         y[:] = grid[j, k]
-        _rk4(y, dt, 1, m, Jz, sig, cen, r2, taus, none)
+        _rk4(y, tk - t_ref, dt, 1, m, Jz, sig, cen, vel, r2, taus, none)
         out[n] = y
-        _rhs(y, m, Jz, sig, cen, r2, taus, dout[n])
+        _rhs_t(y, t[n] - t_ref, m, Jz, sig, cen, vel, r2, taus, dout[n])
 
 
 class _Layout:
@@ -233,12 +247,12 @@ class ShootingTrajectory(Trajectory):
         self.steps = int(steps)
         self.info = info
         sp_ = problem.space
-        self._args = (sp_.mass, sp_.inertia_scalar, float(problem.sigma), *_obstacle_arrays(problem))
+        self._args = (sp_.mass, sp_.inertia_scalar, float(problem.sigma), *_timed_obstacle_arrays(problem))
         J = layout.J
         self.grid = np.empty((J, steps + 1, NSTATE))
         self.h = layout.durations / steps
         for j in range(J):
-            _rk4(self.Y[j].copy(), self.h[j], steps, *self._args, self.grid[j])
+            _rk4(self.Y[j].copy(), layout.t[j] - problem.times[0], self.h[j], steps, *self._args, self.grid[j])
         wk = np.nonzero(layout.is_wp)[0]
         self.mesh = Mesh(layout.t.copy(), np.diff(layout.t), wk, np.repeat(np.arange(wk.size - 1), np.diff(wk)))
         self.X = self.Y[:, :3].copy()
@@ -252,7 +266,7 @@ class ShootingTrajectory(Trajectory):
         tf = np.ascontiguousarray(t.reshape(-1))
         out = np.empty((tf.size, NSTATE))
         dout = np.empty((tf.size, NSTATE))
-        dense(self.grid, self.layout.t, self.h, tf, *self._args, out, dout)
+        dense(self.grid, self.layout.t, self.h, tf, float(self.problem.times[0]), *self._args, out, dout)
         return out.reshape(t.shape + (NSTATE,)), dout.reshape(t.shape + (NSTATE,))
 
     def state(self, t):
@@ -278,8 +292,10 @@ class ShootingTrajectory(Trajectory):
         if not self.problem.obstacles:
             return np.zeros(0)
         n = max(samples_per_interval * self.layout.J, int(np.ceil((self.tf - self.t0) * 1000.0))) + 1
-        x = self.points(np.linspace(self.t0, self.tf, n))
-        return np.array([float(np.min(ob.clearance(self.space, x))) for ob in self.problem.obstacles])
+        t = np.linspace(self.t0, self.tf, n)
+        x = self.points(t)
+        ts = t - self.problem.times[0]  # a moving disk's centre at each sample's time
+        return np.array([float(np.min(ob.clearance(self.space, x, ts))) for ob in self.problem.obstacles])
 
     def knot_data(self, knots):
         """(X, V, A, S_left, S_right) of this curve at ``knots`` (v'' from the state; its
@@ -295,9 +311,17 @@ class ShootingTrajectory(Trajectory):
 
 
 def _obstacle_arrays(problem):
+    """(centres (O, 2) at T_0, ρ², τ) of the disks."""
     obs = problem.obstacles
     return (np.ascontiguousarray(np.array([ob.center for ob in obs], float).reshape(-1, 2)),
             np.array([ob.radius**2 for ob in obs], float), np.array([ob.tau for ob in obs], float))
+
+
+def _timed_obstacle_arrays(problem):
+    """(centres (O, 2) at T_0, velocities (O, 2), ρ², τ): what the timed kernels take."""
+    cen, r2, taus = _obstacle_arrays(problem)
+    vel = np.ascontiguousarray(np.array([ob.velocity for ob in problem.obstacles], float).reshape(-1, 2))
+    return cen, vel, r2, taus
 
 
 def solve_constrained_shooting(problem: Problem, dt: float = 0.02, guess=None, shoot_dt: float = 0.1,
@@ -317,10 +341,6 @@ def solve_constrained_shooting(problem: Problem, dt: float = 0.02, guess=None, s
     """
     t0 = time.perf_counter()
     check_problem(problem)
-    for j, ob in enumerate(problem.obstacles):
-        if ob.moving:  # the compiled normal extremals take each disk's fixed centre
-            raise ProblemError(f"obstacles[{j}]: the {problem.space.name} shooting method takes static disks only, "
-                               f"got a moving sphere (velocity {ob.velocity.tolist()}); use method='direct'")
     if guess is None:
         guess = solve_constrained(problem, dt=dt)
     T = problem.times
@@ -359,13 +379,14 @@ def solve_constrained_shooting(problem: Problem, dt: float = 0.02, guess=None, s
     Y[:, 9] = np.nan_to_num(lam)
     Y[np.nonzero(is_wp)[0], :3] = targets
     scale = 1.0 + np.max(np.abs(Y))
-    args = (spc.mass, spc.inertia_scalar, float(problem.sigma), *_obstacle_arrays(problem))
+    args = (spc.mass, spc.inertia_scalar, float(problem.sigma), *_timed_obstacle_arrays(problem))
+    starts = np.ascontiguousarray(node_t[:-1] - T[0])  # each shooting interval's start since T_0
     Phi = np.empty((lay.J, NSTATE))
     dPhi = np.empty((lay.J, NSTATE, NSTATE))
     nunk = lay.J * NSTATE
 
     def evaluate(Yc, jac):
-        flows(np.ascontiguousarray(Yc[:-1]), lay.durations, steps, *args, jac, 1e-6, Phi, dPhi)
+        flows(np.ascontiguousarray(Yc[:-1]), starts, lay.durations, steps, *args, jac, 1e-6, Phi, dPhi)
         F = lay.residual(Yc, Phi)
         if not jac:
             return F, None
