@@ -351,3 +351,17 @@ def test_robot_animation_moves_the_sphere(ur5_moving):
     np.testing.assert_array_equal(ts, scene._clips[robot_clip][0])  # one timeline
     np.testing.assert_allclose(Ts[:, :3, 3], traj.problem.obstacles[0].center_at(ts), atol=1e-12)
     assert any(c.get("path") == "/meshcat/obstacles/0_track" for c in scene.commands())
+
+
+def test_unicycle_optimized_times_with_a_moving_disk():
+    """optimize_times on the Unicycle (its inner solves start from retimed plain
+    Trajectories of the constrained space, resampled through the transcription's curve)."""
+    space, _, v0, sph = _unicycle_crossing()
+    W = [np.zeros(3), np.array([2.0, 0.6, 0.0]), np.array([4.0, 0.0, 0.0])]
+    pb = planner.Problem(space, [0.0, 1.0, 2.0], W, v0, v0, obstacles=[sph])
+    fixed = planner.solve(pb, dt=0.02)
+    timed = planner.solve(pb, dt=0.02, optimize_times=True)
+    assert timed.cost < 0.8 * fixed.cost  # 31.3 -> 20.3
+    assert 0.5 < timed.waypoint_times[1] < 0.99
+    assert np.min(timed.clearance_profile(T1K)) > 0
+    assert np.max(timed.waypoint_errors()) < 1e-9

@@ -239,10 +239,26 @@ def tangent_start(problem: Problem, mesh: Mesh, traj, W):
     return X, V, A, S, S.copy()
 
 
+def as_constrained(traj: Trajectory) -> ConstrainedTrajectory:
+    """The :class:`ConstrainedTrajectory` through the nodal data (X, V, A) of a plain
+    Trajectory of a constrained space (v'' from its ``chart`` slot, else from differences
+    of v')."""
+    lay = Layout(traj.problem, traj.mesh)
+    chart = traj._chart if isinstance(traj._chart, tuple) and len(traj._chart) == 2 else None
+    Sl, Sr = chart if chart is not None else second_derivatives_from(traj.mesh, traj.A)
+    z = lay.pack(traj.X, traj.V, traj.A, Sl, Sr)
+    return ConstrainedTrajectory(traj.problem, lay, z, traj.info, evaluate(lay, z, 0))
+
+
 def nodal_from_guess(problem: Problem, mesh: Mesh, guess, W):
     """Nodal data (X, V, A, S_left, S_right) at the knots of ``mesh`` from a user guess (see
     the module docstring); the waypoint poses in the guess's heading winding."""
     space = problem.space
+    if isinstance(guess, Trajectory) and not isinstance(guess, ConstrainedTrajectory) and \
+            guess.space.velocity_constraint is not None:
+        # nodal data of this space made outside the solver (planner.timing.retimed_guess):
+        # the transcription's curve through them (the base class's chart curve does not apply)
+        guess = as_constrained(guess)
     if isinstance(guess, ConstrainedTrajectory):
         X, V, A, Sl, Sr = guess.knot_data(mesh.knots)
     elif isinstance(guess, Trajectory):
