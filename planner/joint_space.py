@@ -256,8 +256,9 @@ class JointSpace(Space):
         knots, each at its time). The windows tried, in order: where the colliding curve
         (X, V, A) comes within the influence distance of the sphere, padded by
         :attr:`MOVING_WINDOW_PAD` (the sphere's path over the time the robot is near it);
-        then the problem's whole time span (the full sweep: conservative, every place the
-        sphere ever is). The first seed that passes the check is returned.
+        where it collides, unpadded (a shorter proxy, for a waypoint near the sphere's
+        track); the problem's whole time span (the full sweep: conservative, every place
+        the sphere ever is). The first seed that passes the check is returned.
 
         Raises:
             SolverError: no proxy gives a seed clear of the moving spheres.
@@ -287,18 +288,19 @@ class JointSpace(Space):
             R = np.stack([xax, np.cross(z, xax), z], axis=1)
             return Cylinder(pin.SE3(R, 0.5 * (a + b)), ob.radius, L + 2 * ob.radius, ob.tau)
 
-        def windows(j, ob):
-            near = ts[clr[j] < self.influence]
+        def window(j, within, pad_):
+            near = ts[clr[j] < within]
             if near.size == 0:
                 near = ts[[int(np.argmin(clr[j]))]]
-            return max(0.0, float(near.min()) - pad), min(span, float(near.max()) + pad)
+            return max(0.0, float(near.min()) - pad_), min(span, float(near.max()) + pad_)
 
+        candidates = {"near window": (self.influence, pad), "collision window": (0.0, 0.0), "whole span": None}
         tried = []
-        for full in (False, True):
+        for label, spec in candidates.items():
             obs = []
             for j, ob in enumerate(problem.obstacles):
                 if ob.moving:
-                    ta, tb = (0.0, span) if full else windows(j, ob)
+                    ta, tb = (0.0, span) if spec is None else window(j, *spec)
                     obs.append(proxy(ob, ta, tb))
                 else:
                     obs.append(ob)
@@ -310,11 +312,11 @@ class JointSpace(Space):
                 points = sampled_seed(static, mesh, seed=seed, plan_time=plan_time)
                 Xs, Vs, As = seed_nodal_data(static, mesh, points, verify=False)
             except SolverError as exc:
-                tried.append(f"{'whole span' if full else 'near window'}: {exc}")
+                tried.append(f"{label}: {str(exc).splitlines()[0]}")
                 continue
             if _clear(problem, mesh, Xs, Vs, As):
                 return Xs, Vs, As
-            tried.append(f"{'whole span' if full else 'near window'}: the timed seed meets a moving sphere")
+            tried.append(f"{label}: the timed seed meets a moving sphere")
         raise SolverError("no collision-free seed against the moving spheres (" + "; ".join(tried) + ")",
                           SolverDiagnostics(method="direct", message="moving guess repair failed"))
 
