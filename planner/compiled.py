@@ -252,7 +252,11 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     A = _arr(A)
     h = _arr(mesh.h)
     chart = np.empty((M, 3, n))
-    want = gradient or hessian
+    want = bool(gradient or hessian)
+    from .discretisation import MATRIX
+
+    kind = hessian if isinstance(hessian, str) else MATRIX
+    newton = kind == "newton"
     grad = np.empty((M, 6 * n)) if want else np.empty((0, 0))
     hess = scratch("hessian", (M, 6 * n, 6 * n)) if hessian else np.empty((0, 0, 0))
     vq = np.empty((M, Q, n))
@@ -267,7 +271,7 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     cost_us = M * kernels.COST_US["hessian" if hessian else ("gradient" if want else "energy")]
     args = (*k.marks, Xf, V, A, h, _unit_basis(tau, 2), _arr(weights), k.gi, k.gv, k.ri, k.rv,
             k.inertia, k.cholT, float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx,
-            ob.Qs, ob.rho2, ob.otaus, ob.oidx, bool(want), bool(hessian), chart, grad, hess, vq, w2q,
+            ob.Qs, ob.rho2, ob.otaus, ob.oidx, want, bool(hessian), newton, chart, grad, hess, vq, w2q,
             acc_c, vel_c, feas_c, pots_c)
     kernels.run_chunks(kernels.evaluate, nchunk, args, kernels.thread_count(cost_us))
     acc = float(np.sum(acc_c))
@@ -285,7 +289,8 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     ev = CurveEvaluation(cost, terms, feasible, None, vq, w2q, chart=chart_t)
     if want and feasible:
         ev.gradient = grad
-        ev.matrix_builder = lambda: evaluate(problem, mesh, X, V, A, True, True, tau, weights).hessian
+        ev.matrix_builder = lambda: evaluate(problem, mesh, X, V, A, True, kind, tau, weights).hessian
+        ev.matrix_kind = kind
         if hessian:
             ev.hessian = hess
     return ev

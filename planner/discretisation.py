@@ -19,6 +19,15 @@ lemma, in body coordinates, with D the covariant derivative along x):
 so the gradient assembled below is the first variation of J at the discrete curve tested
 against the Hermite space (a Galerkin residual), and its Gauss–Newton matrix uses the
 same linearisation (plus the PSD part of the potentials' Hessians).
+
+The Newton matrix (:func:`newton_point_matrices`, the default :data:`MATRIX`) is the
+symmetric part of the residual's derivative when the curve moves by x → x·Exp(εη) with
+the same Hermite field η: exact at each quadrature point (tests/test_newton.py checks it
+against finite differences on every group, with obstacles). The solver's retraction
+moves the Hermite curve by a field equal to η to interpolation accuracy (exactly on Rⁿ;
+on the groups to O(h²) in η, better on smooth curves), so Newton converges at a rate of
+that order per step, not strictly quadratically; the dropped antisymmetric part
+½ dJ[[η, φ]] is the residual tested against brackets, small near a solution.
 """
 
 from __future__ import annotations
@@ -32,6 +41,11 @@ from .errors import ProblemError
 from .evaluation import CurveEvaluation
 from .interpolation import chart_end_data, chart_velocity_acceleration, hermite_basis
 from .problem import Problem
+
+#: the matrix the solver factors by default: "newton" (the symmetric part of the second
+#: variation, :func:`newton_point_matrices`) or "gauss-newton" (residual Jacobians plus
+#: the potentials' PSD Hessians). ``hessian="gauss-newton"`` asks for the latter per call
+MATRIX = "newton"
 
 GAUSS_POINTS = 5
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(GAUSS_POINTS)
@@ -203,11 +217,15 @@ def evaluate_curve(
     return ev
 
 
-def _sphere_terms(space, x, spheres, om, want, t=None):
+def _sphere_terms(space, x, spheres, om, want, t=None, full=False):
     """Feasibility, potential energy and (optionally) the summed body differential and PSD
     Hessian of sphere potentials V = τ/(|p − c(t)|² − ρ²), all spheres at once (chunked).
     Same formulas as :class:`~planner.obstacles.Sphere`; ``t`` (M, Q): the points' times
-    since T_0 (moving centres). Returns (feasible, values, dV, HV)."""
+    since T_0 (moving centres). Returns (feasible, values, dV, HV).
+
+    ``full``: HV is the whole Hessian of ζ ↦ Σ V(x·Exp(ζ)) at ζ = 0 (symmetric; see
+    :func:`_position_second_variation`) instead of its PSD part:
+    8 Pᵀ(Σ τ d dᵀ/f³)P − 2 (Σ τ/f²) PᵀP − 2 ∂²p[Σ τ d/f²]."""
     p = space.position(x)  # (M, Q, 3)
     centers = np.array([ob.center for ob in spheres])
     velocities = np.array([ob.velocity for ob in spheres])
@@ -218,6 +236,7 @@ def _sphere_terms(space, x, spheres, om, want, t=None):
     vals = np.empty(len(spheres))
     gsum = np.zeros(p.shape) if want else None  # Σ τ d / f²
     hsum = np.zeros(p.shape + (pd,)) if want else None  # Σ τ d dᵀ / f³
+    wsum = np.zeros(p.shape[:-1]) if want and full else None  # Σ τ / f²
     chunk = max(1, int(4e6 // max(p[..., 0].size * pd, 1)))
     feasible = True
     for s0 in range(0, len(spheres), chunk):
@@ -243,12 +262,59 @@ def _sphere_terms(space, x, spheres, om, want, t=None):
             wt = taus[sl] * inv * inv  # τ / f²
             gsum += np.einsum("...s,...si->...i", wt, d)
             hsum += np.swapaxes((wt * inv)[..., None] * d, -1, -2) @ d
+            if wsum is not None:
+                wsum += np.sum(wt, axis=-1)
     if not want or not feasible:
         return feasible, vals, None, None
     P = space.position_jacobian(x)  # (M, Q, pd, n)
     dV = -2.0 * np.einsum("...i,...ij->...j", gsum, P)
     HV = 8.0 * np.swapaxes(P, -1, -2) @ hsum @ P
+    if full:
+        HV -= 2.0 * wsum[..., None, None] * (np.swapaxes(P, -1, -2) @ P)
+        HV -= 2.0 * _position_second_variation(space, P, gsum)
     return feasible, vals, dV, HV
+
+
+def _position_second_variation(space, P, g):
+    """The symmetric matrix Hp (..., n, n) with gᵀ ∂²p(u, w) = wᵀ Hp u, ∂²p the second
+    derivative of the position along the exponential, p(x·Exp(ζ)) = p + Pζ + ½∂²p(ζ, ζ) + …:
+    SE(3) (ζ = (ρ, ω)): p + R(ρ + ½ ω×ρ + …), so ∂²p(u, w) = ½R(u_ω×w_ρ + w_ω×u_ρ);
+    SE(2) (ζ = (v, ω)): p + R(v + ½ω J v + …), J the rotation by +90°; Rⁿ: 0."""
+    from .groups import SE2, SE3, hat3
+
+    n = P.shape[-1]
+    out = np.zeros(g.shape[:-1] + (n, n))
+    if isinstance(space, SE3):
+        r = np.einsum("...ij,...i->...j", P[..., :3], g)  # Rᵀg
+        rh = 0.5 * hat3(r)
+        out[..., :3, 3:] = rh  # wᵀ Hp u ∋ ½ w_ρᵀ r̂ u_ω
+        out[..., 3:, :3] = np.swapaxes(rh, -1, -2)
+    elif isinstance(space, SE2):
+        r = np.einsum("...ij,...i->...j", P[..., :2], g)
+        jr = 0.5 * np.stack([r[..., 1], -r[..., 0]], axis=-1)  # ½ Jᵀ r
+        out[..., :2, 2] = jr
+        out[..., 2, :2] = jr
+    return out
+
+
+def _orientation_hessian(space, ob, x, f):
+    """Whole Hessian of ζ ↦ V(x·Exp(ζ)) of a ForbiddenOrientation V = τ/f, f = |φ|² − ρ²,
+    φ = Log(QᵀR): on the rotation coordinates 8τ/f³ φφᵀ − 2τ/f² (I + β(θ) φ̂²), the second
+    term from the Hessian of ½|φ|² along the exponential, the symmetric part of
+    J_r(φ)⁻¹ = I + ½φ̂ + βφ̂² (β of Pinocchio's Jlog3)."""
+    from .groups import _jinv_coeffs, hat3, so3_log
+
+    R = space.rotation(x)
+    phi = so3_log(np.einsum("ji,...jk->...ik", ob.Q, R))
+    beta = _jinv_coeffs(np.sum(phi * phi, axis=-1))[0]
+    W = hat3(phi)
+    tau = ob.tau
+    H3 = (8 * tau / f**3)[..., None, None] * phi[..., :, None] * phi[..., None, :]
+    H3 -= (2 * tau / f**2)[..., None, None] * (np.eye(3) + beta[..., None, None] * (W @ W))
+    out = np.zeros(f.shape + (space.dim, space.dim))
+    sl = space.rotation_slice
+    out[..., sl, sl] = H3
+    return out
 
 
 def _evaluate(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU, weights=GAUSS_WEIGHTS):
@@ -266,7 +332,7 @@ def _evaluate(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU, weights=
 def _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU, weights=GAUSS_WEIGHTS):
     """The numpy reference of :func:`_evaluate` (batched over all quadrature points; any
     group, any obstacle type)."""
-    from .obstacles import Sphere
+    from .obstacles import ForbiddenOrientation, Sphere
 
     space = problem.space
     metric = space.metric
@@ -297,8 +363,10 @@ def _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU
     feasible = True
     dV = HV = None
     pot = {}
+    kind = hessian if isinstance(hessian, str) else MATRIX
+    newton = kind == "newton"
     if spheres:
-        feas_s, vals, dV, HV = _sphere_terms(space, x, spheres, om, want, tq)
+        feas_s, vals, dV, HV = _sphere_terms(space, x, spheres, om, want, tq, full=newton)
         feasible &= feas_s
         it = iter(vals)
         for j, ob in enumerate(problem.obstacles):
@@ -313,7 +381,10 @@ def _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU
         pot[j] = 0.5 * np.sum(om * ob.tau / f)
         if want:
             dVj = ob.differential(space, x, tq)
-            HVj = ob.gauss_newton_hessian(space, x, tq)
+            if newton and isinstance(ob, ForbiddenOrientation):
+                HVj = _orientation_hessian(space, ob, x, f)
+            else:  # other obstacle types: the PSD part only (the matrix is then not exact)
+                HVj = ob.gauss_newton_hessian(space, x, tq)
             dV = dVj if dV is None else dV + dVj
             HV = HVj if HV is None else HV + HVj
     pot_total = 0.0
@@ -348,13 +419,92 @@ def _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU
         gu[:, :, 0] += (0.5 * om)[..., None] * dV
     grad = (mesh.gradient_basis(tau) @ gu.reshape(M_, 3 * Q, n)).reshape(M_, 6 * n)
     ev.gradient = grad
-    ev.matrix_builder = lambda: _hessian_reference(problem, mesh, A0, Gv, HV, om, tau, weights)
+    if newton:
+        # (symmetric=False: the whole second variation, for the tests)
+        ev.matrix_builder = lambda symmetric=True: _newton_reference(problem, mesh, v, a, w2, Gv, A0, om, dV, HV,
+                                                                     tau, symmetric)
+        ev.matrix_kind = "newton"
+    else:
+        ev.matrix_builder = lambda: _hessian_reference(problem, mesh, A0, Gv, HV, om, tau, weights)
     if hessian:
         ev.hessian = ev.matrix_builder()
     return ev
 
 
 _CHUNK = 32  # intervals per block of the Gauss–Newton matrix (bounded temporaries)
+
+
+def newton_point_matrices(metric, sigma, v, a, w2, Gv, A0, om, dV, HV, symmetric=True):
+    """The second variation of J at the quadrature points: K (..., 3n, 3n) with rows the
+    test field's (φ, φ', φ'') and columns the variation's (u, u', u'') at the point, such
+    that the directional derivative of the Galerkin gradient's density
+
+        r(φ) = ω (⟨𝕀w₂, φ'' + 2Γ_v φ' + A0 φ⟩ + σ⟨𝕀v, φ' + Γ_v φ⟩ + ½ dV·φ)
+
+    when the curve moves as x → x·Exp(εu(t)) is φᵀ K u. The body quantities move as
+    δv = u' + [v, u], δv' = u'' + [v', u] + [v, u'] (plain derivatives, as in the
+    solver's retraction), so δw₂ = δv' + (2Γ_v − ad_v) δv, and A0, Γ_v move with v, v'
+    (the ⟨𝕀w₂, δ²w₂⟩ and σ⟨𝕀v, δ²v⟩ terms); the potentials give ½ω(Hess V + ½ dV∘ad)
+    with Hess V the (symmetric) second derivative along the exponential (``HV``, see
+    :func:`_sphere_terms`).
+
+    K = D²J + ½ dJ[[u, φ]]: the second derivative along the exponential chart of the curve
+    (symmetric) plus the first variation in the direction of the bracket of the two
+    fields (antisymmetric; it vanishes where the Euler–Lagrange residual does pointwise,
+    and on Rⁿ). ``symmetric``: return the symmetric part D²J only (what the solver
+    factors: at a critical point of the Galerkin system the antisymmetric part is the
+    residual tested against [u, φ], of the order of the discretisation error).
+
+    Args: v, a = v', w2, Gv = Γ_v, A0 (..., n[, n]) at the points, om (...) the weights,
+        dV, HV (..., n[, n]) the potentials' summed body differential and Hessian (or None).
+    """
+    n = v.shape[-1]
+    shp = v.shape[:-1]
+    eye = np.broadcast_to(np.eye(n), shp + (n, n))
+    zero = np.zeros(shp + (n, n))
+    ad_v = metric.ad_matrix(v)
+    Dv = np.concatenate([ad_v, eye, zero], axis=-1)  # δv = Dv u
+    Da = np.concatenate([metric.ad_matrix(a), ad_v, eye], axis=-1)  # δv' = Da u
+    Dw = Da + (2 * Gv - ad_v) @ Dv  # δw₂
+    Iw = om[..., None, None] * metric.inertia
+    Lmat = np.concatenate([A0, 2 * Gv, eye], axis=-1)  # φ ↦ δw₂[φ] (covariant)
+    K = np.swapaxes(Lmat, -1, -2) @ Iw @ Dw
+    e = om[..., None] * (w2 @ metric.inertia)  # ω𝕀w₂
+    ev = (sigma * om)[..., None] * (v @ metric.inertia)  # σω𝕀v
+    G = metric.gamma  # G[i, j, k]: (∇_{e_i} e_j)_k
+
+    def C(y):  # C_y[i, j] = Σ_k Γ[i, j, k] y_k: yᵀ Γ_z w = zᵀ C_y w
+        return np.einsum("ijk,...k->...ij", G, y)
+
+    Rt = metric.curvature_tensor  # R(e_i, e_j) e_l = Σ_k Rt[i, j, l, k] e_k
+    Ce = C(e)
+    GvTe = (np.swapaxes(Gv, -1, -2) @ e[..., None])[..., 0]
+    Fv0 = Ce @ Gv + C(GvTe) + C(ev)
+    Fv0 = Fv0 + np.einsum("ijlk,...l,...k->...ji", Rt, v, e) + np.einsum("ijlk,...j,...k->...li", Rt, v, e)
+    Fv = np.concatenate([Fv0, 2 * Ce, zero], axis=-1)  # δ(A0, Γ_v) terms: δvᵀ Fv φ
+    Fa = np.concatenate([Ce, zero, zero], axis=-1)  # δvᵀ' Fa φ (Γ_{δv'})
+    K += np.swapaxes(Fv, -1, -2) @ Dv + np.swapaxes(Fa, -1, -2) @ Da
+    if sigma > 0:
+        Gs = np.concatenate([Gv, eye, zero], axis=-1)  # φ ↦ φ' + Γ_v φ
+        K += np.swapaxes(Gs, -1, -2) @ (sigma * Iw) @ Dv
+    if HV is not None:
+        K[..., :n, :n] += 0.5 * om[..., None, None] * HV
+        if not symmetric:  # ½ dV·[u, φ]: Cb[j, i] = Σ_k c[i, j, k] dV_k
+            K[..., :n, :n] += 0.25 * om[..., None, None] * np.einsum("ijk,...k->...ji", metric.structure, dV)
+    if symmetric:
+        K = 0.5 * (K + np.swapaxes(K, -1, -2))
+    return K
+
+
+def _newton_reference(problem, mesh, v, a, w2, Gv, A0, om, dV, HV, tau, symmetric=True):
+    """Newton matrix per interval (M, 6n, 6n): Σ_q Bᵀ K_q B with K_q of
+    :func:`newton_point_matrices` and B the Hermite basis at the point."""
+    n = problem.space.dim
+    M_, Q = om.shape
+    K = newton_point_matrices(problem.space.metric, problem.sigma, v, a, w2, Gv, A0, om, dV, HV, symmetric)
+    Bq = mesh.quadrature_basis(tau)  # [m, q, j, d]
+    H = np.einsum("mqjd,mqdbec,mqke->mjbkc", Bq, K.reshape(M_, Q, 3, n, 3, n), Bq, optimize=True)
+    return np.ascontiguousarray(H.reshape(M_, 6 * n, 6 * n))
 
 
 def _hessian_reference(problem, mesh, A0, Gv, HV, om, tau, weights):

@@ -27,4 +27,7 @@ class CurveEvaluation:
     hessian: np.ndarray | None = None  # (M, 6n, 6n) local, per interval
     # builds the Gauss–Newton matrix later (the solver reuses a matrix across iterations)
     matrix_builder: Callable[[], np.ndarray] | None = None
+    #: which matrix ``hessian`` / ``matrix_builder`` give: "newton" (the second variation's
+    #: symmetric part) or "gauss-newton"
+    matrix_kind: str = "gauss-newton"
     chart: tuple | None = None  # far-end chart data (ξ_h, ξ'(h), ξ''(h)) per interval

@@ -812,10 +812,146 @@ def chart_data(counter, nchunk, gate, se3, so3, se2, X, V, A, chart):
     return _done(counter)
 
 
+@njit(**_INL)
+def _sphere_hessian(se3, se2, P, gsum, wsum, rr, HVx):
+    """HVx += the spheres' Hessian along the exponential beyond its PSD part 8Pᵀ(Σ τ d dᵀ/f³)P
+    (:func:`planner.discretisation._sphere_terms`): −2 wsum PᵀP − 2 Hp, Hp from ∂²p[gsum]
+    (:func:`planner.discretisation._position_second_variation`)."""
+    pd = P.shape[0]
+    n = P.shape[1]
+    for b in range(n):
+        for c in range(n):
+            t_ = 0.0
+            for i in range(pd):
+                t_ += P[i, b] * P[i, c]
+            HVx[b, c] -= 2.0 * wsum * t_
+    if se3 is not None or se2 is not None:
+        for j in range(pd):  # r = Rᵀ gsum (R: P's first pd columns)
+            s_ = 0.0
+            for i in range(pd):
+                s_ += P[i, j] * gsum[i]
+            rr[j] = s_
+        if se3 is not None:  # Hp[ρ, ω] = ½ r̂, Hp[ω, ρ] = ½ r̂ᵀ
+            for i in range(3):
+                for j in range(3):
+                    # r̂[i, j] = −ε_ijk r_k
+                    h_ = 0.0
+                    if (i, j) == (0, 1):
+                        h_ = -rr[2]
+                    elif (i, j) == (1, 0):
+                        h_ = rr[2]
+                    elif (i, j) == (0, 2):
+                        h_ = rr[1]
+                    elif (i, j) == (2, 0):
+                        h_ = -rr[1]
+                    elif (i, j) == (1, 2):
+                        h_ = -rr[0]
+                    elif (i, j) == (2, 1):
+                        h_ = rr[0]
+                    HVx[i, 3 + j] -= h_  # −2 · ½ r̂
+                    HVx[3 + j, i] -= h_
+        else:  # SE(2): Hp[v, ω] = Hp[ω, v] = ½ Jᵀ r = ½ (r_y, −r_x)
+            HVx[0, 2] -= rr[1]
+            HVx[2, 0] -= rr[1]
+            HVx[1, 2] += rr[0]
+            HVx[2, 1] += rr[0]
+
+
+@njit(**_INL)
+def _newton_extra(n, gi, gv, ri, rv, inertia, sigma, om, v, a, w2, Gv, A0, ew, evv, HVx, have_dv,
+                  Es, Nv, Nw, adv, ada, Ce, Cx, F0, Y, Z, gte):
+    """Es (3n, 3n) = sym(K) − the Gauss–Newton part at one point (K of
+    :func:`planner.discretisation.newton_point_matrices`). With N_y[k, j] = (∇_{e_j} y)_k,
+    ad_v = Γ_v − N_v, C_y[i, j] = Σ_k Γ[i, j, k] y_k, e = ω𝕀w₂, Y = ω𝕀N_{w₂}, Z = σω𝕀N_v and
+    F0 = C_e Γ_v + C(Γ_vᵀe + σω𝕀v) + (R terms), K − GN has the blocks (rows: the test
+    field's order, columns: the variation's)
+        [0,0] = −A0ᵀY − Γ_vᵀZ + F0ᵀad_v + C_eᵀad_a + ½ω HVx,  [1,0] = −2Γ_vᵀY − Z + 2C_eᵀad_v,
+        [2,0] = −Y,  [0,1] = F0ᵀ + C_eᵀad_v,  [1,1] = 2C_eᵀ,  [0,2] = C_eᵀ,
+    the rest zero (δw₂ − δw₂[u] = −N_{w₂}u and δv − (u' + Γ_v u) = −N_v u act on u alone),
+    HVx the potentials' Hessian beyond the PSD part."""
+    for i in range(n):
+        for j in range(n):
+            Nv[i, j] = 0.0
+            Nw[i, j] = 0.0
+            ada[i, j] = 0.0
+            Ce[i, j] = 0.0
+            Cx[i, j] = 0.0
+    for e in range(gv.shape[0]):
+        i0, j0, k0 = gi[e, 0], gi[e, 1], gi[e, 2]
+        g_ = gv[e]
+        Nv[k0, i0] += v[j0] * g_
+        Nw[k0, i0] += w2[j0] * g_
+        ada[k0, j0] += a[i0] * g_  # Γ_a
+        ada[k0, i0] -= a[j0] * g_  # − N_a: ad_a = Γ_a − N_a
+        Ce[i0, j0] += ew[k0] * g_
+    for i in range(n):
+        s_ = 0.0
+        for k in range(n):
+            s_ += Gv[k, i] * ew[k]
+        gte[i] = s_ + evv[i]  # C(Γ_vᵀe) + C(σω𝕀v) = C(gte)
+    for e in range(gv.shape[0]):
+        Cx[gi[e, 0], gi[e, 1]] += gte[gi[e, 2]] * gv[e]
+    for i in range(n):
+        for j in range(n):
+            adv[i, j] = Gv[i, j] - Nv[i, j]
+            s_ = Cx[i, j]
+            for l in range(n):
+                s_ += Ce[i, l] * Gv[l, j]
+            F0[i, j] = s_
+    for e in range(rv.shape[0]):  # R(e_i, e_j) e_l = Σ_k R[i, j, l, k] e_k
+        i0, j0, l0, k0 = ri[e, 0], ri[e, 1], ri[e, 2], ri[e, 3]
+        F0[j0, i0] += rv[e] * v[l0] * ew[k0]
+        F0[l0, i0] += rv[e] * v[j0] * ew[k0]
+    for i in range(n):
+        for j in range(n):
+            y_ = 0.0
+            z_ = 0.0
+            for l in range(n):
+                y_ += inertia[i, l] * Nw[l, j]
+                z_ += inertia[i, l] * Nv[l, j]
+            Y[i, j] = om * y_
+            Z[i, j] = sigma * om * z_
+    # E00 into Es[0:n, 0:n], E10 into Es[n:2n, 0:n], E01 into Es[0:n, n:2n] (then symmetrised)
+    for i in range(n):
+        for j in range(n):
+            e00 = 0.5 * om * HVx[i, j] if have_dv else 0.0
+            e10 = -Z[i, j]
+            e01 = F0[j, i]
+            for l in range(n):
+                e00 += -A0[l, i] * Y[l, j] - Gv[l, i] * Z[l, j] + F0[l, i] * adv[l, j] + Ce[l, i] * ada[l, j]
+                e10 += -2.0 * Gv[l, i] * Y[l, j] + 2.0 * Ce[l, i] * adv[l, j]
+                e01 += Ce[l, i] * adv[l, j]
+            Es[i, j] = e00
+            Es[n + i, j] = e10
+            Es[i, n + j] = e01
+    for i in range(n):
+        for j in range(n):
+            # S01 = ½(E01 + E10ᵀ) (and S10 = S01ᵀ), S11 = C_e + C_eᵀ, S02 = ½(C_eᵀ − Yᵀ)
+            Es[2 * n + i, 2 * n + j] = 0.5 * (Es[i, n + j] + Es[n + j, i])  # scratch: S01
+    for i in range(n):
+        for j in range(n):
+            s01 = Es[2 * n + i, 2 * n + j]
+            Es[i, n + j] = s01
+            Es[n + j, i] = s01
+            Es[n + i, n + j] = Ce[i, j] + Ce[j, i]
+            s02 = 0.5 * (Ce[j, i] - Y[j, i])
+            Es[i, 2 * n + j] = s02
+            Es[2 * n + j, i] = s02
+    for i in range(n):
+        for j in range(i + 1, n):
+            s_ = 0.5 * (Es[i, j] + Es[j, i])
+            Es[i, j] = s_
+            Es[j, i] = s_
+        for j in range(n):
+            Es[n + i, 2 * n + j] = 0.0
+            Es[2 * n + i, n + j] = 0.0
+            Es[2 * n + i, 2 * n + j] = 0.0
+
+
 @njit(**_ENTRY)
 def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
-             centers, r2, taus, sidx, Qs, rho2, otaus, oidx, want_grad, want_hess, chart, grad, hess,
-             vq, w2q, acc_c, vel_c, feas_c, pots_c):
+             centers, r2, taus, sidx, Qs, rho2, otaus, oidx, want_grad, want_hess, want_newton, chart, grad,
+             hess, vq, w2q, acc_c, vel_c, feas_c, pots_c):
     """Energy terms of the Hermite curve with nodal data (X, V, A) and chart data
     (:func:`chart_data`), and optionally its per-interval gradient (M, 6n) and Gauss–Newton
     matrix (M, 6n, 6n), written into the output arrays, on the chunks of intervals this
@@ -827,7 +963,11 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
     (gi, gv): the connection Γ[i, j, :] = ∇_{e_i} e_j as a coordinate list; (ri, rv):
     R(e_i, e_j) e_l as a list (i, j, l, k, value). Obstacles: spheres (centers, r2 = ρ²,
     taus, sidx = their index in the problem's list) with V = τ/(|p − c|² − ρ²), and
-    forbidden orientations (Qs flat 3×3, rho2, otaus, oidx) with V = τ/(|Log(QᵀR)|² − ρ²)."""
+    forbidden orientations (Qs flat 3×3, rho2, otaus, oidx) with V = τ/(|Log(QᵀR)|² − ρ²).
+
+    want_newton: the matrix is the symmetric part of the second variation (Newton,
+    :func:`planner.discretisation.newton_point_matrices`): the Gauss–Newton matrix plus
+    Σ_q Bᵀ Es_q B, Es_q the rest of sym(K_q) (:func:`_newton_extra`, mostly zero blocks)."""
     _open_gate(counter, gate)
     M = h.shape[0]
     n = _dim(se3, so3, se2, V)
@@ -875,6 +1015,23 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
     rows_all = rows + (pd if S > 0 else 0) + K
     Wm = np.empty((Q * rows_all, 6 * n))
     Sd = np.empty((rows, n, 3))
+    # Newton: the Gauss–Newton matrix plus Σ_q Bᵀ Es B (Es of _newton_extra; its lower
+    # triangle accumulated in Hx), HVx the potentials' Hessian beyond their PSD part
+    Es = np.empty((3 * n, 3 * n))
+    Tq = np.empty((3 * n, 6 * n))
+    Hx = np.empty((6 * n, 6 * n))
+    Nv = np.empty((n, n))
+    Nw = np.empty((n, n))
+    adv = np.empty((n, n))
+    ada = np.empty((n, n))
+    Ce = np.empty((n, n))
+    Cx = np.empty((n, n))
+    F0 = np.empty((n, n))
+    Ym = np.empty((n, n))
+    Zm = np.empty((n, n))
+    gte = np.empty(n)
+    HVx = np.zeros((n, n))
+    rr = np.empty(pd)
     ss = math.sqrt(sigma) if sigma > 0 else 0.0
     while True:
         c = _claim(counter)
@@ -943,10 +1100,15 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                     _compose(se3, so3, se2, xm, xe, xq)
                     for j in range(n):
                         dV[j] = 0.0
+                if want_newton:
+                    for i in range(n):
+                        for j in range(n):
+                            HVx[i, j] = 0.0
                 if S > 0:
                     _position(se3, so3, se2, xq, p, P)
                     gsum[:] = 0.0
                     hsum[:, :] = 0.0
+                    wsum = 0.0
                     for s in range(S):
                         f = -r2[s]
                         for i in range(pd):
@@ -958,6 +1120,7 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                             continue
                         pots[sidx[s]] += 0.5 * om * taus[s] / f
                         wt = taus[s] / (f * f)
+                        wsum += wt
                         for i in range(pd):
                             di = p[i] - centers[s, i]
                             gsum[i] += wt * di
@@ -970,6 +1133,8 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                             for i in range(pd):
                                 s_ += gsum[i] * P[i, j]
                             dV[j] += -2.0 * s_
+                        if want_hess and want_newton:
+                            _sphere_hessian(se3, se2, P, gsum, wsum, rr, HVx)
                         if want_hess:
                             # 8 Pᵀ hsum P = LPᵀ LP with LP = √8 Lᵀ P, hsum = L Lᵀ (PSD:
                             # Cholesky with zero columns for vanishing pivots)
@@ -996,6 +1161,14 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                         for i in range(3):
                             dV[r_rot + i] -= wt * 2.0 * phi[i]
                             LO[k, r_rot + i] = sr * 2.0 * phi[i]
+                        if want_hess and want_newton:
+                            # beyond the PSD 8τ/f³ φφᵀ: −2τ/f² (I + β φ̂²), φ̂² = φφᵀ − |φ|² I
+                            t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+                            beta = _jinv_coeffs(t2)[0]
+                            for i in range(3):
+                                for j in range(3):
+                                    e_ = beta * phi[i] * phi[j] + ((1.0 - beta * t2) if i == j else 0.0)
+                                    HVx[r_rot + i, r_rot + j] -= 2.0 * wt * e_
                 if not (want_grad and feasible):
                     continue
                 # δw₂ = A0 u0 + 2Γ_v u1 + u2,  A0 = Γ_{v'} + Γ_v Γ_v + R(·, v)v
@@ -1024,6 +1197,28 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                 for j in range(6):
                     for b in range(n):
                         grad[m, j * n + b] += B[0, j] * gu[0, b] + B[1, j] * gu[1, b] + B[2, j] * gu[2, b]
+                if want_hess and want_newton:
+                    _newton_extra(n, gi, gv, ri, rv, inertia, sigma, om, v, a, w2, Gv, A0, ew, evv, HVx, have_dv,
+                                  Es, Nv, Nw, adv, ada, Ce, Cx, F0, Ym, Zm, gte)
+                    if q == 0:
+                        for r in range(6 * n):
+                            for c_ in range(r + 1):
+                                Hx[r, c_] = 0.0
+                    # Hx += (B ⊗ I)ᵀ Es (B ⊗ I), lower triangle: T = Es (B ⊗ I) (Es's zero
+                    # blocks skipped), then Hx[(j, b), (k, c)] += Σ_d B[d, j] T[(d, b), (k, c)]
+                    for k in range(6):
+                        b0, b1, b2 = B[0, k], B[1, k], B[2, k]
+                        for r in range(n):
+                            for cc in range(n):
+                                Tq[r, k * n + cc] = Es[r, cc] * b0 + Es[r, n + cc] * b1 + Es[r, 2 * n + cc] * b2
+                                Tq[n + r, k * n + cc] = Es[n + r, cc] * b0 + Es[n + r, n + cc] * b1
+                                Tq[2 * n + r, k * n + cc] = Es[2 * n + r, cc] * b0
+                    for j in range(6):
+                        b0, b1, b2 = B[0, j], B[1, j], B[2, j]
+                        for b in range(n):
+                            r = j * n + b
+                            for c_ in range(r + 1):
+                                Hx[r, c_] += b0 * Tq[b, c_] + b1 * Tq[n + b, c_] + b2 * Tq[2 * n + b, c_]
                 if want_hess:
                     sq = math.sqrt(om)
                     # S[r, b, d]: weighted residual Jacobian in u_d
@@ -1063,6 +1258,12 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                                 Wm[r1 + k, j * n + b] = f_ * LO[k, b]
             if want_hess and feasible:
                 np.dot(Wm.T, Wm, hess[m])  # Σ_q W_qᵀ W_q, written in place
+                if want_newton:
+                    for r in range(6 * n):
+                        for c_ in range(r + 1):
+                            hess[m, r, c_] += Hx[r, c_]
+                            if c_ < r:
+                                hess[m, c_, r] += Hx[r, c_]
         acc_c[c] = acc
         vel_c[c] = vel
         feas_c[c] = feasible
@@ -1195,7 +1396,8 @@ def _assemble_banded_chunks(counter, nchunk, gate, hess, free, damping, ab, s):
             d0 = hess[k, cc, cc] if k < M else 0.0
             if k >= 1:
                 d0 += hess[k - 1, b + cc, b + cc]
-            sl[col - c0] = 1.0 / math.sqrt(max(d0 * (1 + damping), 1e-300)) if free[col] else 1.0
+            # |diagonal| (a Newton matrix may have negative entries there)
+            sl[col - c0] = 1.0 / math.sqrt(max(abs(d0) * (1 + damping), 1e-300)) if free[col] else 1.0
         for col in range(c0, c1):
             s[col] = sl[col - c0]
             k = col // b
@@ -1211,7 +1413,9 @@ def _assemble_banded_chunks(counter, nchunk, gate, hess, free, damping, ab, s):
                         v = hess[k, cc, cc] if k < M else 0.0
                         if k >= 1:
                             v += hess[k - 1, b + cc, b + cc]
-                        ab[0, col] = v * (1 + damping) * sl[col - c0] * sl[col - c0]
+                        # H + damping·|diag H| (Levenberg–Marquardt with Marquardt's scaling)
+                        v = v * (1 + damping) if v >= 0 else v + damping * abs(v)
+                        ab[0, col] = v * sl[col - c0] * sl[col - c0]
                     else:
                         ab[0, col] = 1.0
                     continue
@@ -1230,10 +1434,10 @@ def _assemble_banded_chunks(counter, nchunk, gate, hess, free, damping, ab, s):
 
 def assemble_banded(hess, free, damping, ab, s, threads=None):
     """Lower banded storage ab[d, c] = H[c + d, c] (d < bandwidth) of the global
-    Gauss–Newton matrix from the per-interval blocks (interval m couples the unknowns
-    m·b … m·b + 2b − 1, b = 3n), pinned rows and columns replaced by the identity, the
-    diagonal times (1 + damping), then the symmetric Jacobi scaling ab ← S ab S with
-    s = diag^{-1/2} (returned in ``s``). Column by column (contiguous for a
+    Gauss–Newton / Newton matrix from the per-interval blocks (interval m couples the
+    unknowns m·b … m·b + 2b − 1, b = 3n), pinned rows and columns replaced by the identity,
+    damping·|diagonal| added to the diagonal, then the symmetric Jacobi scaling ab ← S ab S
+    with s = |diag|^{-1/2} (returned in ``s``). Column by column (contiguous for a
     Fortran-ordered ab, as LAPACK factorises it in place: another order goes through a
     copy), chunks of columns on the threads :func:`thread_count` gives."""
     N = ab.shape[1]
@@ -1324,7 +1528,7 @@ _G = object()  # where a signature takes the group markers
 SIGNATURES = {
     "chart_data": _COUNT + (_G, _F2, _F2, _F2, _F3),
     "evaluate": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _F1, _I2, _F1, _I2, _F1, _F2, _F2, _f8,
-                          _F2, _F1, _F1, _I1, _F2, _F1, _F1, _I1, types.boolean, types.boolean,
+                          _F2, _F1, _F1, _I1, _F2, _F1, _F1, _I1, types.boolean, types.boolean, types.boolean,
                           _F3, _F2, _F3, _F3, _F3, _F1, _F1, _B1, _F2),
     "assemble_gradient": (_F2, _B1, _F1),
     "_assemble_banded_chunks": _COUNT + (_F3, _B1, _f8, types.Array(_f8, 2, "F"), _F1),

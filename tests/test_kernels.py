@@ -95,12 +95,14 @@ def test_group_kernels_match_numpy(name):
 
 @pytest.mark.parametrize("name", sorted(SPACES))
 @pytest.mark.parametrize("dt", [0.1, 0.02])
-def test_energy_gradient_and_matrix_match_reference(name, dt):
+@pytest.mark.parametrize("kind", ["newton", "gauss-newton"])
+def test_energy_gradient_and_matrix_match_reference(name, dt, kind):
     problem = _problem(name)
     mesh = Mesh.build(problem.times, dt)
     X, V, A = _nodal(problem, mesh)
-    ref = _evaluate_reference(problem, mesh, X, V, A, True, True)
-    got = compiled.evaluate(problem, mesh, X, V, A, True, True, GAUSS_TAU, GAUSS_WEIGHTS)
+    ref = _evaluate_reference(problem, mesh, X, V, A, True, kind)
+    got = compiled.evaluate(problem, mesh, X, V, A, True, kind, GAUSS_TAU, GAUSS_WEIGHTS)
+    assert got.matrix_kind == ref.matrix_kind == kind
     assert ref.feasible and got.feasible
     assert abs(got.cost - ref.cost) < 1e-12 * ref.cost
     for key, val in ref.cost_terms.items():
@@ -111,8 +113,9 @@ def test_energy_gradient_and_matrix_match_reference(name, dt):
     assert _rel(got.gradient, ref.gradient) < 1e-11
     assert _rel(got.hessian, ref.hessian) < 1e-11
     # the lazily built matrix (chord iterations) is the same
-    lazy = compiled.evaluate(problem, mesh, X, V, A, True, False, GAUSS_TAU, GAUSS_WEIGHTS)
-    assert lazy.hessian is None and _rel(lazy.matrix_builder(), ref.hessian) < 1e-11
+    if kind == "newton":  # the default matrix
+        lazy = compiled.evaluate(problem, mesh, X, V, A, True, False, GAUSS_TAU, GAUSS_WEIGHTS)
+        assert lazy.hessian is None and _rel(lazy.matrix_builder(), ref.hessian) < 1e-11
 
 
 def test_the_kernels_cover_the_obstacle_types():

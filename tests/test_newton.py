@@ -1,0 +1,195 @@
+"""The Newton matrix (the second variation of the discrete energy) against finite
+differences of the Galerkin gradient, on every group, with obstacles:
+
+- at one quadrature point, exactly: the directional derivative of the gradient's density
+  when the curve moves as x → x·Exp(εu), v → v + ε(u' + [v, u]), v' → v' + ε(u'' + [v', u] + [v, u'])
+  (the solver's retraction at the point);
+- for the whole discrete system in the solver's retraction (nodal data moved by
+  :func:`planner.direct._retract_reference`): the variation field of the retracted curve
+  is the Hermite field of the nodal step up to the interpolation error, so the agreement
+  improves with the mesh (smooth steps);
+- the matrix the solver factors is the symmetric part; at a converged solution it
+  predicts the gradient's change as well as the whole second variation does.
+"""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import planner
+from planner import direct
+from planner.discretisation import (GAUSS_TAU, Mesh, _evaluate_reference, _orientation_hessian, _sphere_terms,
+                                    newton_point_matrices)
+
+
+def _space(kind):
+    if kind == "rn":
+        return planner.Euclidean(3)
+    if kind == "so3":
+        return planner.SO3(np.array([[1.0, 0.1, 0.0], [0.1, 2.0, 0.2], [0.0, 0.2, 3.0]]))
+    if kind == "se2":
+        return planner.SE2(mass=1.3, inertia=0.7)
+    return planner.SE3(pin.Inertia(1.3, np.array([0.02, -0.03, 0.01]), np.diag([0.2, 0.3, 0.4]) + 0.02))
+
+
+def _problem(kind, sigma=0.7):
+    space = _space(kind)
+    if kind == "rn":
+        W = [np.zeros(3), np.array([1.0, 1, 0]), np.array([2.0, 0, 1])]
+    elif kind == "so3":
+        W = [np.eye(3), pin.exp3(np.array([0.5, 0.2, 0.1])), pin.exp3(np.array([1.0, -0.3, 0.4]))]
+    elif kind == "se2":
+        W = [np.zeros(3), np.array([1.0, 1, 1.0]), np.array([2.0, 0, -0.5])]
+    else:
+        W = [np.eye(4), pin.SE3(pin.exp3(np.array([0.5, 0.2, 0.1])), np.array([1.0, 1, 0])).homogeneous,
+             pin.SE3(pin.exp3(np.array([1.0, -0.3, 0.4])), np.array([2.0, 0, 1])).homogeneous]
+    obs = []
+    if space.position_dim:
+        obs.append(planner.Sphere(np.r_[0.5, 1.5, 0.3][: space.position_dim], 0.3, 0.05))
+        obs.append(planner.Sphere([1.6, 0.9, 0.2] if space.position_dim == 3 else [1.1, 0.2], 0.2, 0.03))
+    if kind in ("so3", "se3"):
+        obs.append(planner.ForbiddenOrientation(pin.exp3(np.array([0.2, 0.9, -0.5])), 0.02, 0.2))
+    v0 = np.r_[1.0, 0, 0.3, 0.1, 0.2, 0.3][: space.dim]
+    return planner.Problem(space, [0, 1, 2], W, v0, np.zeros(space.dim), sigma=sigma, obstacles=obs)
+
+
+KINDS = ["rn", "so3", "se2", "se3"]
+
+
+def _density(problem, x, v, a, phi):
+    """r(φ) = ⟨𝕀w₂, φ'' + 2Γ_v φ' + A0 φ⟩ + σ⟨𝕀v, φ' + Γ_v φ⟩ + ½ dV·φ at one point (ω = 1)."""
+    m = problem.space.metric
+    n = v.size
+    Gv = m.connection_matrix(v)
+    A0 = m.connection_matrix(a) + Gv @ Gv + m.curvature_matrix_first(v)
+    w2 = a + Gv @ v
+    p0, p1, p2 = phi[:n], phi[n:2 * n], phi[2 * n:]
+    r = (m.inertia @ w2) @ (p2 + 2 * Gv @ p1 + A0 @ p0) + problem.sigma * (m.inertia @ v) @ (p1 + Gv @ p0)
+    dV, _ = _potential(problem, x, full=False)
+    return r + 0.5 * dV @ p0 if dV is not None else r
+
+
+def _potential(problem, x, full):
+    """(dV, Hess V) of the problem's potentials at one point (whole Hessian along Exp if full)."""
+    space = problem.space
+    xs = x[None, None]
+    sph = [ob for ob in problem.obstacles if isinstance(ob, planner.Sphere)]
+    dV = HV = None
+    if sph:
+        _, _, dV, HV = _sphere_terms(space, xs, sph, np.ones((1, 1)), True, None, full=full)
+    for ob in problem.obstacles:
+        if isinstance(ob, planner.ForbiddenOrientation):
+            d = ob.differential(space, xs)
+            H = _orientation_hessian(space, ob, xs, ob.level(space, xs)) if full else ob.gauss_newton_hessian(space, xs)
+            dV = d if dV is None else dV + d
+            HV = H if HV is None else HV + H
+    return (None, None) if dV is None else (dV[0, 0], HV[0, 0])
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_second_variation_at_a_point(kind):
+    problem = _problem(kind)
+    space, m = problem.space, problem.space.metric
+    n = space.dim
+    rng = np.random.default_rng(5)
+    # a point near the waypoints' geodesic, clear of the obstacles
+    x = space.integrate(problem.waypoints[1], 0.05 * rng.normal(size=n))
+    v, a = rng.normal(size=(2, n))
+    u, phi = rng.normal(size=(2, 3 * n))
+    Gv = m.connection_matrix(v)
+    A0 = m.connection_matrix(a) + Gv @ Gv + m.curvature_matrix_first(v)
+    dV, HV = _potential(problem, x, full=True)
+    K = newton_point_matrices(m, problem.sigma, v, a, a + Gv @ v, Gv, A0, np.array(1.0), dV, HV, symmetric=False)
+    u0, u1, u2 = u[:n], u[n:2 * n], u[2 * n:]
+    e = 1e-6
+
+    def moved(s):
+        return (space.integrate(x, s * u0), v + s * (u1 + m.bracket(v, u0)),
+                a + s * (u2 + m.bracket(a, u0) + m.bracket(v, u1)))
+
+    fd = (_density(problem, *moved(e), phi) - _density(problem, *moved(-e), phi)) / (2 * e)
+    assert phi @ K @ u == pytest.approx(fd, rel=1e-7, abs=1e-7)
+    # the solver's matrix is the symmetric part: the rest is ½ dJ[[u, φ]], antisymmetric
+    Ks = newton_point_matrices(m, problem.sigma, v, a, a + Gv @ v, Gv, A0, np.array(1.0), dV, HV)
+    np.testing.assert_allclose(Ks, 0.5 * (K + K.T), atol=1e-12 * np.max(np.abs(K)))
+    if kind == "rn":
+        np.testing.assert_allclose(K, K.T, atol=1e-12 * np.max(np.abs(K)))
+
+
+def _assembled(problem, mesh, local):
+    """Global vector / matrix (no pinned unknowns) from per-interval blocks."""
+    lay = direct._Layout(problem, mesh)
+    b = lay.b
+    if local.ndim == 2:
+        out = np.zeros(lay.N)
+        for k in range(local.shape[0]):
+            out[k * b:k * b + 2 * b] += local[k]
+    else:
+        out = np.zeros((lay.N, lay.N))
+        for k in range(local.shape[0]):
+            out[k * b:k * b + 2 * b, k * b:k * b + 2 * b] += local[k]
+    return out
+
+
+def _gradient(problem, mesh, X, V, A):
+    ev = _evaluate_reference(problem, mesh, X, V, A, True, False)
+    assert ev.feasible
+    return _assembled(problem, mesh, ev.gradient)
+
+
+def _fd_error(problem, dt, X=None, V=None, A=None, symmetric=False, seed=0, smooth=True, free=False):
+    """max |FD of the gradient in the retraction − H c| / max |FD| for a smooth step c
+    (nodal values of a sinusoid and its derivatives), or a random one; ``free``: on the
+    solver's unknowns only (the step and the rows of the pinned waypoint points and end
+    velocities dropped, as the solver does)."""
+    mesh = Mesh.build(problem.times, dt)
+    if X is None:
+        X, V, A = direct.geodesic_guess(problem, mesh, direct.internal_waypoints(problem))
+    n = problem.space.dim
+    rng = np.random.default_rng(seed)
+    ev = _evaluate_reference(problem, mesh, X, V, A, True, False)
+    H = _assembled(problem, mesh, ev.matrix_builder(symmetric=symmetric))
+    t = mesh.knots[:, None]
+    f, p = rng.normal(size=(2, n))
+    c = np.stack([np.sin(f * t + p), f * np.cos(f * t + p), -f * f * np.sin(f * t + p)], axis=1).reshape(-1)
+    if not smooth:
+        c = rng.normal(size=c.size)
+    mask = direct._Layout(problem, mesh).free if free else np.ones(c.size, dtype=bool)
+    c = np.where(mask, c, 0.0)
+    e = 1e-6 if not smooth else 1e-4  # (a smooth step changes the gradient little: less rounding)
+    gp = _gradient(problem, mesh, *direct._retract_reference(problem.space, X, V, A, c, e))
+    gm = _gradient(problem, mesh, *direct._retract_reference(problem.space, X, V, A, c, -e))
+    fd = ((gp - gm) / (2 * e))[mask]
+    return float(np.max(np.abs(fd - (H @ c)[mask])) / np.max(np.abs(fd)))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_second_variation_of_the_discrete_system(kind, monkeypatch):
+    monkeypatch.setenv("PLANNER_KERNELS", "numpy")
+    problem = _problem(kind)
+    if kind == "rn":  # the curve is linear in the nodal data: exact for any step
+        errs = [_fd_error(problem, dt, smooth=False) for dt in (0.1, 0.05)]
+        assert max(errs) < 1e-8, errs
+    else:
+        # the retracted curve's variation field is the Hermite field of the step up to
+        # O(h²) (its derivatives to O(h)): the agreement improves with the mesh
+        errs = [_fd_error(problem, dt) for dt in (0.1, 0.05, 0.025)]
+        assert errs[-1] < 5e-4 and errs[2] < 0.5 * errs[0], errs
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_symmetric_part_at_the_solution(kind, monkeypatch):
+    """At a converged solution, on the solver's unknowns, the symmetric matrix predicts the
+    gradient's change in the retraction as well as the whole second variation does (the
+    antisymmetric part ½ dJ[[u, φ]] vanishes with the residual there; on the pinned rows
+    the residual is the waypoints' reaction and it does not)."""
+    monkeypatch.setenv("PLANNER_KERNELS", "numpy")
+    problem = _problem(kind)
+    traj = planner.solve(problem, method="direct", dt=0.05)
+    assert traj.mesh.num_intervals == Mesh.build(problem.times, 0.05).num_intervals  # not refined
+    X, V, A = traj.X, traj.V, traj.A
+    sym = _fd_error(problem, 0.05, X, V, A, symmetric=True, free=True)
+    full = _fd_error(problem, 0.05, X, V, A, symmetric=False, free=True)
+    # (the rest: the retraction's field is the step's Hermite field to O(h²), the step being
+    # zero at the pinned knots is not smooth there)
+    assert full < 2e-3 and sym <= 1.01 * full + 1e-9, (sym, full)
