@@ -1,24 +1,36 @@
-"""The direct method: Gauss–Newton on the discrete energy of a C² Hermite curve.
+"""The direct method: Newton / Gauss–Newton on the discrete energy of a C² Hermite curve.
 
 Unknowns are the nodal data (x_k, v_k, a_k) of :mod:`planner.discretisation`; waypoint
 knots keep x_k = x_i and the end knots keep v = v0, vT, so the waypoints and the end
-velocities hold exactly. Each iteration solves the block-banded Gauss–Newton system
-H c = −g (bandwidth 6·dim, banded Cholesky, O(M) per iteration; the factor is reused
-while the iteration contracts fast) for a variation field c,
-and updates on the group, x_k ← x_k·Exp(α η_k), with the body velocity and its
-derivative moved to first order with it. The line search refuses any step that puts a
-quadrature point inside an obstacle (the potentials are +∞ on the surface).
+velocities hold exactly. Each iteration solves a block-banded system H c = −g (bandwidth
+6·dim, banded Cholesky, O(M) per iteration; the factor is reused while the iteration
+contracts fast) for a variation field c, and updates on the group,
+x_k ← x_k·Exp(α η_k), with the body velocity and its derivative moved to first order with
+it. The line search refuses any step that puts a quadrature point inside an obstacle (the
+potentials are +∞ on the surface).
+
+The matrix (issue 17): Newton's, the symmetric part of the second variation
+(:func:`planner.discretisation.newton_point_matrices`: the ⟨𝕀w₂, δ²w₂⟩ and σ-terms and
+the potentials' whole Hessians along the exponential), or Gauss–Newton's (residual
+Jacobians plus the potentials' PSD Hessians, always positive semi-definite). The
+safeguard ("hybrid", measured against a Levenberg–Marquardt shift alone in
+benchmarks/bench_newton.py): Newton where its matrix is positive definite and its full
+step is taken; where the Cholesky factorisation fails or the line search shortens a
+Newton step, Gauss–Newton, and back to Newton after a full Gauss–Newton step (on a fine
+mesh, where Newton's matrix costs more, only once Gauss–Newton contracts slowly); a
+Levenberg–Marquardt shift H + μ|diag H| if even that matrix is not positive definite.
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 
 from . import compiled, kernels
-from .discretisation import Mesh, _evaluate, evaluate_curve, fine_clearance
+from .discretisation import MATRIX, Mesh, _evaluate, evaluate_curve, fine_clearance
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .problem import Problem
 from .trajectory import SolverInfo, Trajectory
@@ -26,6 +38,14 @@ from .trajectory import SolverInfo, Trajectory
 
 #: rounds of local mesh refinement where a converged curve dips between quadrature points
 REFINEMENTS = 3
+#: Levenberg–Marquardt shift μ of the Jacobi-scaled matrix (H + μ|diag H|): its floor, and
+#: its first value when the banded Cholesky fails or a step is shortened
+MU_MIN = 1e-12
+MU_FIRST = 1e-4
+#: step tolerance of the ladder's coarse levels (their solutions only start the next level)
+COARSE_TOL = float(os.environ.get("PLANNER_COARSE_TOL", "1e-4"))
+#: below this estimated extra cost [µs] of the matrix, Newton rebuilds it at every step
+NEWTON_REBUILD_US = 50.0
 
 
 def _wrap(a):
@@ -117,7 +137,39 @@ def _assemble_gradient(ev, layout: _Layout):
     return g
 
 
-def _assemble(ev, layout: _Layout, damping: float):
+def _strategy() -> str:
+    """The matrix strategy, PLANNER_NEWTON (for the measurements, benchmarks/bench_newton.py):
+    "hybrid" (default; Newton with a Gauss–Newton fallback), "lm" (Newton with a
+    Levenberg–Marquardt shift only), "gn" (Gauss–Newton only, the solver before Newton)."""
+    return os.environ.get("PLANNER_NEWTON", "hybrid")
+
+
+def _cheap_matrix(mesh: Mesh) -> bool:
+    """Whether the Newton matrix costs about what an iteration's overhead does (small
+    meshes: a new one at every step pays; on fine meshes the chord rule decides)."""
+    return mesh.num_intervals * (kernels.COST_US["hessian"] - kernels.COST_US["gradient"]) < NEWTON_REBUILD_US
+
+
+def _first_matrix(problem: Problem, mesh: Mesh):
+    """The matrix kind of a level's first evaluation: Newton on small meshes, Gauss–Newton
+    (cheaper; the solver moves to Newton where it contracts slowly) on fine ones."""
+    if problem.space.transcription is not None:
+        return True
+    if MATRIX == "newton" and (_cheap_matrix(mesh) or _strategy() == "lm") and _strategy() != "gn":
+        return "newton"
+    return "gauss-newton"
+
+
+def _matrix_evaluation(problem, mesh, X, V, A, ev, kind):
+    """``ev`` (the evaluation at X, V, A) with its matrix of ``kind`` ("newton",
+    "gauss-newton"; True: the transcription's own)."""
+    if kind is True:
+        ev.hessian = ev.matrix_builder()
+        return ev
+    return _evaluate(problem, mesh, X, V, A, True, kind)
+
+
+def _assemble(ev, layout: _Layout, damping: float, keep: bool = False):
     """Global gradient and Jacobi-scaled banded (lower) Gauss–Newton matrix: LAPACK's
     lower band storage ab[r − c, c] = H[r, c], pinned rows and columns replaced by the
     identity, the diagonal times (1 + damping), then ab ← S ab S with S = diag(H)^{-1/2}
@@ -127,7 +179,8 @@ def _assemble(ev, layout: _Layout, damping: float):
     ab = compiled.scratch("banded", (layout.bw, layout.N), order="F")
     s = np.empty(layout.N)
     kernels.assemble_banded(np.ascontiguousarray(ev.hessian), layout.free, float(damping), ab, s)
-    ev.hessian = None  # consumed (its buffer is reused by the next matrix)
+    if not keep:
+        ev.hessian = None  # consumed (its buffer is reused by the next matrix)
     return g, ab, s
 
 
@@ -174,10 +227,14 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
 
     Minimise the discrete energy from nodal data (X, V, A). Returns (X, V, A, info).
 
-    The banded Cholesky factor of the Gauss–Newton matrix is kept across iterations while
-    full steps contract well (a chord iteration: same fixed point, each iteration then
-    costs one gradient evaluation and one banded back-substitution); it is rebuilt at the
-    current point when a step is shortened by the line search or the contraction slows.
+    The matrix is Newton's or Gauss–Newton's (see the module docstring for the switch
+    between them, :func:`_strategy`); ``info.notes`` has the |g| of every iteration
+    ("gnorms"), the switches and Levenberg–Marquardt shifts. The banded Cholesky factor is
+    kept across iterations while full steps contract well (a chord iteration: same fixed
+    point, each iteration then costs one gradient evaluation and one banded
+    back-substitution; it still pays on fine meshes, where the first matrix of a level
+    serves all its steps); it is rebuilt at the current point when a step is shortened by
+    the line search or the contraction slows (as Newton's where the last step was full).
     Convergence: a full step below ``tol`` × (1 + max |v|), or the remaining distance
     θ/(1 − θ)·|step| predicted from the contraction rate θ of the last two steps below a
     tenth of that.
@@ -185,41 +242,70 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     space = problem.space
     fixed = _Layout(problem, mesh)
     if ev is None:
-        ev = _evaluate(problem, mesh, X, V, A, True, True)
+        ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh))
     if not ev.feasible:
         raise SolverError(
             "initial guess touches an obstacle",
             SolverDiagnostics(method=label, message="infeasible start"),
         )
     history = [ev.cost]
-    damping = 1e-12
+    damping = MU_MIN
     gnorm = np.inf
     step_norm = np.inf
     prev_step = np.inf
     met = False  # the convergence test was met
     gnorms = []
-    notes = {}
+    trace = []  # |g| at every iteration's start, then at the end point
+    notes = {"gnorms": trace}
     factor = None  # (Cholesky factor of the scaled banded matrix, scaling)
     # rounding level of the summed energy (grows like √(number of quadrature points))
     slack = max(1e-14, 20 * np.finfo(float).eps * np.sqrt(mesh.num_intervals * 5.0))
     if problem.obstacles:  # the space's own evaluation noise (a robot's GJK distances)
         slack = max(slack, problem.space.cost_resolution)
     it = 0
+    shifts = 0  # Levenberg–Marquardt shifts raised (the matrix was not positive definite)
+    # the built-in transcriptions have the Newton matrix; start with it (the ladder's
+    # levels start near their solution), fall back to Gauss–Newton where it fails
+    strategy = _strategy()
+    builtin = problem.space.transcription is None
+    can_newton = builtin and MATRIX == "newton" and strategy != "gn"
+    base_kind = "gauss-newton" if builtin else True  # without Newton: the transcription's matrix
+    cheap = _cheap_matrix(mesh)
+    if can_newton and ev.hessian is not None:
+        mode = ev.matrix_kind
+    else:
+        mode = "newton" if can_newton and (cheap or strategy == "lm") else "gauss-newton"
+    switches = 0
     for it in range(1, max_iter + 1):
         if factor is None:
-            if ev.hessian is None:
-                ev.hessian = ev.matrix_builder()
-            g, ab, sc = _assemble(ev, fixed, damping)
-            cb, info_ = dpbtrf(ab, lower=1, overwrite_ab=1)
-            if info_ != 0:  # not positive definite at this damping
-                damping = max(damping * 100, 1e-8)
-                continue
+            if ev.hessian is None or (builtin and ev.matrix_kind != mode):
+                ev.hessian = None
+                ev = _matrix_evaluation(problem, mesh, X, V, A, ev, mode if can_newton else base_kind)
+            while True:
+                g, ab, sc = _assemble(ev, fixed, damping, keep=True)
+                cb, info_ = dpbtrf(ab, lower=1, overwrite_ab=1)
+                if info_ == 0 or damping > 1e12:
+                    break
+                if mode == "newton" and strategy == "hybrid":
+                    # not positive definite (off the minimum): Gauss–Newton from here
+                    mode = "gauss-newton"
+                    switches += 1
+                    ev = _matrix_evaluation(problem, mesh, X, V, A, ev, mode)
+                    continue
+                # not positive definite: shift it, H + μ|diag H|, and raise μ until the
+                # banded Cholesky succeeds (Levenberg–Marquardt)
+                damping = max(damping * 10, MU_FIRST)
+                shifts += 1
+            ev.hessian = None  # consumed (its buffer is reused by the next matrix)
+            if info_ != 0:
+                break
             factor = (cb, sc)
             fresh = True
         else:
             g = _assemble_gradient(ev, fixed)
             fresh = False
         gnorm = float(np.max(np.abs(g)))
+        trace.append(gnorm)
         cb, sc = factor
         c = sc * dpbtrs(cb, -sc * g, lower=1)[0]
         slope = float(g @ c)
@@ -230,10 +316,12 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         accepted = False
         # a full step contracting slower than 0.3 will rebuild the matrix at its end point:
         # evaluate it there with the matrix at once (not twice, see below)
-        rebuild = np.isfinite(prev_step) and float(np.max(np.abs(c))) > 0.3 * prev_step
+        rebuild = (mode == "newton" and cheap) or (np.isfinite(prev_step) and float(np.max(np.abs(c))) > 0.3 * prev_step)
+        # (the matrix built at once is Newton's where a full step leads to Newton, see below)
+        kind = "newton" if can_newton and (mode == "newton" or strategy == "hybrid") else base_kind
         while alpha > 1e-10:
             Xn, Vn, An = _retract(space, X, V, A, c, alpha)
-            evn = _evaluate(problem, mesh, Xn, Vn, An, True, rebuild and alpha == 1.0)
+            evn = _evaluate(problem, mesh, Xn, Vn, An, True, kind if (rebuild and alpha == 1.0) else False)
             if evn.feasible:
                 if evn.cost <= ev.cost + 1e-4 * alpha * slope + slack * abs(ev.cost):
                     accepted = True
@@ -253,6 +341,8 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             break
         step_norm = float(np.max(np.abs(alpha * c)))
         X, V, A, ev = Xn, Vn, An, evn
+        if fresh:  # the shift follows how far the (shifted) model's step could go
+            damping = max(damping * 0.1, MU_MIN) if alpha == 1.0 else max(damping * 10, MU_FIRST)
         history.append(ev.cost)
         if verbose:
             print(f"[{label}] it {it:3d}  J = {ev.cost:.10g}  |g| = {gnorm:.2e}  step = {step_norm:.2e}  alpha = {alpha:g}")
@@ -283,10 +373,28 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             met = True
             notes["stopped"] = "rounding floor of the gradient"
             break
+        if can_newton and strategy == "hybrid":
+            if mode == "newton" and alpha < 1.0:
+                mode = "gauss-newton"  # the Newton model did not hold over the step
+                switches += 1
+            elif mode == "gauss-newton" and alpha == 1.0 and (cheap or (not first and rate > 0.3)):
+                # a full step: the local regime, where Newton's matrix gives quadratic
+                # convergence instead of Gauss–Newton's linear (on a fine mesh only where
+                # Gauss–Newton's contraction is slow: there its matrix costs more)
+                mode = "newton"
+                switches += 1
+                factor = None
+        if mode == "newton" and cheap:
+            factor = None  # a new matrix at every Newton step on a small mesh
         if alpha < 1.0 or (not first and rate > 0.3):
             factor = None
     g = _assemble_gradient(ev, fixed)
     gnorm = float(np.max(np.abs(g)))
+    trace.append(gnorm)
+    if shifts:
+        notes["shifts"] = shifts
+    if switches:
+        notes["switches"] = switches
     converged = met or step_norm < 1e-6 * (1 + float(np.max(np.abs(V)))) or gnorm < 1e-8 * (1 + ev.cost)
     info = SolverInfo(method=label, iterations=it, residual=gnorm, cost_history=history, converged=converged, notes=notes)
     return X, V, A, info, ev
@@ -483,7 +591,7 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
             for lv, coarse in enumerate(levels):
                 if lv > 0:
                     Xc, Vc, Ac, evc = _transfer(problem, levels[lv - 1], coarse, Xc, Vc, Ac, evc, W, log_segments, max_iter, repair_args)
-                Xc, Vc, Ac, _, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=1e-7, max_iter=max_iter,
+                Xc, Vc, Ac, _, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=COARSE_TOL, max_iter=max_iter,
                                                    label="direct/coarse", ev=evc)
             X, V, A, ev0 = _transfer(problem, levels[-1], mesh, Xc, Vc, Ac, evc, W, log_segments, max_iter, repair_args)
         else:
@@ -521,7 +629,7 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
     evaluation (gradient and matrix: the next solve starts from it); the geodesic /
     repaired data instead if the resampled curve is not clear of the obstacles."""
     X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev), W)
-    ev = _evaluate(problem, mesh, X, V, A, True, True)
+    ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh))
     if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
         X, V, A, ev = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
     return X, V, A, ev
@@ -557,7 +665,7 @@ def _initial_data_evaluated(problem: Problem, mesh: Mesh, W, log_segments, max_i
     X, V, A = geodesic_guess(problem, mesh, W, log_segments)
     if not problem.obstacles:
         return X, V, A, None
-    ev = _evaluate(problem, mesh, X, V, A, True, True)
+    ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh))
     if not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
         ev = None
         free = problem.without_obstacles()

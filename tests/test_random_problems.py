@@ -10,9 +10,6 @@ import planner
 import random_problems as gen
 
 N = 100
-#: Gauss–Newton converges linearly against this barrier (the potentials' indefinite
-#: Hessian part is dropped) and stops at max_iter; the Newton step of issue 17 is needed
-KNOWN_SLOW = {("rn", 59)}
 
 
 def _check(kind, seed):
@@ -20,8 +17,6 @@ def _check(kind, seed):
     try:
         traj = planner.solve(pb, dt=0.02)
     except planner.SolverError as exc:
-        if (kind, seed) in KNOWN_SLOW:
-            pytest.xfail(f"{kind} seed {seed}: {exc}")
         raise AssertionError(f"{kind} seed {seed}: {exc}") from exc
     assert np.max(traj.waypoint_errors()) < 1e-9, f"{kind} seed {seed}"
     assert max(traj.end_velocity_errors()) < 1e-9, f"{kind} seed {seed}"
@@ -42,8 +37,6 @@ def test_random_admissible_problems(kind):
     for seed in range(N):
         try:
             _check(kind, seed)
-        except pytest.xfail.Exception:
-            continue
         except AssertionError as exc:
             failures.append(str(exc))
     assert not failures, "\n".join(failures)
