@@ -43,7 +43,9 @@ REFINEMENTS = 3
 MU_MIN = 1e-12
 MU_FIRST = 1e-4
 #: step tolerance of the ladder's coarse levels (their solutions only start the next level)
-COARSE_TOL = float(os.environ.get("PLANNER_COARSE_TOL", "1e-4"))
+COARSE_TOL = float(os.environ.get("PLANNER_COARSE_TOL", "1e-3"))
+#: Gauss–Newton's contraction rate above which a full step leads to Newton
+NEWTON_RATE = float(os.environ.get("PLANNER_NEWTON_RATE", "0.3"))
 #: below this estimated extra cost [µs] of the matrix, Newton rebuilds it at every step
 NEWTON_REBUILD_US = 50.0
 
@@ -377,7 +379,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             if mode == "newton" and alpha < 1.0:
                 mode = "gauss-newton"  # the Newton model did not hold over the step
                 switches += 1
-            elif mode == "gauss-newton" and alpha == 1.0 and (cheap or (not first and rate > 0.3)):
+            elif mode == "gauss-newton" and alpha == 1.0 and (cheap or (not first and rate > NEWTON_RATE)):
                 # a full step: the local regime, where Newton's matrix gives quadratic
                 # convergence instead of Gauss–Newton's linear (on a fine mesh only where
                 # Gauss–Newton's contraction is slow: there its matrix costs more)
