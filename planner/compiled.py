@@ -26,6 +26,11 @@ from . import kernels
 from .interpolation import hermite_basis
 
 
+#: the Newton matrix's evaluation time over the Gauss–Newton one's (measured at 187 SE(3)
+#: intervals: 8.3 against 5.4 ms), for the thread choice
+NEWTON_COST_RATIO = 1.6
+
+
 def enabled() -> bool:
     """False when ``PLANNER_KERNELS=numpy`` is set."""
     return os.environ.get("PLANNER_KERNELS", "").lower() != "numpy"
@@ -269,6 +274,8 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     threads = kernels.thread_count(M * kernels.COST_US["chart"])
     kernels.run_chunks(kernels.chart_data, nchunk, (*k.marks, Xf, V, A, chart), threads)
     cost_us = M * kernels.COST_US["hessian" if hessian else ("gradient" if want else "energy")]
+    if hessian and newton:
+        cost_us *= NEWTON_COST_RATIO
     args = (*k.marks, Xf, V, A, h, _unit_basis(tau, 2), _arr(weights), k.gi, k.gv, k.ri, k.rv,
             k.inertia, k.cholT, float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx,
             ob.Qs, ob.rho2, ob.otaus, ob.oidx, want, bool(hessian), newton, chart, grad, hess, vq, w2q,
