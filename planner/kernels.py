@@ -812,7 +812,7 @@ def chart_data(counter, nchunk, gate, se3, so3, se2, X, V, A, chart):
     return _done(counter)
 
 
-@njit(**_INL)
+@njit(**_LEAF)
 def _sphere_hessian(se3, se2, P, gsum, wsum, rr, HVx):
     """HVx += the spheres' Hessian along the exponential beyond its PSD part 8Pᵀ(Σ τ d dᵀ/f³)P
     (:func:`planner.discretisation._sphere_terms`): −2 wsum PᵀP − 2 Hp, Hp from ∂²p[gsum]
@@ -857,8 +857,8 @@ def _sphere_hessian(se3, se2, P, gsum, wsum, rr, HVx):
             HVx[2, 1] += rr[0]
 
 
-@njit(**_INL)
-def _newton_extra(n, gi, gv, ri, rv, inertia, sigma, om, v, a, w2, Gv, A0, ew, evv, HVx, have_dv,
+@njit(**_LEAF)
+def _newton_extra(se3, so3, se2, gi, gv, ri, rv, inertia, sigma, om, v, a, w2, Gv, A0, ew, evv, HVx, have_dv,
                   Es, Nv, Nw, adv, ada, Ce, Cx, F0, Y, Z, gte):
     """Es (3n, 3n) = sym(K) − the Gauss–Newton part at one point (K of
     :func:`planner.discretisation.newton_point_matrices`). With N_y[k, j] = (∇_{e_j} y)_k,
@@ -868,7 +868,9 @@ def _newton_extra(n, gi, gv, ri, rv, inertia, sigma, om, v, a, w2, Gv, A0, ew, e
         [0,0] = −A0ᵀY − Γ_vᵀZ + F0ᵀad_v + C_eᵀad_a + ½ω HVx,  [1,0] = −2Γ_vᵀY − Z + 2C_eᵀad_v,
         [2,0] = −Y,  [0,1] = F0ᵀ + C_eᵀad_v,  [1,1] = 2C_eᵀ,  [0,2] = C_eᵀ,
     the rest zero (δw₂ − δw₂[u] = −N_{w₂}u and δv − (u' + Γ_v u) = −N_v u act on u alone),
-    HVx the potentials' Hessian beyond the PSD part."""
+    HVx the potentials' Hessian beyond the PSD part. (A function of its own, not inlined:
+    the kernel it serves compiles faster; the group markers keep n a constant.)"""
+    n = _dim(se3, so3, se2, Gv)
     for i in range(n):
         for j in range(n):
             Nv[i, j] = 0.0
@@ -946,6 +948,30 @@ def _newton_extra(n, gi, gv, ri, rv, inertia, sigma, om, v, a, w2, Gv, A0, ew, e
             Es[n + i, 2 * n + j] = 0.0
             Es[2 * n + i, n + j] = 0.0
             Es[2 * n + i, 2 * n + j] = 0.0
+
+
+@njit(**_LEAF)
+def _newton_accumulate(se3, so3, se2, Gv, B, Es, Tq, Hx, first):
+    """Hx += (B ⊗ I)ᵀ Es (B ⊗ I), lower triangle (zeroed first if ``first``): T = Es (B ⊗ I)
+    (Es's zero blocks skipped), then Hx[(j, b), (k, c)] += Σ_d B[d, j] T[(d, b), (k, c)]."""
+    n = _dim(se3, so3, se2, Gv)  # (Gv: any n × n array)
+    if first:
+        for r in range(6 * n):
+            for c_ in range(r + 1):
+                Hx[r, c_] = 0.0
+    for k in range(6):
+        b0, b1, b2 = B[0, k], B[1, k], B[2, k]
+        for r in range(n):
+            for cc in range(n):
+                Tq[r, k * n + cc] = Es[r, cc] * b0 + Es[r, n + cc] * b1 + Es[r, 2 * n + cc] * b2
+                Tq[n + r, k * n + cc] = Es[n + r, cc] * b0 + Es[n + r, n + cc] * b1
+                Tq[2 * n + r, k * n + cc] = Es[2 * n + r, cc] * b0
+    for j in range(6):
+        b0, b1, b2 = B[0, j], B[1, j], B[2, j]
+        for b in range(n):
+            r = j * n + b
+            for c_ in range(r + 1):
+                Hx[r, c_] += b0 * Tq[b, c_] + b1 * Tq[n + b, c_] + b2 * Tq[2 * n + b, c_]
 
 
 @njit(**_ENTRY)
@@ -1198,27 +1224,9 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                     for b in range(n):
                         grad[m, j * n + b] += B[0, j] * gu[0, b] + B[1, j] * gu[1, b] + B[2, j] * gu[2, b]
                 if want_hess and want_newton:
-                    _newton_extra(n, gi, gv, ri, rv, inertia, sigma, om, v, a, w2, Gv, A0, ew, evv, HVx, have_dv,
-                                  Es, Nv, Nw, adv, ada, Ce, Cx, F0, Ym, Zm, gte)
-                    if q == 0:
-                        for r in range(6 * n):
-                            for c_ in range(r + 1):
-                                Hx[r, c_] = 0.0
-                    # Hx += (B ⊗ I)ᵀ Es (B ⊗ I), lower triangle: T = Es (B ⊗ I) (Es's zero
-                    # blocks skipped), then Hx[(j, b), (k, c)] += Σ_d B[d, j] T[(d, b), (k, c)]
-                    for k in range(6):
-                        b0, b1, b2 = B[0, k], B[1, k], B[2, k]
-                        for r in range(n):
-                            for cc in range(n):
-                                Tq[r, k * n + cc] = Es[r, cc] * b0 + Es[r, n + cc] * b1 + Es[r, 2 * n + cc] * b2
-                                Tq[n + r, k * n + cc] = Es[n + r, cc] * b0 + Es[n + r, n + cc] * b1
-                                Tq[2 * n + r, k * n + cc] = Es[2 * n + r, cc] * b0
-                    for j in range(6):
-                        b0, b1, b2 = B[0, j], B[1, j], B[2, j]
-                        for b in range(n):
-                            r = j * n + b
-                            for c_ in range(r + 1):
-                                Hx[r, c_] += b0 * Tq[b, c_] + b1 * Tq[n + b, c_] + b2 * Tq[2 * n + b, c_]
+                    _newton_extra(se3, so3, se2, gi, gv, ri, rv, inertia, sigma, om, v, a, w2, Gv, A0, ew, evv, HVx,
+                                  have_dv, Es, Nv, Nw, adv, ada, Ce, Cx, F0, Ym, Zm, gte)
+                    _newton_accumulate(se3, so3, se2, Gv, B, Es, Tq, Hx, q == 0)
                 if want_hess:
                     sq = math.sqrt(om)
                     # S[r, b, d]: weighted residual Jacobian in u_d
