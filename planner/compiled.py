@@ -26,6 +26,11 @@ from . import kernels
 from .interpolation import hermite_basis
 
 
+#: the Newton matrix's evaluation time over the Gauss–Newton one's (measured at 187 SE(3)
+#: intervals: 8.3 against 5.4 ms), for the thread choice
+NEWTON_COST_RATIO = 1.6
+
+
 def enabled() -> bool:
     """False when ``PLANNER_KERNELS=numpy`` is set."""
     return os.environ.get("PLANNER_KERNELS", "").lower() != "numpy"
@@ -252,7 +257,11 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     A = _arr(A)
     h = _arr(mesh.h)
     chart = np.empty((M, 3, n))
-    want = gradient or hessian
+    want = bool(gradient or hessian)
+    from .discretisation import MATRIX
+
+    kind = hessian if isinstance(hessian, str) else MATRIX
+    newton = kind == "newton"
     grad = np.empty((M, 6 * n)) if want else np.empty((0, 0))
     hess = scratch("hessian", (M, 6 * n, 6 * n)) if hessian else np.empty((0, 0, 0))
     vq = np.empty((M, Q, n))
@@ -265,9 +274,11 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     threads = kernels.thread_count(M * kernels.COST_US["chart"])
     kernels.run_chunks(kernels.chart_data, nchunk, (*k.marks, Xf, V, A, chart), threads)
     cost_us = M * kernels.COST_US["hessian" if hessian else ("gradient" if want else "energy")]
+    if hessian and newton:
+        cost_us *= NEWTON_COST_RATIO
     args = (*k.marks, Xf, V, A, h, _unit_basis(tau, 2), _arr(weights), k.gi, k.gv, k.ri, k.rv,
             k.inertia, k.cholT, float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx,
-            ob.Qs, ob.rho2, ob.otaus, ob.oidx, bool(want), bool(hessian), chart, grad, hess, vq, w2q,
+            ob.Qs, ob.rho2, ob.otaus, ob.oidx, want, bool(hessian), newton, chart, grad, hess, vq, w2q,
             acc_c, vel_c, feas_c, pots_c)
     kernels.run_chunks(kernels.evaluate, nchunk, args, kernels.thread_count(cost_us))
     acc = float(np.sum(acc_c))
@@ -285,7 +296,8 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     ev = CurveEvaluation(cost, terms, feasible, None, vq, w2q, chart=chart_t)
     if want and feasible:
         ev.gradient = grad
-        ev.matrix_builder = lambda: evaluate(problem, mesh, X, V, A, True, True, tau, weights).hessian
+        ev.matrix_builder = lambda: evaluate(problem, mesh, X, V, A, True, kind, tau, weights).hessian
+        ev.matrix_kind = kind
         if hessian:
             ev.hessian = hess
     return ev
