@@ -361,6 +361,80 @@ def _joint_adjacent(model: Any, a: int, b: int) -> bool:
     return a == b or model.parents[a] == b or model.parents[b] == a
 
 
+#: [m] a vertex this far outside a hull's face plane still counts as inside it (rounding)
+_CONTAIN_TOL = 1e-9
+
+
+def _contained_geometries(collision_model: Any) -> set[int]:
+    """Geometries that lie inside the convex hull of another geometry on the same joint.
+
+    The planner measures distances between convex hulls (meshes are replaced by their
+    hulls, :class:`~planner.robot_collision.RobotCollision`). If G ⊂ hull(H), G and H on
+    one rigid body, then every distance to G is at least the distance to H: a pair with G
+    never detects a collision that the same pair with H does not, and if the SRDF
+    disables the pair with H (its author judged the body never to meet that link), the
+    pair with G is not meant to be tested either. Such G are flange or tool markers (the
+    UR5's 1 cm ``ee_link`` box sits inside ``wrist_3_link``'s hull): the SRDF seldom
+    names them, and its pairs with the links next to the body then stay enabled and
+    within the influence distance in every configuration (UR5: wrist_1–ee_link at
+    49.8–52.1 mm over the whole joint space), a permanent barrier force on the hull's
+    facets. Boxes, convex shapes, meshes (their hulls) and spheres can be contained;
+    hulls, boxes and convex shapes can contain. Of two geometries inside each other, the
+    first in the model stays.
+    """
+    import coal
+    from scipy.spatial import ConvexHull
+
+    from .robot_collision import _geometry_points
+
+    geoms = collision_model.geometryObjects
+    n = len(geoms)
+
+    def local(go):
+        """(points in the joint frame or None, radius about them)."""
+        g = go.geometry
+        sr = getattr(g, "getSweptSphereRadius", None)
+        sr = float(sr()) if sr is not None else 0.0
+        if isinstance(g, coal.Sphere):
+            pts, r = np.zeros((1, 3)), float(g.radius) + sr
+        else:
+            pts, r = _geometry_points(g), sr
+            if pts is None or len(pts) == 0:
+                return None, 0.0
+        R, t = np.array(go.placement.rotation), np.array(go.placement.translation)
+        return pts @ R.T + t, r
+
+    shapes = [local(go) for go in geoms]
+    planes: dict[int, np.ndarray | None] = {}
+
+    def hull_planes(h):
+        if h not in planes:
+            pts, r = shapes[h]
+            ok = pts is not None and r == 0.0 and not isinstance(geoms[h].geometry, coal.Sphere)
+            try:
+                planes[h] = ConvexHull(pts).equations if ok and len(pts) >= 4 else None
+            except Exception:  # degenerate (flat) point sets contain nothing
+                planes[h] = None
+        return planes[h]
+
+    def inside(g, h):
+        pts, r = shapes[g]
+        E = hull_planes(h)
+        if pts is None or E is None:
+            return False
+        return bool(np.all(pts @ E[:, :3].T + E[:, 3] + r <= _CONTAIN_TOL))
+
+    dropped: set[int] = set()
+    for g in range(n):
+        for h in range(n):
+            if h == g or h in dropped or geoms[h].parentJoint != geoms[g].parentJoint:
+                continue
+            if inside(g, h) and not (h > g and inside(h, g)):
+                dropped.add(g)
+                break
+    return dropped
+
+
 # --------------------------------------------------------------------------- Robot
 class Robot:
     """A Pinocchio model with its collision and visual geometry, possibly reduced.
@@ -388,8 +462,13 @@ class Robot:
         self_collision_pairs: sorted (i, j) indices into ``collision_model`` of the
             geometry pairs to test for self-collision; also set as the collision model's
             pairs. Built only from an SRDF: every pair of geometries, minus the SRDF's
-            ``disable_collisions`` and minus pairs on the same rigid body or on two
-            bodies joined by one joint. Without an SRDF there are no self pairs.
+            ``disable_collisions``, minus pairs on the same rigid body or on two
+            bodies joined by one joint, and minus the pairs of a geometry that lies
+            inside the convex hull of another geometry on its body (a flange marker
+            such as the UR5's ``ee_link``: its distances are never below that
+            geometry's, ``contained_geometries``). Without an SRDF there are no self
+            pairs.
+        contained_geometries: sorted indices of those contained geometries.
         urdf, srdf: the files loaded.
     """
 
@@ -495,7 +574,11 @@ class Robot:
         self.collision_model = collision_r
         self.visual_model = visual_r
 
-        # Self-collision pairs on the reduced geometry (pin keeps the pairs and indices).
+        # Self-collision pairs on the reduced geometry (pin keeps the pairs and indices),
+        # without the geometries inside another's hull on their body (see
+        # _contained_geometries).
+        contained = _contained_geometries(collision_r) if collision_r.collisionPairs else set()
+        self.contained_geometries: list[int] = sorted(contained)
         pairs = sorted(
             (min(p.first, p.second), max(p.first, p.second))
             for p in collision_r.collisionPairs
@@ -504,6 +587,7 @@ class Robot:
                 collision_r.geometryObjects[p.first].parentJoint,
                 collision_r.geometryObjects[p.second].parentJoint,
             )
+            and p.first not in contained and p.second not in contained
         )
         collision_r.removeAllCollisionPairs()
         for i, j in pairs:
