@@ -404,6 +404,8 @@ def _contained_geometries(collision_model: Any) -> set[int]:
         R, t = np.array(go.placement.rotation), np.array(go.placement.translation)
         return pts @ R.T + t, r
 
+    if len({int(go.parentJoint) for go in geoms}) == n:  # one geometry per body
+        return set()
     shapes = [local(go) for go in geoms]
     planes: dict[int, np.ndarray | None] = {}
 
@@ -425,14 +427,43 @@ def _contained_geometries(collision_model: Any) -> set[int]:
         return bool(np.all(pts @ E[:, :3].T + E[:, 3] + r <= _CONTAIN_TOL))
 
     dropped: set[int] = set()
+    joint = [int(go.parentJoint) for go in geoms]
     for g in range(n):
         for h in range(n):
-            if h == g or h in dropped or geoms[h].parentJoint != geoms[g].parentJoint:
+            if h == g or h in dropped or joint[h] != joint[g]:
                 continue
             if inside(g, h) and not (h > g and inside(h, g)):
                 dropped.add(g)
                 break
     return dropped
+
+
+def _hull_contacts(model: Any, collision_model: Any, pairs: list[tuple[int, int]], q: np.ndarray) -> set[tuple[int, int]]:
+    """The pairs whose convex hulls (the planner's collision shapes) touch or overlap at
+    q: signed distance ≤ 0 from coal, meshes replaced by their hulls."""
+    import coal
+
+    from .robot_collision import convex_hull
+
+    if not pairs:
+        return set()
+    gm = pin.GeometryModel()
+    used = sorted({g for p in pairs for g in p})
+    index = {}
+    for g in used:
+        go = collision_model.geometryObjects[g].copy()
+        if isinstance(go.geometry, coal.BVHModelBase):
+            go.geometry = convex_hull(np.array(go.geometry.vertices(), dtype=float))
+        index[g] = gm.addGeometryObject(go)
+    for a, b in pairs:
+        gm.addCollisionPair(pin.CollisionPair(index[a], index[b]))
+    gd = pin.GeometryData(gm)
+    for req in gd.distanceRequests:
+        req.enable_signed_distance = True
+    data = model.createData()
+    pin.forwardKinematics(model, data, q)
+    pin.updateGeometryPlacements(model, data, gm, gd)
+    return {p for k, p in enumerate(pairs) if pin.computeDistance(gm, gd, k).min_distance <= 0}
 
 
 # --------------------------------------------------------------------------- Robot
@@ -468,7 +499,12 @@ class Robot:
             such as the UR5's ``ee_link``: its distances are never below that
             geometry's, ``contained_geometries``). Without an SRDF there are no self
             pairs.
+            Pairs whose hulls meet at the reference configuration are left out too
+            (``reference_contacts``).
         contained_geometries: sorted indices of those contained geometries.
+        reference_contacts: sorted self pairs left out because the geometries' convex
+            hulls touch or overlap at the reference configuration (solo12's base and
+            upper legs).
         urdf, srdf: the files loaded.
     """
 
@@ -589,6 +625,22 @@ class Robot:
             )
             and p.first not in contained and p.second not in contained
         )
+        # ... and without the pairs whose hulls meet at the reference configuration (the
+        # SRDF's valid pose: the hulls of links joined through a short link, e.g. solo12's
+        # base and upper legs, overlap there and in every other configuration; MoveIt's
+        # setup assistant disables such "default" pairs too).
+        q_ref_r = np.array(pin.neutral(model_r), dtype=float)
+        for jid in range(1, model_r.njoints):
+            jr = model_r.joints[jid]
+            jf = model.joints[model.getJointId(model_r.names[jid])]
+            q_ref_r[jr.idx_q : jr.idx_q + jr.nq] = self.full_reference[jf.idx_q : jf.idx_q + jf.nq]
+        touching = _hull_contacts(model_r, collision_r, pairs, q_ref_r)
+        if touching:
+            geo = collision_r.geometryObjects
+            logger.info("%s: self pairs whose hulls meet at the reference configuration left out: %s",
+                        self.name, ", ".join(f"{geo[a].name}–{geo[b].name}" for a, b in sorted(touching)))
+        self.reference_contacts: list[tuple[int, int]] = sorted(touching)
+        pairs = [p for p in pairs if p not in touching]
         collision_r.removeAllCollisionPairs()
         for i, j in pairs:
             collision_r.addCollisionPair(pin.CollisionPair(i, j))
@@ -610,12 +662,7 @@ class Robot:
         self.upper = _readonly(upper)
         self.velocity_limit = _readonly(velocity)
         self.bounded = _readonly(np.isfinite(lower) & np.isfinite(upper))
-        q_ref = np.array(pin.neutral(model_r), dtype=float)
-        for jid in range(1, model_r.njoints):
-            jr = model_r.joints[jid]
-            jf = model.joints[model.getJointId(model_r.names[jid])]
-            q_ref[jr.idx_q : jr.idx_q + jr.nq] = self.full_reference[jf.idx_q : jf.idx_q + jf.nq]
-        self.q_reference = _readonly(q_ref)
+        self.q_reference = _readonly(q_ref_r)
         self.reference = self.q_reference
 
     # ----------------------------------------------------------------- constructors

@@ -228,3 +228,21 @@ def test_other_robots_solve_clear_inside_limits_through_waypoints(name):
     if obstacles:
         assert np.min(traj.clearance_profile(s["t"])) > 0
     assert "peak |v|" in traj.summary()
+
+
+def test_ur5_pan_with_self_collision_converges_like_without():
+    """The UR5's 1.6 rad shoulder pan in 2 s: with the SRDF's self pairs on it converges
+    as fast as without them (the ee_link box's pairs, inside wrist_3_link's hull, once
+    sat inside the influence distance everywhere and stalled Gauss–Newton at 100
+    iterations), and to the same J (no self pair is within the influence distance)."""
+    robot = Robot.from_example("ur5")
+    q0 = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])
+    q1 = q0 + np.array([1.6, 0, 0, 0, 0, 0])
+    out = {}
+    for self_collision in (True, False):
+        space = JointSpace(robot, self_collision=self_collision)
+        pb = planner.Problem(space, [0.0, 2.0], [q0, q1], np.zeros(6), np.zeros(6))
+        out[self_collision] = traj = planner.solve(pb, dt=0.1)
+        assert traj.info.converged and traj.info.iterations <= 20
+    assert out[True].cost == pytest.approx(out[False].cost, rel=1e-8)
+    assert np.min(JointSpace(robot).self_clearance(out[True].sample(100.0)["q"])) > 0

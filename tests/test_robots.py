@@ -87,6 +87,42 @@ def test_ur5():
     np.testing.assert_allclose(ur5.upper, [2 * np.pi, 2 * np.pi, np.pi] + [2 * np.pi] * 3)
 
 
+def test_contained_geometries_have_no_self_pairs(panda):
+    """A geometry inside another's hull on its body (a flange marker) is left out of the
+    self pairs: the UR5's 1 cm ee_link box sits inside wrist_3_link's hull, the Panda's
+    finger_1 boxes inside the hand's."""
+    ur5 = Robot.from_example("ur5")
+    for robot, expected in ((ur5, {"ee_link_0"}), (panda, {"panda_leftfinger_1", "panda_rightfinger_1"})):
+        geoms = robot.collision_model.geometryObjects
+        assert {geoms[g].name for g in robot.contained_geometries} == expected
+        used = {g for p in robot.self_collision_pairs for g in p}
+        assert not used & set(robot.contained_geometries)
+    # the SRDF's other pairs are kept: 16 enabled pairs, minus ee_link's 5
+    assert len(ur5.self_collision_pairs) == 11
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_no_self_pair_is_always_within_the_influence(name):
+    """Every enabled self pair leaves the default influence distance (0.1 m) somewhere in
+    the joint box: a pair inside it everywhere is a permanent barrier force (the UR5's
+    wrist_1–ee_link pair sat at 49.8–52.1 mm in every configuration, and the solves with
+    self collision did not converge)."""
+    from planner.robot_collision import RobotCollision
+
+    robot = Robot.from_example(name)
+    rc = RobotCollision(robot.model, robot.collision_model, [], self_pairs=robot.self_collision_pairs,
+                        influence=0.1)
+    rng = np.random.default_rng(0)
+    lo = np.maximum(robot.lower, -np.pi)
+    hi = np.minimum(robot.upper, np.pi)
+    dmax = np.full(rc.num_pairs, -np.inf)
+    for _ in range(300):
+        dmax = np.maximum(dmax, rc.distances(rng.uniform(lo, hi)))
+        if np.all(dmax > 0.1):
+            break
+    assert np.all(dmax > 0.1), [rc.pair_names()[k] for k in np.flatnonzero(dmax <= 0.1)]
+
+
 def test_free_flyer_root():
     solo = Robot.from_example("solo12")
     assert (solo.nq, solo.nv) == (19, 18)
