@@ -203,8 +203,9 @@ def test_other_robots_solve_clear_inside_limits_through_waypoints(name):
     waypoints."""
     robot = Robot.from_example(name)
     # solo12's standing pose puts the convex hulls of its base and upper legs 4 mm into
-    # each other (the meshes themselves are clear): its self pairs are left out here
-    space = JointSpace(robot, self_collision=name != "solo12")
+    # each other (the meshes themselves are clear): Robot leaves those pairs out
+    # (reference_contacts), the other self pairs stay on
+    space = JointSpace(robot)
     q0 = np.clip(robot.q_reference, robot.lower + 0.06, robot.upper - 0.06)
     if name == "ur5":
         q0 = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])  # elbow up, tool down
