@@ -11,6 +11,8 @@
 4. A profile of the bookshelf solve: the share of dynamics (Pinocchio's rnea and its
    derivatives), distances (coal, broad phase, Jacobians) and linear algebra (banded
    Cholesky, numpy) in the total.
+5. The UR5's 1.6 rad shoulder pan in 2 s (dt = 0.1) with and without its self pairs,
+   with a falling ball, and through a middle waypoint with optimised times.
 """
 
 from __future__ import annotations
@@ -109,14 +111,47 @@ def profile_bookshelf():
     return out
 
 
+def ur5_pan():
+    robot = planner.Robot.from_example("ur5")
+    q0 = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])
+    q1 = q0 + np.array([1.6, 0, 0, 0, 0, 0])
+    z = np.zeros(6)
+    ball = planner.Sphere([0.36, 0.52, 0.59], 0.08, 1e-3, velocity=[0, 0, -0.3])
+    cases = {
+        "no self collision": (planner.Problem(planner.JointSpace(robot, self_collision=False), [0, 2], [q0, q1], z, z), {}),
+        "self collision": (planner.Problem(planner.JointSpace(robot), [0, 2], [q0, q1], z, z), {}),
+        "self collision + falling ball": (
+            planner.Problem(planner.JointSpace(robot), [0, 2], [q0, q1], z, z, obstacles=[ball]), {}),
+        "self collision, waypoint at 0.81 s, optimize_times": (
+            planner.Problem(planner.JointSpace(robot), [0, 0.81, 2], [q0, 0.5 * (q0 + q1), q1], z, z),
+            {"optimize_times": True}),
+    }
+    rows = []
+    for name, (problem, kw) in cases.items():
+        t0 = time.perf_counter()
+        try:
+            traj, sec = _solve(problem, 0.1, **kw)
+            rows.append({"case": name, "seconds": sec, "iterations": traj.info.iterations, "J": traj.cost,
+                         "status": "solved"})
+        except planner.PlannerError as exc:
+            rows.append({"case": name, "seconds": time.perf_counter() - t0,
+                         "status": str(exc).splitlines()[0][:80]})
+        print(f"ur5 {name}: {rows[-1]}")
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="dt = 0.01 and 0.005 only, 1 and 10 boxes")
     ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "robot.json")
+    ap.add_argument("--only", choices=["bookshelf", "obstacles", "profile", "ur5"], action="append",
+                    help="run only these sections (repeatable)")
     args = ap.parse_args(argv)
     dts = [0.01, 0.005] if args.quick else [0.01, 0.005, 0.002, 0.001]
     counts = [1, 10] if args.quick else [1, 10, 100]
-    res = {"bookshelf": bookshelf(dts), "obstacles": obstacle_count(counts), "profile": profile_bookshelf()}
+    sections = {"bookshelf": lambda: bookshelf(dts), "obstacles": lambda: obstacle_count(counts),
+                "profile": profile_bookshelf, "ur5": ur5_pan}
+    res = {k: f() for k, f in sections.items() if not args.only or k in args.only}
     import os
 
     res["load_average"] = os.getloadavg()
