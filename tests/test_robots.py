@@ -101,12 +101,13 @@ def test_contained_geometries_have_no_self_pairs(panda):
     assert len(ur5.self_collision_pairs) == 11
 
 
-@pytest.mark.parametrize("name", ["ur5", "panda"])
+@pytest.mark.parametrize("name", ["ur5", "panda", "solo12"])
 def test_no_self_pair_is_always_within_the_influence(name):
     """Every enabled self pair leaves the default influence distance (0.1 m) somewhere in
     the joint box: a pair inside it everywhere is a permanent barrier force (the UR5's
     wrist_1–ee_link pair sat at 49.8–52.1 mm in every configuration, and the solves with
-    self collision did not converge)."""
+    self collision did not converge; solo12's base and upper-leg hulls overlapped in
+    every configuration)."""
     from planner.robot_collision import RobotCollision
 
     robot = Robot.from_example(name)
@@ -117,7 +118,8 @@ def test_no_self_pair_is_always_within_the_influence(name):
     hi = np.minimum(robot.upper, np.pi)
     dmax = np.full(rc.num_pairs, -np.inf)
     for _ in range(300):
-        dmax = np.maximum(dmax, rc.distances(rng.uniform(lo, hi)))
+        q = pin.normalize(robot.model, rng.uniform(lo, hi))  # solo12's base quaternion
+        dmax = np.maximum(dmax, rc.distances(q))
         if np.all(dmax > 0.1):
             break
     assert np.all(dmax > 0.1), [rc.pair_names()[k] for k in np.flatnonzero(dmax <= 0.1)]
