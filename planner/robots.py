@@ -361,6 +361,111 @@ def _joint_adjacent(model: Any, a: int, b: int) -> bool:
     return a == b or model.parents[a] == b or model.parents[b] == a
 
 
+#: [m] a vertex this far outside a hull's face plane still counts as inside it (rounding)
+_CONTAIN_TOL = 1e-9
+
+
+def _contained_geometries(collision_model: Any) -> set[int]:
+    """Geometries that lie inside the convex hull of another geometry on the same joint.
+
+    The planner measures distances between convex hulls (meshes are replaced by their
+    hulls, :class:`~planner.robot_collision.RobotCollision`). If G ⊂ hull(H), G and H on
+    one rigid body, then every distance to G is at least the distance to H: a pair with G
+    never detects a collision that the same pair with H does not, and if the SRDF
+    disables the pair with H (its author judged the body never to meet that link), the
+    pair with G is not meant to be tested either. Such G are flange or tool markers (the
+    UR5's 1 cm ``ee_link`` box sits inside ``wrist_3_link``'s hull): the SRDF seldom
+    names them, and its pairs with the links next to the body then stay enabled and
+    within the influence distance in every configuration (UR5: wrist_1–ee_link at
+    49.8–52.1 mm over the whole joint space), a permanent barrier force on the hull's
+    facets. Boxes, convex shapes, meshes (their hulls) and spheres can be contained;
+    hulls, boxes and convex shapes can contain. Of two geometries inside each other, the
+    first in the model stays.
+    """
+    import coal
+    from scipy.spatial import ConvexHull
+
+    from .robot_collision import _geometry_points
+
+    geoms = collision_model.geometryObjects
+    n = len(geoms)
+
+    def local(go):
+        """(points in the joint frame or None, radius about them)."""
+        g = go.geometry
+        sr = getattr(g, "getSweptSphereRadius", None)
+        sr = float(sr()) if sr is not None else 0.0
+        if isinstance(g, coal.Sphere):
+            pts, r = np.zeros((1, 3)), float(g.radius) + sr
+        else:
+            pts, r = _geometry_points(g), sr
+            if pts is None or len(pts) == 0:
+                return None, 0.0
+        R, t = np.array(go.placement.rotation), np.array(go.placement.translation)
+        return pts @ R.T + t, r
+
+    if len({int(go.parentJoint) for go in geoms}) == n:  # one geometry per body
+        return set()
+    shapes = [local(go) for go in geoms]
+    planes: dict[int, np.ndarray | None] = {}
+
+    def hull_planes(h):
+        if h not in planes:
+            pts, r = shapes[h]
+            ok = pts is not None and r == 0.0 and not isinstance(geoms[h].geometry, coal.Sphere)
+            try:
+                planes[h] = ConvexHull(pts).equations if ok and len(pts) >= 4 else None
+            except Exception:  # degenerate (flat) point sets contain nothing
+                planes[h] = None
+        return planes[h]
+
+    def inside(g, h):
+        pts, r = shapes[g]
+        E = hull_planes(h)
+        if pts is None or E is None:
+            return False
+        return bool(np.all(pts @ E[:, :3].T + E[:, 3] + r <= _CONTAIN_TOL))
+
+    dropped: set[int] = set()
+    joint = [int(go.parentJoint) for go in geoms]
+    for g in range(n):
+        for h in range(n):
+            if h == g or h in dropped or joint[h] != joint[g]:
+                continue
+            if inside(g, h) and not (h > g and inside(h, g)):
+                dropped.add(g)
+                break
+    return dropped
+
+
+def _hull_contacts(model: Any, collision_model: Any, pairs: list[tuple[int, int]], q: np.ndarray) -> set[tuple[int, int]]:
+    """The pairs whose convex hulls (the planner's collision shapes) touch or overlap at
+    q: signed distance ≤ 0 from coal, meshes replaced by their hulls."""
+    import coal
+
+    from .robot_collision import convex_hull
+
+    if not pairs:
+        return set()
+    gm = pin.GeometryModel()
+    used = sorted({g for p in pairs for g in p})
+    index = {}
+    for g in used:
+        go = collision_model.geometryObjects[g].copy()
+        if isinstance(go.geometry, coal.BVHModelBase):
+            go.geometry = convex_hull(np.array(go.geometry.vertices(), dtype=float))
+        index[g] = gm.addGeometryObject(go)
+    for a, b in pairs:
+        gm.addCollisionPair(pin.CollisionPair(index[a], index[b]))
+    gd = pin.GeometryData(gm)
+    for req in gd.distanceRequests:
+        req.enable_signed_distance = True
+    data = model.createData()
+    pin.forwardKinematics(model, data, q)
+    pin.updateGeometryPlacements(model, data, gm, gd)
+    return {p for k, p in enumerate(pairs) if pin.computeDistance(gm, gd, k).min_distance <= 0}
+
+
 # --------------------------------------------------------------------------- Robot
 class Robot:
     """A Pinocchio model with its collision and visual geometry, possibly reduced.
@@ -388,8 +493,18 @@ class Robot:
         self_collision_pairs: sorted (i, j) indices into ``collision_model`` of the
             geometry pairs to test for self-collision; also set as the collision model's
             pairs. Built only from an SRDF: every pair of geometries, minus the SRDF's
-            ``disable_collisions`` and minus pairs on the same rigid body or on two
-            bodies joined by one joint. Without an SRDF there are no self pairs.
+            ``disable_collisions``, minus pairs on the same rigid body or on two
+            bodies joined by one joint, and minus the pairs of a geometry that lies
+            inside the convex hull of another geometry on its body (a flange marker
+            such as the UR5's ``ee_link``: its distances are never below that
+            geometry's, ``contained_geometries``). Without an SRDF there are no self
+            pairs.
+            Pairs whose hulls meet at the reference configuration are left out too
+            (``reference_contacts``).
+        contained_geometries: sorted indices of those contained geometries.
+        reference_contacts: sorted self pairs left out because the geometries' convex
+            hulls touch or overlap at the reference configuration (solo12's base and
+            upper legs).
         urdf, srdf: the files loaded.
     """
 
@@ -495,7 +610,11 @@ class Robot:
         self.collision_model = collision_r
         self.visual_model = visual_r
 
-        # Self-collision pairs on the reduced geometry (pin keeps the pairs and indices).
+        # Self-collision pairs on the reduced geometry (pin keeps the pairs and indices),
+        # without the geometries inside another's hull on their body (see
+        # _contained_geometries).
+        contained = _contained_geometries(collision_r) if collision_r.collisionPairs else set()
+        self.contained_geometries: list[int] = sorted(contained)
         pairs = sorted(
             (min(p.first, p.second), max(p.first, p.second))
             for p in collision_r.collisionPairs
@@ -504,7 +623,24 @@ class Robot:
                 collision_r.geometryObjects[p.first].parentJoint,
                 collision_r.geometryObjects[p.second].parentJoint,
             )
+            and p.first not in contained and p.second not in contained
         )
+        # ... and without the pairs whose hulls meet at the reference configuration (the
+        # SRDF's valid pose: the hulls of links joined through a short link, e.g. solo12's
+        # base and upper legs, overlap there and in every other configuration; MoveIt's
+        # setup assistant disables such "default" pairs too).
+        q_ref_r = np.array(pin.neutral(model_r), dtype=float)
+        for jid in range(1, model_r.njoints):
+            jr = model_r.joints[jid]
+            jf = model.joints[model.getJointId(model_r.names[jid])]
+            q_ref_r[jr.idx_q : jr.idx_q + jr.nq] = self.full_reference[jf.idx_q : jf.idx_q + jf.nq]
+        touching = _hull_contacts(model_r, collision_r, pairs, q_ref_r)
+        if touching:
+            geo = collision_r.geometryObjects
+            logger.info("%s: self pairs whose hulls meet at the reference configuration left out: %s",
+                        self.name, ", ".join(f"{geo[a].name}–{geo[b].name}" for a, b in sorted(touching)))
+        self.reference_contacts: list[tuple[int, int]] = sorted(touching)
+        pairs = [p for p in pairs if p not in touching]
         collision_r.removeAllCollisionPairs()
         for i, j in pairs:
             collision_r.addCollisionPair(pin.CollisionPair(i, j))
@@ -526,12 +662,7 @@ class Robot:
         self.upper = _readonly(upper)
         self.velocity_limit = _readonly(velocity)
         self.bounded = _readonly(np.isfinite(lower) & np.isfinite(upper))
-        q_ref = np.array(pin.neutral(model_r), dtype=float)
-        for jid in range(1, model_r.njoints):
-            jr = model_r.joints[jid]
-            jf = model.joints[model.getJointId(model_r.names[jid])]
-            q_ref[jr.idx_q : jr.idx_q + jr.nq] = self.full_reference[jf.idx_q : jf.idx_q + jf.nq]
-        self.q_reference = _readonly(q_ref)
+        self.q_reference = _readonly(q_ref_r)
         self.reference = self.q_reference
 
     # ----------------------------------------------------------------- constructors
