@@ -14,17 +14,14 @@ import numpy as np
 
 import planner
 from planner import direct
-from planner.examples import hector_inertia, paper_se3_problem
-from planner.examples_so3 import so3_forbidden_problem
-from planner.examples_unicycle import paper_planar_body_problem
 
 
 def examples() -> dict:
     return {
-        "paper_se3 (two spheres)": paper_se3_problem(),
-        "paper_se3_hector": paper_se3_problem(hector_inertia()),
-        "so3_forbidden": so3_forbidden_problem(),
-        "planar_body (SE(2))": paper_planar_body_problem(),
+        "paper_se3 (two spheres)": planner.bundled("se3_two_spheres").problem,
+        "paper_se3_hector": planner.bundled("se3_hector").problem,
+        "so3_forbidden": planner.bundled("so3_forbidden").problem,
+        "planar_body (SE(2))": planner.bundled("planar_body").problem,
     }
 
 
