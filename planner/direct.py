@@ -32,6 +32,7 @@ from scipy.linalg.lapack import dpbtrf, dpbtrs
 from . import compiled, kernels
 from .discretisation import MATRIX, Mesh, _evaluate, evaluate_curve, fine_clearance
 from .errors import ProblemError, SolverDiagnostics, SolverError
+from .progress import report
 from .problem import Problem
 from .trajectory import SolverInfo, Trajectory
 
@@ -346,8 +347,8 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         if fresh:  # the shift follows how far the (shifted) model's step could go
             damping = max(damping * 0.1, MU_MIN) if alpha == 1.0 else max(damping * 10, MU_FIRST)
         history.append(ev.cost)
-        if verbose:
-            print(f"[{label}] it {it:3d}  J = {ev.cost:.10g}  |g| = {gnorm:.2e}  step = {step_norm:.2e}  alpha = {alpha:g}")
+        report(label, it, f"[{label}] it {it:3d}  J = {ev.cost:.10g}  |g| = {gnorm:.2e}  step = {step_norm:.2e}  "
+               f"alpha = {alpha:g}", cost=ev.cost, residual=gnorm, step=step_norm, alpha=alpha, verbose=verbose)
         first = not np.isfinite(prev_step)
         rate = 1.0 if first else step_norm / prev_step
         prev_step = step_norm

@@ -68,3 +68,14 @@ def test_unicycle_sqp_reports():
     sqp = [i for i in seen if i.step is not None]
     assert sqp and all(i.cost is not None and i.residual is not None and i.alpha is not None for i in sqp)
     assert sqp[-1].residual < 1e-6 and np.isfinite(traj.cost)
+
+
+def test_direct_method_reports_each_iteration_to_the_callback():
+    """The default method (the Gauss–Newton/Newton loop of planner.direct) reports every
+    iteration of every ladder level; the last level's last report is the solution's J."""
+    problem = planner.bundled("se3_two_spheres").problem
+    seen = []
+    traj = planner.solve(problem, dt=0.05, callback=seen.append)
+    assert seen and all(s.solver.startswith("direct") for s in seen)
+    assert all(s.cost is not None and s.residual is not None and s.step is not None for s in seen)
+    assert seen[-1].cost == pytest.approx(traj.cost, rel=1e-9)
