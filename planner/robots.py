@@ -383,7 +383,7 @@ def _contained_geometries(collision_model: Any) -> set[int]:
     first in the model stays.
     """
     import coal
-    from scipy.spatial import ConvexHull
+    from scipy.spatial import ConvexHull, QhullError
 
     from .robot_collision import _geometry_points
 
@@ -415,7 +415,7 @@ def _contained_geometries(collision_model: Any) -> set[int]:
             ok = pts is not None and r == 0.0 and not isinstance(geoms[h].geometry, coal.Sphere)
             try:
                 planes[h] = ConvexHull(pts).equations if ok and len(pts) >= 4 else None
-            except Exception:  # degenerate (flat) point sets contain nothing
+            except QhullError:  # degenerate (flat) point sets contain nothing
                 planes[h] = None
         return planes[h]
 
