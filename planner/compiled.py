@@ -258,7 +258,7 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     h = _arr(mesh.h)
     chart = np.empty((M, 3, n))
     want = bool(gradient or hessian)
-    from .discretisation import MATRIX
+    from .evaluation import MATRIX
 
     kind = hessian if isinstance(hessian, str) else MATRIX
     newton = kind == "newton"

@@ -38,14 +38,10 @@ import numpy as np
 
 from . import compiled
 from .errors import ProblemError
-from .evaluation import CurveEvaluation
+from .evaluation import MATRIX, CurveEvaluation
 from .interpolation import chart_end_data, chart_velocity_acceleration, hermite_basis
 from .problem import Problem
 
-#: the matrix the solver factors by default: "newton" (the symmetric part of the second
-#: variation, :func:`newton_point_matrices`) or "gauss-newton" (residual Jacobians plus
-#: the potentials' PSD Hessians). ``hessian="gauss-newton"`` asks for the latter per call
-MATRIX = "newton"
 
 GAUSS_POINTS = 5
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(GAUSS_POINTS)

@@ -12,6 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: the matrix the solver factors by default: "newton" (the symmetric part of the second
+#: variation, :func:`newton_point_matrices`) or "gauss-newton" (residual Jacobians plus
+#: the potentials' PSD Hessians). ``hessian="gauss-newton"`` asks for the latter per call
+MATRIX = "newton"
+
 
 @dataclass
 class CurveEvaluation:

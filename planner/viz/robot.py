@@ -22,6 +22,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from planner.viz.moving import _animate_moving_obstacles
 from planner.viz.scene import Scene, _add_pinocchio_geometry
 
 OBSTACLE_COLOR = 0xCC3333
@@ -187,8 +188,6 @@ def animate_robot(traj, scene: Scene | None = None, body: str = "auto", fps: flo
         scene.set_animation(node, tk - tk[0], oMg[:, i], fps=fps, loop=loop)
         moving += 1
     # moving spheres on the robot's timeline (centre c + ċ (t − T_0)), with their track
-    from planner.viz.animate import _animate_moving_obstacles
-
     _animate_moving_obstacles(scene, traj, tk, False, fps, loop)
     # the camera behind the robot's base, to its right, looking at its workspace
     origins = oMg[:, :, :3, 3].reshape(-1, 3)
