@@ -76,7 +76,9 @@ def optimize_waypoint_times(
     if dmin * N >= total:
         raise ProblemError(f"optimize_times: min_duration {dmin} s leaves no room in {total} s for {N} segments")
     steps = np.maximum(np.round(np.diff(times) / dt).astype(int), 2)
-    inner = {"tol": 1e-11, "max_iter": 100, **{k: v for k, v in options.items() if k not in ("guess",)}}
+    # SLSQP probes far points (segments squeezed to min_duration, J ~ 500× its optimum), where
+    # the warm-started solve needs more than the solver's usual 100 iterations
+    inner = {"tol": 1e-11, "max_iter": 400, **{k: v for k, v in options.items() if k not in ("guess",)}}
     solved: dict[tuple, Trajectory] = {}
     first = solve_direct(problem, dt=dt, steps=steps, **inner)
     solved[tuple(times)] = first
