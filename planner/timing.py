@@ -76,9 +76,7 @@ def optimize_waypoint_times(
     if dmin * N >= total:
         raise ProblemError(f"optimize_times: min_duration {dmin} s leaves no room in {total} s for {N} segments")
     steps = np.maximum(np.round(np.diff(times) / dt).astype(int), 2)
-    # SLSQP probes far points (segments squeezed to min_duration, J ~ 500× its optimum), where
-    # the warm-started solve needs more than the solver's usual 100 iterations
-    inner = {"tol": 1e-11, "max_iter": 400, **{k: v for k, v in options.items() if k not in ("guess",)}}
+    inner = {"tol": 1e-11, "max_iter": 100, **{k: v for k, v in options.items() if k not in ("guess",)}}
     solved: dict[tuple, Trajectory] = {}
     first = solve_direct(problem, dt=dt, steps=steps, **inner)
     solved[tuple(times)] = first
@@ -98,8 +96,25 @@ def optimize_waypoint_times(
 
     scale = abs(first.cost) + 1e-300
 
+    unconverged: dict[tuple, float] = {}
+
     def J(z):
-        return solve_at(z).cost / scale
+        key = tuple(np.round(z, 15))
+        if key in unconverged:
+            return unconverged[key] / scale
+        try:
+            return solve_at(z).cost / scale
+        except SolverError as exc:
+            # a probe of SLSQP's line search far from the optimum (e.g. segments squeezed to
+            # min_duration) whose inner solve ran out of iterations: the cost of its last
+            # iterate, a feasible curve at those times, bounds the minimum J there from
+            # above, and is far above the current J, so the line search backs off; the
+            # returned optimum itself must converge (solve_at(res.x) below raises otherwise)
+            history = exc.diagnostics.cost_history if exc.diagnostics is not None else []
+            if not history or not np.isfinite(history[-1]):
+                raise
+            unconverged[key] = float(history[-1])
+            return unconverged[key] / scale
 
     def dJ(z):
         h = fd_step * total
@@ -134,6 +149,7 @@ def optimize_waypoint_times(
         "initial_cost": first.cost,
         "cost": best.cost,
         "solves": count["solves"],
+        "unconverged_probes": len(unconverged),
         "iterations": int(res.nit),
         "converged": bool(res.success),
         "message": str(res.message),

@@ -71,14 +71,16 @@ def test_obstacles_and_lie_groups_lower_j():
 
 def test_paper_se3_optimum_at_dt_0_01():
     """dt = 0.01 on the paper's SE(3) example: SLSQP probes times that squeeze the first
-    two segments to min_duration (J ~ 3.8e5), where the warm-started solve needs ~100
-    Newton/Gauss–Newton iterations; the optimum stays J = 334.789 at (0.377, 1.019) s
-    (J = 682.32 at the paper's (0.74, 1.43) s)."""
+    two segments to min_duration (J ~ 3.8e5), where the warm-started solve runs out of
+    iterations; that probe counts with its last iterate's J (an upper bound, far above)
+    and the line search backs off. The optimum: J = 334.789 at (0.377, 1.019) s (J =
+    682.32 at the paper's (0.74, 1.43) s)."""
     pb = planner.bundled("se3_two_spheres").problem
     best = planner.solve(pb, dt=0.01, optimize_times=True)
     assert best.cost == pytest.approx(334.78925, rel=1e-6)
     assert best.waypoint_times[1:3] == pytest.approx([0.37718, 1.01875], abs=1e-4)
     assert np.all(best.clearance(16) > 0)
+    assert best.info.notes["timing"]["unconverged_probes"] >= 1  # the far probe was met
 
 
 def test_bad_input():
