@@ -143,7 +143,11 @@ def optimize_waypoint_times(
                        options={"maxiter": max_iter, "ftol": tol})
     except SolverError as exc:
         raise SolverError(f"optimize_times: an inner solve failed: {exc}", exc.diagnostics) from exc
-    best = solve_at(res.x)
+    try:
+        best = solve_at(res.x)
+    except SolverError as exc:
+        raise SolverError(f"optimize_times: the solve at the optimised times {res.x.tolist()} did not "
+                          f"converge: {exc}", exc.diagnostics) from exc
     best.info.notes["timing"] = {
         "initial_times": times.tolist(),
         "initial_cost": first.cost,
