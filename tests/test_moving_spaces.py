@@ -365,3 +365,15 @@ def test_unicycle_optimized_times_with_a_moving_disk():
     assert 0.5 < timed.waypoint_times[1] < 0.99
     assert np.min(timed.clearance_profile(T1K)) > 0
     assert np.max(timed.waypoint_errors()) < 1e-9
+
+
+def test_joint_space_explore_with_a_moving_sphere(ur5):
+    """explore=True on a robot: the OMPL seeds are planned against the sphere at T_0, each
+    seed's solve repairs its start against the moving sphere; the kept minimum is clear of
+    the moving centre at 1 kHz and no worse than the plain solve."""
+    space = JointSpace(ur5, self_collision=False)
+    z = np.zeros(6)
+    pb = planner.Problem(space, [0.0, 2.0], [Q0, Q1], z, z, obstacles=[_falling_sphere()])
+    best = planner.solve(pb, dt=0.1, explore=True, seed=1)
+    assert np.min(best.clearance_profile(T1K)) > 0
+    assert best.cost <= planner.solve(pb, dt=0.1).cost * (1 + 1e-6)
