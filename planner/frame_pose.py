@@ -69,9 +69,11 @@ def _ik(model, data, fid, target: pin.SE3, q: np.ndarray, lower, upper, iters=20
 
 
 def solve_frame_pose(space, waypoint: FramePose, q_start: np.ndarray, obstacles, name: str,
-                     clearance: float = 1e-3, restarts: int = 30, seed: int = 0) -> np.ndarray:
+                     clearance: float = 1e-3, restarts: int = 30, seed: int = 0,
+                     t: float | None = None) -> np.ndarray:
     """A collision-free configuration of ``space``'s robot with ``waypoint.frame`` at
-    ``waypoint.pose``, nearest ``q_start`` (see the module docstring).
+    ``waypoint.pose``, nearest ``q_start`` (see the module docstring); moving spheres
+    where they are at the waypoint's time ``t`` [s since T_0] (None: at T_0).
 
     Raises:
         ProblemError: unknown frame (the message lists the robot's frames), or no
@@ -98,7 +100,7 @@ def solve_frame_pose(space, waypoint: FramePose, q_start: np.ndarray, obstacles,
         q, ok = _ik(model, data, fid, waypoint.pose, q0, lo, hi)
         if not ok:
             continue
-        d = rc.distances(q)
+        d = rc.distances(q, t)
         if d.size and np.min(d) <= clearance:
             reason = f"every solution found collides (signed distance {np.min(d):+.3g} m)"
             continue

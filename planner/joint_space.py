@@ -402,10 +402,10 @@ class JointSpace(Space):
                 )
         return q
 
-    def parse_waypoint(self, p, name, previous, obstacles):
+    def parse_waypoint(self, p, name, previous, obstacles, t=None):
         if isinstance(p, FramePose):
             start = self.robot.q_reference if previous is None else previous
-            return solve_frame_pose(self, p, start, obstacles, name)
+            return solve_frame_pose(self, p, start, obstacles, name, t=t)
         return self.parse_point(p, name)
 
     def parse_velocity(self, v, name):

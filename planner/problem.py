@@ -73,7 +73,8 @@ class Problem:
         parsed = []
         for i, p in enumerate(waypoints):
             previous = parsed[-1] if parsed else None
-            parsed.append(space.parse_waypoint(p, f"waypoints[{i}]", previous, self.obstacles))
+            parsed.append(space.parse_waypoint(p, f"waypoints[{i}]", previous, self.obstacles,
+                                               t=float(t[i] - t[0])))
         self.waypoints = np.array(parsed)
         self.v0 = space.parse_velocity(v0, "v0")
         self.vT = space.parse_velocity(vT, "vT")

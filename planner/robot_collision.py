@@ -839,9 +839,10 @@ class RobotCollision:
         return rows
 
     # ---- public queries ------------------------------------------------------------------
-    def distances(self, q) -> np.ndarray:
+    def distances(self, q, t=None) -> np.ndarray:
         """Signed distances of every pair at q [m] (negative = penetration), exact (no
-        broad phase), shape (P,)."""
+        broad phase), shape (P,). ``t`` (the time, for :class:`TimedCollision`'s moving
+        spheres) does not matter here: every obstacle is static."""
         q = self._q(q)
         pin.forwardKinematics(self.model, self._data, q)
         pin.updateGeometryPlacements(self.model, self._data, self._gmodel, self._gdata)

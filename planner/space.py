@@ -155,9 +155,10 @@ class Space:
     def parse_point(self, p, name: str) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 
-    def parse_waypoint(self, p, name: str, previous, obstacles) -> np.ndarray:
-        """A waypoint from user input, knowing the previous (parsed) one and the obstacles
-        (a robot's FramePose is solved by inverse kinematics from there)."""
+    def parse_waypoint(self, p, name: str, previous, obstacles, t: float | None = None) -> np.ndarray:
+        """A waypoint from user input, knowing the previous (parsed) one, the obstacles and
+        its time ``t`` [s since T_0] (a robot's FramePose is solved by inverse kinematics
+        from there, clear of the moving obstacles where they are at t)."""
         return self.parse_point(p, name)
 
     def parse_velocity(self, v, name: str) -> np.ndarray:  # pragma: no cover

@@ -377,3 +377,24 @@ def test_joint_space_explore_with_a_moving_sphere(ur5):
     best = planner.solve(pb, dt=0.1, explore=True, seed=1)
     assert np.min(best.clearance_profile(T1K)) > 0
     assert best.cost <= planner.solve(pb, dt=0.1).cost * (1 + 1e-6)
+
+
+def test_frame_pose_waypoint_is_solved_where_the_sphere_is_at_its_time(ur5):
+    """A FramePose waypoint at t = 2 s whose pose the falling sphere occupies at T_0 (the
+    tool would be inside it) but has left by then: the inverse kinematics checks the
+    sphere where it is at the waypoint's time, so the waypoint is accepted; the same
+    sphere held still is refused by name."""
+    space = JointSpace(ur5, self_collision=False)
+    frame = "tool0"
+    model, data = ur5.model, ur5.model.createData()
+    pin.framesForwardKinematics(model, data, Q1)
+    pose = data.oMf[model.getFrameId(frame)].copy()
+    c0 = pose.translation.copy()
+    z = np.zeros(6)
+    moving = planner.Sphere(c0, 0.08, 1e-3, velocity=[0.0, 0.0, -0.3])  # 0.6 m lower at t = 2
+    pb = planner.Problem(space, [0.0, 2.0], [Q0, planner.FramePose(frame, pose)], z, z, obstacles=[moving])
+    pin.framesForwardKinematics(model, data, pb.waypoints[-1])
+    assert np.linalg.norm(data.oMf[model.getFrameId(frame)].translation - c0) < 1e-6
+    with pytest.raises(planner.ProblemError, match=r"waypoints\[1\]"):
+        planner.Problem(space, [0.0, 2.0], [Q0, planner.FramePose(frame, pose)], z, z,
+                        obstacles=[planner.Sphere(c0, 0.08, 1e-3)])
