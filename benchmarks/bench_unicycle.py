@@ -40,7 +40,7 @@ import numpy as np
 import planner
 from planner.constraint.solve import nodal_from_guess, relaxed_starts
 from planner.constraint.transcription import GAUSS_NODES, GTAU, GW, gauss_integration_matrix
-from planner.direct import _coarse_meshes, internal_waypoints
+from planner.direct import internal_waypoints
 from planner.discretisation import Mesh
 from planner.interpolation import _hermite_derivative_coeffs, _hermite_monomial_coeffs
 

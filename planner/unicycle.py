@@ -22,7 +22,7 @@ import numpy as np
 from .certificate import UnicycleCertificate
 from .constraint import VelocityConstraint
 from .constraint.conditions import residual_data
-from .constraint.shooting import ShootingTrajectory, solve_constrained_shooting
+from .constraint.shooting import solve_constrained_shooting
 from .constraint.solve import ConstrainedHermite
 from .constraint.trajectory import ConstrainedTrajectory
 from .errors import ProblemError

@@ -18,7 +18,7 @@ import pytest
 
 import planner
 from planner import direct
-from planner.discretisation import (GAUSS_TAU, Mesh, _evaluate_reference, _orientation_hessian, _sphere_terms,
+from planner.discretisation import (Mesh, _evaluate_reference, _orientation_hessian, _sphere_terms,
                                     newton_point_matrices)
 
 

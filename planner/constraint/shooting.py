@@ -384,7 +384,6 @@ def solve_constrained_shooting(problem: Problem, dt: float = 0.02, guess=None, s
     starts = np.ascontiguousarray(node_t[:-1] - T[0])  # each shooting interval's start since T_0
     Phi = np.empty((lay.J, NSTATE))
     dPhi = np.empty((lay.J, NSTATE, NSTATE))
-    nunk = lay.J * NSTATE
 
     def evaluate(Yc, jac):
         flows(np.ascontiguousarray(Yc[:-1]), starts, lay.durations, steps, *args, jac, 1e-6, Phi, dPhi)

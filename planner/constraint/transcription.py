@@ -99,7 +99,7 @@ class Layout:
         space = problem.space
         self.problem = problem
         self.mesh = mesh
-        self.n = n = space.dim
+        self.n = space.dim
         K = mesh.knots.size
         M = mesh.num_intervals
         self.K, self.M = K, M
