@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .obstacles import potential_gradient_at
 from .problem import Problem
 
 
@@ -31,20 +32,11 @@ def split_state(z: np.ndarray):
     return z[..., 0, :], z[..., 1, :], z[..., 2, :]
 
 
-def potential_gradient(problem: Problem, x: np.ndarray) -> np.ndarray:
-    """Σ_r grad V_r(x) = 𝕀⁻¹ Σ_r dV_r(x) in body coordinates, batched."""
-    space = problem.space
-    shape = np.shape(x)[: np.ndim(x) - len(space.point_shape)] + (space.dim,)
-    if not problem.obstacles:
-        return np.zeros(shape)
-    dV = np.zeros(shape)
-    for ob in problem.obstacles:
-        dV = dV + ob.differential(space, x)
-    return space.metric.sharp(dV)
-
-
-def vector_field(problem: Problem, x: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """z' = (v', w₂', w₃') of the necessary conditions at (x, z), shape (..., 3, n)."""
+def vector_field(problem: Problem, x: np.ndarray, z: np.ndarray, t=None) -> np.ndarray:
+    """z' = (v', w₂', w₃') of the necessary conditions at (x, z), shape (..., 3, n); ``t``:
+    the states' times since T_0 (moving spheres' centres there; None = as given) — the
+    Euler–Lagrange equation of ∫ ½(‖D²x‖² + σ‖ẋ‖² + Σ V_r(x, t)) dt is the static one
+    with ∇V evaluated at t."""
     m = problem.space.metric
     v, w2, w3 = split_state(z)
     Gv = m.connection_matrix(v)  # z ↦ ∇_v z
@@ -53,7 +45,7 @@ def vector_field(problem: Problem, x: np.ndarray, z: np.ndarray) -> np.ndarray:
     curv = (m.curvature_matrix_first(v) @ w2[..., None])[..., 0]  # R(w₂, v) v
     dw3 = -(Gv @ w3[..., None])[..., 0] - curv + problem.sigma * w2
     if problem.obstacles:
-        dw3 = dw3 - 0.5 * potential_gradient(problem, x)
+        dw3 = dw3 - 0.5 * potential_gradient_at(problem.space, problem.obstacles, x, t)
     return np.stack([dv, dw2, dw3], axis=-2)
 
 
@@ -70,23 +62,26 @@ def _dexpinv(space, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
     return u + 0.5 * b1 + (1.0 / 12.0) * br(theta, b1)
 
 
-def rkmk4_step(problem: Problem, x: np.ndarray, z: np.ndarray, h):
-    """One RKMK4 step of size h (scalar or shape (B,)) from (x, z). Returns (x, z)."""
+def rkmk4_step(problem: Problem, x: np.ndarray, z: np.ndarray, h, t=None):
+    """One RKMK4 step of size h (scalar or shape (B,)) from (x, z), starting at time t
+    (since T_0, scalar or (B,); the stages at t, t + h/2, t + h/2, t + h; None: static
+    obstacles). Returns (x, z)."""
     space = problem.space
     h = np.asarray(h, dtype=float)
+    ts = (None,) * 3 if t is None else (t, t + 0.5 * h, t + h)
     hv = h[..., None] if h.ndim else h  # for (B, n) algebra vectors
     hz = h[..., None, None] if h.ndim else h  # for (B, 3, n) states
 
-    def stage(theta, zs):
+    def stage(theta, zs, tk):
         xs = x if theta is None else space.compose(x, space.exp(theta))
         vs = zs[..., 0, :]
         K = vs if theta is None else _dexpinv(space, theta, vs)
-        return K, vector_field(problem, xs, zs)
+        return K, vector_field(problem, xs, zs, tk)
 
-    K1, L1 = stage(None, z)
-    K2, L2 = stage(0.5 * hv * K1, z + 0.5 * hz * L1)
-    K3, L3 = stage(0.5 * hv * K2, z + 0.5 * hz * L2)
-    K4, L4 = stage(hv * K3, z + hz * L3)
+    K1, L1 = stage(None, z, ts[0])
+    K2, L2 = stage(0.5 * hv * K1, z + 0.5 * hz * L1, ts[1])
+    K3, L3 = stage(0.5 * hv * K2, z + 0.5 * hz * L2, ts[1])
+    K4, L4 = stage(hv * K3, z + hz * L3, ts[2])
     theta = hv / 6.0 * (K1 + 2 * K2 + 2 * K3 + K4)
     x_new = space.compose(x, space.exp(theta))
     z_new = z + hz / 6.0 * (L1 + 2 * L2 + 2 * L3 + L4)
@@ -107,23 +102,25 @@ def flow(problem: Problem, x: np.ndarray, z: np.ndarray, duration, steps: int):
     return flow_reference(problem, x, z, duration, steps)
 
 
-def flow_reference(problem: Problem, x: np.ndarray, z: np.ndarray, duration, steps: int):
+def flow_reference(problem: Problem, x: np.ndarray, z: np.ndarray, duration, steps: int, start=None):
     """:func:`flow` by batched numpy operations (:func:`rkmk4_step`): the reference the
-    compiled kernels are tested against."""
+    compiled kernels are tested against, and the flow with moving obstacles from the times
+    ``start`` [s since T_0] (scalar or (B,))."""
     h = np.asarray(duration, dtype=float) / steps
-    for _ in range(steps):
-        x, z = rkmk4_step(problem, x, z, h)
+    for i in range(steps):
+        x, z = rkmk4_step(problem, x, z, h, None if start is None else start + i * h)
     return x, z
 
 
-def symplectic_euler_step(problem: Problem, x: np.ndarray, z: np.ndarray, h: float):
+def symplectic_euler_step(problem: Problem, x: np.ndarray, z: np.ndarray, h: float, t=None):
     """The paper's first-order scheme: update the highest derivative first and feed each new
     value into the next equation (w₃ → w₂ → v → x, a symplectic-Euler-type ordering),
-    x_{k+1} = x_k·Exp(h v_{k+1}). Returns (x, z)."""
+    x_{k+1} = x_k·Exp(h v_{k+1}); ∇V at the step's start time t (since T_0; None: static
+    obstacles). Returns (x, z)."""
     space = problem.space
     m = space.metric
     v, w2, w3 = split_state(z)
-    f = vector_field(problem, x, z)
+    f = vector_field(problem, x, z, t)
     w3n = w3 + h * f[..., 2, :]
     w2n = w2 + h * (w3n - m.connection(v, w2))
     vn = v + h * (w2n - m.connection(v, v))

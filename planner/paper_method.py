@@ -35,21 +35,6 @@ from .progress import report
 from .trajectory import SolverInfo, Trajectory
 
 
-def timed_symplectic_euler_step(problem: Problem, x: np.ndarray, z: np.ndarray, h: float, t: float):
-    """:func:`~planner.integrators.symplectic_euler_step` with the potentials at time t
-    [s since T_0] (moving spheres: the same scheme, ∇V(x, t) at the step's start)."""
-    from .shooting import timed_vector_field
-
-    m = problem.space.metric
-    v, w2, w3 = z[..., 0, :], z[..., 1, :], z[..., 2, :]
-    f = timed_vector_field(problem, x, z, t)
-    w3n = w3 + h * f[..., 2, :]
-    w2n = w2 + h * (w3n - m.connection(v, w2))
-    vn = v + h * (w2n - m.connection(v, v))
-    xn = problem.space.compose(x, problem.space.exp(h * vn))
-    return xn, np.stack([vn, w2n, w3n], axis=-2)
-
-
 def _shoot(problem: Problem, mesh: Mesh, W: np.ndarray, U: np.ndarray, keep: bool = False):
     """Integrate from the unknowns U (B, N+1, n): U[:, 0] = w₂(0), U[:, 1+i] = w₃ at the
     start of segment i. Returns the conditions F (B, N+1, n) and, if keep, the states."""
@@ -70,10 +55,7 @@ def _shoot(problem: Problem, mesh: Mesh, W: np.ndarray, U: np.ndarray, keep: boo
         if keep:
             Zs[-1] = z.copy()
         for k in range(wk[i], wk[i + 1]):
-            if moving:
-                x, z = timed_symplectic_euler_step(problem, x, z, mesh.h[k], mesh.knots[k] - problem.times[0])
-            else:
-                x, z = symplectic_euler_step(problem, x, z, mesh.h[k])
+            x, z = symplectic_euler_step(problem, x, z, mesh.h[k], mesh.knots[k] - problem.times[0] if moving else None)
             if keep:
                 Xs.append(x)
                 Zs.append(z.copy())

@@ -35,9 +35,8 @@ from .discretisation import Mesh, evaluate_curve
 from . import compiled
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .flow_kernels import shooting_jacobian_blocks
-from .integrators import _dexpinv, body_acceleration, flow, vector_field
+from .integrators import body_acceleration, flow, flow_reference
 from .interpolation import right_jacobian_inverse
-from .obstacles import potential_gradient_at
 from .problem import Problem
 from .progress import report
 from .trajectory import SolverInfo, Trajectory
@@ -48,52 +47,13 @@ def has_moving(problem: Problem) -> bool:
     return any(ob.moving for ob in problem.obstacles)
 
 
-def timed_vector_field(problem: Problem, x, z, t) -> np.ndarray:
-    """z' of the necessary conditions with time-dependent potentials: that of
-    :func:`planner.integrators.vector_field` with ½ Σ 𝕀⁻¹ dV_r(x, t) at the states' times t
-    (since T_0, broadcast against the batch) — the Euler–Lagrange equation of
-    ∫ ½(‖D²x‖² + σ‖ẋ‖² + Σ V_r(x, t)) dt is the static one with V evaluated at t."""
-    free = problem.derived("shooting.free problem", lambda pb: pb.without_obstacles())
-    f = vector_field(free, x, z)
-    if problem.obstacles:
-        f[..., 2, :] -= 0.5 * potential_gradient_at(problem.space, problem.obstacles, x, t)
-    return f
-
-
-def timed_rkmk4_step(problem: Problem, x, z, h, t):
-    """:func:`planner.integrators.rkmk4_step` of :func:`timed_vector_field`, the stages at
-    t, t + h/2, t + h/2, t + h (h, t scalars or (B,))."""
-    space = problem.space
-    h = np.asarray(h, dtype=float)
-    t = np.asarray(t, dtype=float)
-    hv = h[..., None] if h.ndim else h
-    hz = h[..., None, None] if h.ndim else h
-
-    def stage(theta, zs, ts):
-        xs = x if theta is None else space.compose(x, space.exp(theta))
-        vs = zs[..., 0, :]
-        K = vs if theta is None else _dexpinv(space, theta, vs)
-        return K, timed_vector_field(problem, xs, zs, ts)
-
-    K1, L1 = stage(None, z, t)
-    K2, L2 = stage(0.5 * hv * K1, z + 0.5 * hz * L1, t + 0.5 * h)
-    K3, L3 = stage(0.5 * hv * K2, z + 0.5 * hz * L2, t + 0.5 * h)
-    K4, L4 = stage(hv * K3, z + hz * L3, t + h)
-    theta = hv / 6.0 * (K1 + 2 * K2 + 2 * K3 + K4)
-    return space.compose(x, space.exp(theta)), z + hz / 6.0 * (L1 + 2 * L2 + 2 * L3 + L4)
-
-
 def timed_flow(problem: Problem, x, z, duration, steps: int, start):
     """:func:`planner.integrators.flow` from the times ``start`` [s since T_0] (scalar or
     (B,)): the numpy RKMK4 of :func:`timed_vector_field` when an obstacle moves (the
     compiled flow kernels take static obstacles only), else the usual flow."""
     if not has_moving(problem):
         return flow(problem, x, z, duration, steps)
-    h = np.asarray(duration, dtype=float) / steps
-    t = np.asarray(start, dtype=float)
-    for i in range(steps):
-        x, z = timed_rkmk4_step(problem, x, z, h, t + i * h)
-    return x, z
+    return flow_reference(problem, x, z, duration, steps, np.asarray(start, dtype=float))
 
 
 class ShootingTrajectory(Trajectory):

@@ -28,7 +28,6 @@ from planner.discretisation import Mesh, evaluate_curve
 from planner.integrators import vector_field
 from planner.joint_space import JointSpace
 from planner.robot_collision import RobotCollision, TimedCollision
-from planner.shooting import timed_vector_field
 from planner import kernels
 
 T1K = np.linspace(0.0, 2.0, 2001)
@@ -295,14 +294,14 @@ def _crossing(name):
     return planner.Problem(space, [0.0, 2.0], W, v0, v0, obstacles=[sph])
 
 
-def test_timed_vector_field_is_the_static_one_at_the_moving_centre():
+def test_vector_field_at_t_is_the_static_one_at_the_moving_centre():
     pb = _crossing("SE3")
     sph = pb.obstacles[0]
     rng = np.random.default_rng(1)
     x = pb.space.exp(rng.normal(size=(4, 6)))
     z = rng.normal(size=(4, 3, 6))
     t = rng.uniform(0, 2, 4)
-    f = timed_vector_field(pb, x, z, t)
+    f = vector_field(pb, x, z, t)
     for i in range(4):
         still = pb.with_times(pb.times)
         still.obstacles = (planner.Sphere(sph.center_at(t[i]), sph.radius, sph.tau),)

@@ -10,7 +10,8 @@ from planner.direct import solve_direct
 from paper_data import hector_inertia, paper_se3_problem
 from paper_data import so3_forbidden_problem, so3_free_problem
 from planner.groups import so3_exp
-from planner.integrators import flow, potential_gradient, vector_field
+from planner.integrators import flow, vector_field
+from planner.obstacles import potential_gradient_at
 from planner.shooting import ShootingTrajectory, solve_shooting
 
 
@@ -83,7 +84,7 @@ def test_vector_field_on_rn_is_the_euclidean_equation():
     grad = np.stack(
         [(p.potential(x + eps * e) - p.potential(x - eps * e)) / (2 * eps) for e in np.eye(3)], axis=-1
     )
-    assert np.allclose(potential_gradient(p, x), grad, rtol=1e-7, atol=1e-9)
+    assert np.allclose(potential_gradient_at(p.space, p.obstacles, x), grad, rtol=1e-7, atol=1e-9)
     assert np.allclose(f[:, 2], p.sigma * z[:, 1] - 0.5 * grad, rtol=1e-7, atol=1e-9)
 
 

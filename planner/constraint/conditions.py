@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..obstacles import potential_gradient_at
+
 
 def covariant_derivatives(metric, v, v1, v2, v3):
     """(D²x, D³x, D⁴x) in body coordinates from v and its t-derivatives v', v'', v'''
@@ -37,12 +39,8 @@ def covariant_derivatives(metric, v, v1, v2, v3):
 
 def potential_gradient(problem, x, t=None) -> np.ndarray:
     """Σ_r grad V_r = 𝕀⁻¹ Σ dV_r in body coordinates at points x (at times t since T_0 for
-    moving obstacles), batched."""
-    space = problem.space
-    dv = np.zeros(np.shape(x)[:-len(space.point_shape)] + (space.dim,))
-    for ob in problem.obstacles:
-        dv = dv + ob.differential(space, x, t)
-    return space.metric.sharp(dv)
+    moving obstacles), batched (:func:`planner.obstacles.potential_gradient_at`)."""
+    return potential_gradient_at(problem.space, problem.obstacles, x, t)
 
 
 def body_residual(problem, x, v, v1, v2, v3, t=None) -> np.ndarray:
