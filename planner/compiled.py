@@ -23,6 +23,7 @@ from collections.abc import MutableMapping
 import numpy as np
 
 from . import kernels
+from .evaluation import MATRIX
 from .interpolation import hermite_basis
 
 
@@ -258,10 +259,9 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     h = _arr(mesh.h)
     chart = np.empty((M, 3, n))
     want = bool(gradient or hessian)
-    from .evaluation import MATRIX
-
     kind = hessian if isinstance(hessian, str) else MATRIX
-    newton = kind == "newton"
+    # the Newton terms only where a matrix is built (not in the line search's evaluations)
+    newton = bool(hessian) and kind == "newton"
     grad = np.empty((M, 6 * n)) if want else np.empty((0, 0))
     hess = scratch("hessian", (M, 6 * n, 6 * n)) if hessian else np.empty((0, 0, 0))
     vq = np.empty((M, Q, n))
