@@ -328,7 +328,7 @@ class JointSpace(Space):
         moving = any(ob.moving for ob in obstacles)
         for i, q in enumerate(waypoints):
             ti = None if t is None else float(np.asarray(t)[i])
-            d = rc.distances(q, ti) if moving else rc.distances(q)
+            d = rc.distances(q, ti)
             if d.size and np.min(d) <= 0:
                 p = int(np.argmin(d))
                 a, b = names[p]

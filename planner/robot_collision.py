@@ -1821,15 +1821,12 @@ class TimedCollision:
             raise ProblemError(f"t: expected {P} times (one per configuration), got {t.size}")
         return t
 
-    def _place(self, q, t, jacobians: bool = False):
-        """Forward kinematics (and joint Jacobians) at q, the geometry placements, each
-        moving sphere at its centre at t; returns the centres (S, 3) and the sphere lower
-        bounds (G_moving, S) of every moving pair's distance."""
+    def _place(self, q, t):
+        """Forward kinematics at q, the geometry placements, each moving sphere at its centre
+        at t; returns the sphere lower bounds (G_moving, S) of every moving pair's distance
+        (the callers add joint Jacobians only where a pair is near)."""
         mv = self.moving
-        if jacobians:
-            pin.computeJointJacobians(mv.model, mv._data, q)
-        else:
-            pin.forwardKinematics(mv.model, mv._data, q)
+        pin.forwardKinematics(mv.model, mv._data, q)
         pin.updateGeometryPlacements(mv.model, mv._data, mv._gmodel, mv._gdata)
         c = self.centres(t)
         oMg = mv._gdata.oMg
@@ -1838,7 +1835,7 @@ class TimedCollision:
             oMg[gid] = pin.SE3(eye, c[i])
         cw = mv._world_centres()[mv._moving]  # (G, 3)
         gap = np.linalg.norm(cw[:, None, :] - c[None, :, :], axis=-1)
-        return c, gap - self._r_mg[:, None] - self._rho[None, :] - mv.margin - RobotCollision._SLACK
+        return gap - self._r_mg[:, None] - self._rho[None, :] - mv.margin - RobotCollision._SLACK
 
     def _moving_distances(self, q, t) -> np.ndarray:
         mv = self.moving
@@ -1859,7 +1856,7 @@ class TimedCollision:
             return terms, coll, dV, H
         gm, gd, comp = mv._gmodel, mv._gdata, pin.computeDistance
         for p in range(P):
-            _, lb = self._place(Q[p], T[p])  # forward kinematics only: most points have no near pair
+            lb = self._place(Q[p], T[p])  # forward kinematics only: most points have no near pair
             gi, si = np.nonzero(lb < D)
             if gi.size == 0:
                 continue
@@ -1903,7 +1900,7 @@ class TimedCollision:
             return out
         gm, gd, comp = mv._gmodel, mv._gdata, pin.computeDistance
         for p in range(P):
-            _, lb = self._place(Q[p], T[p])
+            lb = self._place(Q[p], T[p])
             for s in range(S):
                 best = np.inf
                 for g in np.argsort(lb[:, s]).tolist():
@@ -1924,7 +1921,7 @@ class TimedCollision:
         gm, gd, comp = mv._gmodel, mv._gdata, pin.computeDistance
         thr = float(margin) + mv.margin
         for p in range(P):
-            _, lb = self._place(Q[p], T[p])
+            lb = self._place(Q[p], T[p])
             gi, si = np.nonzero(lb <= margin)
             for g, s in zip(gi.tolist(), si.tolist()):
                 if not out[p, s] and comp(gm, gd, g * S + s).min_distance <= thr:

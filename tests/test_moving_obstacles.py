@@ -99,7 +99,10 @@ def test_bad_input_names_both():
                          obstacles=[sph])
     assert planner.solve(ok, method="shooting", dt=0.05).info.converged  # V(x, t) in the extremals
     robot = planner.Robot.from_example("double_pendulum_simple")
-    # a JointSpace takes moving spheres: checked at the waypoints' times
-    planner.Problem(planner.JointSpace(robot), [0, 1], [np.zeros(2) + 0.1, np.zeros(2) + 0.2],
-                    np.zeros(2), np.zeros(2),
-                    obstacles=[planner.Sphere([2.0, 2.0, 2.0], 0.1, 0.1, velocity=[0.0, 0.0, 1.0])])
+    # a JointSpace takes moving spheres: its clearances follow the moving centre
+    pb = planner.Problem(planner.JointSpace(robot), [0, 1], [np.zeros(2) + 0.1, np.zeros(2) + 0.2],
+                         np.zeros(2), np.zeros(2),
+                         obstacles=[planner.Sphere([2.0, 2.0, 2.0], 0.1, 0.1, velocity=[0.0, 0.0, 1.0])])
+    q = np.stack([pb.waypoints[0]] * 2)
+    c0, c1 = pb.space.obstacle_clearances(pb.obstacles, q, np.array([0.0, 1.0]))[0]
+    assert c1 > c0 + 0.5  # the sphere rises 1 m away from a robot below it

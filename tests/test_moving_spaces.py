@@ -368,14 +368,19 @@ def test_unicycle_optimized_times_with_a_moving_disk():
 
 def test_joint_space_explore_with_a_moving_sphere(ur5):
     """explore=True on a robot: the OMPL seeds are planned against the sphere at T_0, each
-    seed's solve repairs its start against the moving sphere; the kept minimum is clear of
-    the moving centre at 1 kHz and no worse than the plain solve."""
+    seed's solve repairs its start against the moving sphere; at least one OMPL seed is
+    solved (not only the default start), every solved alternative is clear of the moving
+    centre at 1 kHz, and the kept one is the lowest."""
     space = JointSpace(ur5, self_collision=False)
     z = np.zeros(6)
     pb = planner.Problem(space, [0.0, 2.0], [Q0, Q1], z, z, obstacles=[_falling_sphere()])
     best = planner.solve(pb, dt=0.1, explore=True, seed=1)
-    assert np.min(best.clearance_profile(T1K)) > 0
-    assert best.cost <= planner.solve(pb, dt=0.1).cost * (1 + 1e-6)
+    assert best.info.notes["explored_seeds"] >= 1
+    solved = [a for a in best.alternatives if a.trajectory is not None]
+    assert any(a.description.startswith("OMPL seed") for a in solved)
+    for a in solved:
+        assert np.min(a.trajectory.clearance_profile(T1K)) > 0, a.description
+    assert best.cost == min(a.cost for a in solved)
 
 
 def test_frame_pose_waypoint_is_solved_where_the_sphere_is_at_its_time(ur5):

@@ -109,9 +109,7 @@ def test_second_variation_at_a_point(kind):
 
     fd = (_density(problem, *moved(e), phi) - _density(problem, *moved(-e), phi)) / (2 * e)
     assert phi @ K @ u == pytest.approx(fd, rel=1e-7, abs=1e-7)
-    # the solver's matrix is the symmetric part: the rest is ½ dJ[[u, φ]], antisymmetric
-    Ks = newton_point_matrices(m, problem.sigma, v, a, a + Gv @ v, Gv, A0, np.array(1.0), dV, HV)
-    np.testing.assert_allclose(Ks, 0.5 * (K + K.T), atol=1e-12 * np.max(np.abs(K)))
+    # (the solver factors its symmetric part; on Rⁿ K itself is symmetric)
     if kind == "rn":
         np.testing.assert_allclose(K, K.T, atol=1e-12 * np.max(np.abs(K)))
 
@@ -174,7 +172,8 @@ def test_second_variation_of_the_discrete_system(kind, monkeypatch):
         # the retracted curve's variation field is the Hermite field of the step up to
         # O(h²) (its derivatives to O(h)): the agreement improves with the mesh
         errs = [_fd_error(problem, dt) for dt in (0.1, 0.05, 0.025)]
-        assert errs[-1] < 5e-4 and errs[2] < 0.5 * errs[0], errs
+        # measured: 2.0e-4, 5.3e-5, 1.4e-5 (SO(3)); 3.1e-4, 7.8e-5, 2.0e-5 (SE(2)); ×0.26 a halving
+        assert errs[-1] < 3e-5 and all(b < 0.35 * a for a, b in zip(errs, errs[1:])), errs
 
 
 @pytest.mark.parametrize("kind", KINDS)

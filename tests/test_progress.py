@@ -33,8 +33,8 @@ def test_callback_receives_iterations(method):
 def test_logging_captures_iterations_and_verbose_prints(caplog, capsys):
     with caplog.at_level(logging.INFO, logger="planner"):
         planner.solve(_problem(), method="shooting", dt=0.05)
-    lines = [r.getMessage() for r in caplog.records if r.name == "planner"]
-    assert lines and all(m.startswith("[shooting] it") for m in lines if "shooting" in m)
+    shooting = [r.getMessage() for r in caplog.records if r.name == "planner" and r.funcName == "shooting"]
+    assert shooting and all(m.startswith("[shooting] it") for m in shooting)
     assert capsys.readouterr().out == ""              # not verbose: nothing printed
     caplog.clear()
     planner.solve(_problem(), method="shooting", dt=0.05, verbose=True)
