@@ -8,21 +8,26 @@ on a space with rotations), static ones only; the rest uses the numpy reference 
 :mod:`planner.discretisation` (the tests run both and compare). Setting the environment
 variable ``PLANNER_KERNELS=numpy`` forces the reference everywhere.
 
-The kernels are compiled on first use (numba caches them on disk: later processes load
-them in a fraction of a second), one signature each; :func:`planner.kernels.prepare` says so
-on stderr and on the ``planner.kernels`` logger while it compiles. Each call picks its threads
-from its size and the idle cores (:func:`planner.kernels.thread_count`).
+The kernels are compiled once per installation, one signature each, into numba's disk
+cache (later processes load them in a fraction of a second). On a first use
+:func:`kernels_available` starts a background build (:func:`planner.kernels.start_build`,
+detached processes, announced on stderr) and answers False until it is done: the dispatch
+below then takes the numpy reference, which computes the same to rounding (the global
+system's assembly, :mod:`planner.banded`, to the bit). ``PLANNER_COMPILE=wait`` compiles
+in this process before the first call instead (:func:`planner.kernels.prepare`). Each call
+picks its threads from its size and the idle cores (:func:`planner.kernels.thread_count`).
 """
 
 from __future__ import annotations
 
 import os
 import threading
+import time
 from collections.abc import MutableMapping
 
 import numpy as np
 
-from . import kernels
+from . import banded, kernels
 from .evaluation import MATRIX
 from .interpolation import hermite_basis
 
@@ -44,8 +49,102 @@ def kernel_id(space):
 
 
 def supports_space(space) -> bool:
-    """True if the space's group operations have compiled kernels."""
-    return enabled() and kernel_id(space) is not None
+    """True if the space's group operations have compiled kernels and they are to be used
+    now (:func:`kernels_available`: not while a background build compiles them)."""
+    gid = kernel_id(space) if enabled() else None
+    return gid is not None and kernels_available(gid)
+
+
+def building(space) -> bool:
+    """True if the space has compiled kernels but a background build is still compiling
+    them (its solves use the numpy reference meanwhile)."""
+    gid = kernel_id(space) if enabled() else None
+    return gid is not None and not kernels_available(gid)
+
+
+_AVAILABLE: dict = {}  # group id -> whether its kernels are used (False: being built)
+_LOOKED: dict = {}  # group id -> when _AVAILABLE was last looked at (time.monotonic)
+
+
+def kernels_available(gid: int) -> bool:
+    """Whether group ``gid``'s compiled kernels (the direct method's and the shooting
+    method's) are to be used now. True once they are compiled in this process or in
+    numba's disk cache, and whenever this process is to compile them itself
+    (``PLANNER_COMPILE=wait``, no disk cache, or a background build that failed). On a
+    first use (a kernel missing from the cache) this starts a background build
+    (:func:`planner.kernels.start_build`) and answers False until it has filled the
+    cache, looked at again every :data:`planner.kernels.BUILD_POLL_S` seconds: the solves
+    meanwhile use the numpy reference, which computes the same (to rounding)."""
+    state = _AVAILABLE.get(gid)
+    if state:
+        return True
+    now = time.monotonic()
+    if state is False and now - _LOOKED[gid] < kernels.BUILD_POLL_S:
+        return False
+    _LOOKED[gid] = now
+    state = _AVAILABLE[gid] = _look(gid)
+    return state
+
+
+#: the kernels that do not depend on the group (the global system's assembly)
+_SHARED = tuple(f"{kernels.__name__}:{k}@{kernels.EUCLIDEAN}" for k in ("assemble_gradient", "_assemble_banded_chunks"))
+
+
+def _shared_available() -> bool:
+    """:func:`kernels_available` for the assembly kernels, which every group's build
+    compiles: False only while a background build runs and they are not in the cache."""
+    state = _AVAILABLE.get("shared")
+    if state:
+        return True
+    now = time.monotonic()
+    if state is False and now - _LOOKED["shared"] < kernels.BUILD_POLL_S:
+        return False
+    _LOOKED["shared"] = now
+    state = kernels.compile_mode() == "wait" or kernels.cached_state(_SHARED) is not False \
+        or not any(kernels.build_running(g) for g in _GROUP_NAMES)
+    _AVAILABLE["shared"] = state
+    return state
+
+
+def assemble_gradient(grad: np.ndarray, free: np.ndarray, out: np.ndarray) -> None:
+    """:func:`planner.kernels.assemble_gradient` (compiled) or its numpy reference
+    :func:`planner.banded.assemble_gradient`."""
+    if enabled() and _shared_available():
+        kernels.assemble_gradient(grad, free, out)
+    else:
+        banded.assemble_gradient(grad, free, out)
+
+
+def assemble_banded(hess: np.ndarray, free: np.ndarray, damping: float, ab: np.ndarray, s: np.ndarray) -> None:
+    """:func:`planner.kernels.assemble_banded` (compiled) or its numpy reference
+    :func:`planner.banded.assemble_banded`."""
+    if enabled() and _shared_available():
+        kernels.assemble_banded(hess, free, damping, ab, s)
+    else:
+        banded.assemble_banded(hess, free, damping, ab, s)
+
+
+def _all_kernels() -> dict:
+    """The kernels a group's background build compiles: the direct method's and the
+    shooting method's."""
+    return {**kernels.DIRECT_KERNELS, **kernels.FLOW_KERNELS}
+
+
+def _look(gid: int) -> bool:
+    if gid in _READY or kernels.compile_mode() == "wait":
+        return True
+    group = _all_kernels()
+    cached = kernels.cached_state([f"{q}@{gid}" for q in group])
+    if cached is None:  # no disk cache: a background build could not hand them over
+        return True
+    if cached:
+        kernels.build_finished(gid)
+        return True
+    if kernels.build_running(gid):
+        return False
+    if gid in kernels._BUILDS:  # this process's build ended without them: compile here
+        return True
+    return not kernels.start_build(group, gid, f"the kernels for {_GROUP_NAMES[gid]}")
 
 
 def supports(problem) -> bool:

@@ -136,7 +136,7 @@ class _Layout:
 def _assemble_gradient(ev, layout: _Layout):
     """Global gradient (zero on pinned unknowns)."""
     g = np.empty(layout.N)
-    kernels.assemble_gradient(ev.gradient, layout.free, g)
+    compiled.assemble_gradient(ev.gradient, layout.free, g)
     return g
 
 
@@ -181,7 +181,7 @@ def _assemble(ev, layout: _Layout, damping: float, keep: bool = False):
     # Fortran order: LAPACK factorises it in place (a reused buffer, see compiled.scratch)
     ab = compiled.scratch("banded", (layout.bw, layout.N), order="F")
     s = np.empty(layout.N)
-    kernels.assemble_banded(np.ascontiguousarray(ev.hessian), layout.free, float(damping), ab, s)
+    compiled.assemble_banded(np.ascontiguousarray(ev.hessian), layout.free, float(damping), ab, s)
     if not keep:
         ev.hessian = None  # consumed (its buffer is reused by the next matrix)
     return g, ab, s
@@ -562,6 +562,7 @@ def solve_direct(
         return problem.space.transcription.solve(problem, dt, guess, tol, max_iter, verbose, windings,
                                                  log_segments, sides)
     first = not compiled.COMPILING
+    reference = compiled.building(problem.space)  # a first use: the kernels compile in the background
     try:
         repair_args = {"sides": sides, "seed": seed, "plan_time": plan_time}
         traj = _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, repair_args, steps)
@@ -569,6 +570,8 @@ def solve_direct(
         compiled.trim_scratch()
     if first and compiled.COMPILING:  # this solve compiled the kernels (first use)
         traj.info.notes["includes_compilation"] = True
+    if reference:
+        traj.info.notes["kernels_building"] = True
     return traj
 
 

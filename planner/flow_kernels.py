@@ -300,10 +300,10 @@ SIGNATURES = {
     "flow": _COUNT + (_G, _F2, _F2, _F1, _i8) + _TENSORS + _OBS + (_F2, _F2),
     "fd_jacobian": _COUNT + (_G, _F2, _F2, _F1, _i8, _F2) + _TENSORS + _OBS + (_F3,),
 }
-#: the shooting method's kernels with the CPU seconds compiling each takes (see
-#: planner.kernels.DIRECT_KERNELS)
-FLOW_KERNELS = {f"{__name__}:flow": 4.0, f"{__name__}:fd_jacobian": 5.0,
-                f"{kernels.__name__}:_await_chunks": 0.1, f"{kernels.__name__}:_await_job": 0.1}
+#: the shooting method's kernels with the CPU seconds compiling each takes (declared in
+#: planner.kernels, which builds them in the background with the direct method's)
+FLOW_KERNELS = kernels.FLOW_KERNELS
+assert all(k.split(":")[0] in (__name__, kernels.__name__) for k in FLOW_KERNELS)
 #: estimated serial time [µs] of one RKMK4 step of one state (the thread choice)
 COST_STEP_US = 0.5
 

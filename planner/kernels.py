@@ -25,8 +25,14 @@ Compilation. Each kernel has one signature per group (:data:`SIGNATURES`): the g
 operations take the group markers (se3, so3, se2) of :func:`group_markers`, and numba
 drops the branches of the other groups before it compiles, so a process compiles only the
 groups it uses and each holds that group's code only. :func:`prepare` loads them from
-numba's disk cache, or compiles them on first use (announced on stderr, progress on the
-``planner.kernels`` logger), a share in a helper process when there are two cores.
+numba's disk cache, or compiles them (announced on stderr, progress on the
+``planner.kernels`` logger), a share in a helper process when there are two cores. A
+first use by default does not wait for them: :func:`start_build` compiles them into the
+disk cache in detached processes (one lock file per group names them, so that processes
+of one installation start one build between them) while :mod:`planner.compiled` takes
+the numpy reference. The evaluation kernel alone takes about 26 s to compile for SE(3) on
+an idle 2.6 GHz core, three quarters of it in numba's typing and lowering, a quarter in
+LLVM.
 
 Threads. The kernels that loop over intervals (or samples, columns) split them into
 chunks of a size that depends on the problem only (so results do not depend on the
@@ -1573,6 +1579,12 @@ DIRECT_KERNELS = {f"{__name__}:{k}": c for k, c in (
     ("retract", 0.8), ("_assemble_banded_chunks", 0.6), ("assemble_gradient", 0.3), ("_await_chunks", 0.1),
     ("_await_job", 0.1))}
 
+#: the shooting method's kernels (:mod:`planner.flow_kernels`, named here so that a
+#: background build compiles them with the direct method's without importing that module)
+FLOW_KERNELS = {f"{__name__.rpartition('.')[0]}.flow_kernels:flow": 4.0,
+                f"{__name__.rpartition('.')[0]}.flow_kernels:fd_jacobian": 5.0,
+                f"{__name__}:_await_chunks": 0.1, f"{__name__}:_await_job": 0.1}
+
 logger = logging.getLogger("planner.kernels")
 
 
@@ -1630,6 +1642,8 @@ def prepare(kernels: dict, gid: int, what: str) -> bool:
         if not todo or numba.config.DISABLE_JIT:
             return False
         pending = [k for k in todo if not _is_compiled(*_kernel(k))]
+        if pending:
+            _await_build(gid)  # a background build compiles them: load them when it is done
         status = {k: _in_cache(*_kernel(k)) for k in pending}
         missing = [k for k in pending if status[k] is not True]
         if not missing:
@@ -1699,24 +1713,181 @@ def _split(missing, costs):
     return own, theirs
 
 
-def _start_child(keys):
+def _start_child(keys, detached: bool = False):
     """A helper process compiling ``keys`` into the disk cache, or None. It imports this
     module without the package's ``__init__`` (numba and the few modules the kernels
-    need, not the whole planner)."""
+    need, not the whole planner). ``detached``: in a session of its own, so that it
+    finishes filling the cache after this process exits (a background build)."""
     if not keys:
         return None
     package = __name__.rpartition(".")[0]
-    code = ("import sys, types\n"
-            f"pkg = types.ModuleType({package!r})\n"
+    code = ("import os, sys, types\n"
+            + ("os.nice(10)\n" if detached else "")  # a background build yields to the solves
+            + f"pkg = types.ModuleType({package!r})\n"
             "pkg.__path__ = [sys.argv[1]]\n"
             f"sys.modules[{package!r}] = pkg\n"
             f"from {package} import kernels\n"
             "kernels._compile_in_child(sys.argv[2:])\n")
     try:
         return subprocess.Popen([sys.executable, "-c", code, os.path.dirname(os.path.abspath(__file__)), *keys],
-                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=detached)
     except OSError:  # pragma: no cover
         return None
+
+
+# ---------------------------------------------------------------------------------------
+# background builds: a first use compiles in detached processes while the solves use the
+# numpy reference
+# ---------------------------------------------------------------------------------------
+#: seconds between two looks at a running background build (:mod:`planner.compiled`)
+BUILD_POLL_S = 0.5
+#: the background builds this process started: group id -> {"children", "t0", "what"}
+_BUILDS: dict = {}
+
+
+def compile_mode() -> str:
+    """How a first use gets its kernels (environment variable ``PLANNER_COMPILE``):
+    ``"background"`` (the default: detached processes compile them into numba's disk
+    cache, see :func:`start_build`, while the solves use the numpy reference) or
+    ``"wait"`` (this process compiles them before its first call, :func:`prepare`)."""
+    return "wait" if os.environ.get("PLANNER_COMPILE", "").strip().lower() == "wait" else "background"
+
+
+def cached_state(keys) -> bool | None:
+    """True if every kernel of ``keys`` (``"module:name@gid"``) is compiled in this process
+    or in numba's disk cache, False if one is missing, None if that cannot be told
+    (caching off)."""
+    for k in keys:
+        disp, sig = _kernel(k)
+        if _is_compiled(disp, sig):
+            continue
+        state = _in_cache(disp, sig)
+        if state is not True:
+            return state
+    return True
+
+
+def _lock_path(gid) -> str | None:
+    """The file naming the processes of group ``gid``'s background build (in numba's
+    cache directory of this module, so every process using this installation sees it),
+    or None without a disk cache."""
+    try:
+        return os.path.join(evaluate._cache._cache_path, f"planner-build-{int(gid)}.pids")
+    except Exception:  # pragma: no cover - caching off, or numba's private API changed
+        return None
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie does not: Linux's /proc tells)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            return f.read().rsplit(b")", 1)[1].split()[0] != b"Z"
+    except FileNotFoundError:
+        return False
+    except (OSError, IndexError):  # pragma: no cover - no /proc
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+
+
+def _lock_pids(path) -> list:
+    try:
+        with open(path) as f:
+            return [int(w) for w in f.read().split()]
+    except (OSError, ValueError):
+        return []
+
+
+def build_running(gid) -> bool:
+    """Whether a background build of group ``gid``'s kernels runs: one this process
+    started, or one another process did (a process named in the lock file is alive)."""
+    mine = _BUILDS.get(gid)
+    if mine is not None and any(c.poll() is None for c in mine["children"]):
+        return True
+    path = _lock_path(gid)
+    return path is not None and any(_alive(p) for p in _lock_pids(path))
+
+
+def start_build(kernels: dict, gid: int, what: str) -> bool:
+    """Start a background build of the kernels ``{"module:name": cost}`` for group
+    ``gid`` unless one runs: detached processes (two on two cores, their shares balanced
+    by the costs) compile the missing kernels into numba's disk cache, and finish even if
+    this process exits first, so the next process finds them there. The processes are
+    named in a lock file in the cache directory, which other processes read
+    (:func:`build_running`); a lock whose processes are gone is replaced. Announced with
+    one line on stderr and on the ``planner.kernels`` logger. Returns True if a build
+    runs (this one or another process's), False if none could start (no disk cache,
+    nothing missing, no process): the caller then compiles in process."""
+    with _PREPARE_LOCK:
+        if build_running(gid):
+            return True
+        path = _lock_path(gid)
+        keys = [f"{q}@{gid}" for q in kernels]
+        missing = [k for k in keys if not _is_compiled(*_kernel(k)) and _in_cache(*_kernel(k)) is False]
+        if path is None or not missing:
+            return False
+        costs = {f"{q}@{gid}": c for q, c in kernels.items()}
+        shares = _split(missing, costs) if len(missing) > 1 and _NCPU >= 2 else (missing, [])
+        children = [c for c in (_start_child(s, detached=True) for s in shares if s) if c is not None]
+        if not children:
+            return False
+        tmp = f"{path}.{os.getpid()}"
+        try:
+            with open(tmp, "w") as f:
+                f.write(" ".join(str(c.pid) for c in children))
+            try:
+                os.link(tmp, path)  # atomic: fails if another process holds the lock
+            except FileExistsError:
+                if any(_alive(p) for p in _lock_pids(path)):  # another process's build runs
+                    for c in children:
+                        c.kill()
+                        c.wait()
+                    return True
+                os.replace(tmp, path)  # a stale lock (its processes are gone)
+        except OSError:
+            for c in children:
+                c.kill()
+                c.wait()
+            return False
+        finally:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        for c in children:  # reap them when they end (no zombie left for the others to see)
+            threading.Thread(target=c.wait, daemon=True, name="planner-build-reaper").start()
+        _BUILDS[gid] = {"children": children, "t0": time.perf_counter(), "what": what}
+        print(f"planner: compiling {what} in the background (first use only, about half a minute on two "
+              "cores; cached afterwards); until then the solves use the numpy reference", file=sys.stderr, flush=True)
+        logger.info("background build of %d kernels of %s started (processes %s)", len(missing), what,
+                    " ".join(str(c.pid) for c in children))
+        return True
+
+
+def build_finished(gid) -> None:
+    """Say (stderr, logger) that the background build this process started for ``gid``
+    has filled the cache, once."""
+    b = _BUILDS.get(gid)
+    if b is None or b.get("reported"):
+        return
+    b["reported"] = True
+    dt = time.perf_counter() - b["t0"]
+    print(f"planner: {b['what']} compiled in the background in {dt:.0f} s; the solves use them from now on",
+          file=sys.stderr, flush=True)
+    logger.info("background build of %s finished in %.1f s", b["what"], dt)
+
+
+def _await_build(gid, timeout: float = 900.0) -> None:
+    """Block until no background build of ``gid`` runs (at most ``timeout`` s)."""
+    if not build_running(gid):
+        return
+    t0 = time.perf_counter()
+    logger.info("waiting for the background build of group %d's kernels", gid)
+    while build_running(gid) and time.perf_counter() - t0 < timeout:
+        time.sleep(0.1)
 
 
 # ---------------------------------------------------------------------------------------

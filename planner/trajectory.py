@@ -224,6 +224,8 @@ class Trajectory:
             f"  iterations: {self.info.iterations}, residual: {self.info.residual:.2e}, "
             f"solve time: {self.info.solve_time * 1e3:.1f} ms"
             + (" (includes the kernels' one-time compilation)" if self.info.notes.get("includes_compilation") else "")
+            + (" (the numpy reference: the compiled kernels were being built in the background)"
+               if self.info.notes.get("kernels_building") else "")
         )
         return "\n".join(lines)
 

@@ -1,3 +1,10 @@
+import os
+
+# the suite compiles the kernels before their first use (as before background builds), so
+# that every test of the compiled path runs it: tests/test_background_build.py tests the
+# default, a background build, in processes of its own
+os.environ.setdefault("PLANNER_COMPILE", "wait")
+
 import numpy as np
 import pinocchio as pin
 import pytest
