@@ -90,9 +90,14 @@ def kernels_available(gid: int) -> bool:
 _SHARED = tuple(f"{kernels.__name__}:{k}@{kernels.EUCLIDEAN}" for k in ("assemble_gradient", "_assemble_banded_chunks"))
 
 
+#: the build id of the assembly kernels built alone (by a space without group kernels)
+_SHARED_BUILD = -1
+
+
 def _shared_available() -> bool:
     """:func:`kernels_available` for the assembly kernels, which every group's build
-    compiles: False only while a background build runs and they are not in the cache."""
+    compiles: False only while a background build runs and they are not in the cache
+    (one is started for them alone if none runs)."""
     state = _AVAILABLE.get("shared")
     if state:
         return True
@@ -100,8 +105,14 @@ def _shared_available() -> bool:
     if state is False and now - _LOOKED["shared"] < kernels.BUILD_POLL_S:
         return False
     _LOOKED["shared"] = now
-    state = kernels.compile_mode() == "wait" or kernels.cached_state(_SHARED) is not False \
-        or not any(kernels.build_running(g) for g in _GROUP_NAMES)
+    if kernels.compile_mode() == "wait" or kernels.cached_state(_SHARED) is not False:
+        state = True
+    elif any(kernels.build_running(g) for g in (*_GROUP_NAMES, _SHARED_BUILD)):
+        state = False
+    else:  # a space without group kernels (a robot's joint space): build these alone
+        costs = {k.split("@")[0]: kernels.DIRECT_KERNELS[k.split("@")[0]] for k in _SHARED}
+        state = _SHARED_BUILD in kernels._BUILDS or not kernels.start_build(
+            costs, _SHARED_BUILD, "the direct method's assembly kernels")
     _AVAILABLE["shared"] = state
     return state
 

@@ -86,7 +86,7 @@ def _num_terms(A: np.ndarray, space: Space | None = None, xi: np.ndarray | None 
         rho = float(np.max(bound(xi), initial=0.0))
     else:
         rho = float(np.sqrt(np.max(np.sum(A * A, axis=(-2, -1)), initial=0.0)))
-    return _series_terms.py_func(rho)  # the kernels' rule, in Python (no compile for one scalar)
+    return getattr(_series_terms, "py_func", _series_terms)(rho)  # in Python: no compile for one scalar
 
 
 def _coeffs(N: int) -> np.ndarray:

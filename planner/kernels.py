@@ -1860,8 +1860,8 @@ def start_build(kernels: dict, gid: int, what: str) -> bool:
         for c in children:  # reap them when they end (no zombie left for the others to see)
             threading.Thread(target=c.wait, daemon=True, name="planner-build-reaper").start()
         _BUILDS[gid] = {"children": children, "t0": time.perf_counter(), "what": what}
-        print(f"planner: compiling {what} in the background (first use only, about half a minute on two "
-              "cores; cached afterwards); until then the solves use the numpy reference", file=sys.stderr, flush=True)
+        print(f"planner: compiling {what} in the background (first use after installing; cached "
+              "afterwards); until then the solves use the numpy reference", file=sys.stderr, flush=True)
         logger.info("background build of %d kernels of %s started (processes %s)", len(missing), what,
                     " ".join(str(c.pid) for c in children))
         return True
@@ -1878,6 +1878,28 @@ def build_finished(gid) -> None:
     print(f"planner: {b['what']} compiled in the background in {dt:.0f} s; the solves use them from now on",
           file=sys.stderr, flush=True)
     logger.info("background build of %s finished in %.1f s", b["what"], dt)
+
+
+def uncompiled(dispatchers) -> bool:
+    """Whether one of these ``njit(cache=True)`` dispatchers (compiled on their first call,
+    with the types of that call) has neither an overload in this process nor an entry in
+    numba's disk cache: its first call will compile it."""
+    for d in dispatchers:
+        if d.overloads:
+            continue
+        try:
+            if not d._cache._cache_file._load_index():
+                return True
+        except Exception:  # pragma: no cover - caching off, or numba's private API changed
+            return False
+    return False
+
+
+def announce(what: str) -> None:
+    """One line on stderr and on the logger: ``what`` compiles in this solve."""
+    print(f"planner: compiling {what} (first use after installing; cached afterwards); this solve includes it",
+          file=sys.stderr, flush=True)
+    logger.info("compiling %s in this process (first use)", what)
 
 
 def _await_build(gid, timeout: float = 900.0) -> None:

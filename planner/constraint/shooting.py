@@ -42,6 +42,7 @@ from ..problem import Problem
 from ..trajectory import SolverInfo, Trajectory
 from .conditions import curve_energy
 from .solve import check_problem, solve_constrained
+from .transcription import knot_before
 
 NSTATE = 10
 _JIT = dict(cache=True, nogil=True)
@@ -153,8 +154,7 @@ def dense(grid, knots, h, t, t_ref, m, Jz, sig, cen, vel, r2, taus, out, dout):
     y = np.empty(NSTATE)
     none = np.empty((0, NSTATE))
     for n in range(t.shape[0]):
-        j = np.searchsorted(knots, t[n], side="right") - 1
-        j = min(max(j, 0), J - 1)
+        j = min(max(knot_before(knots, t[n]), 0), J - 1)
         k = int(np.floor((t[n] - knots[j]) / h[j] + 1e-12))
         k = min(max(k, 0), steps - 1)
         tk = knots[j] + k * h[j]

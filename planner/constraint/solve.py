@@ -32,6 +32,7 @@ import time
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from .. import kernels
 from ..direct import _coarse_meshes, _wrap, gauss_newton, internal_waypoints, solve_direct
 from ..discretisation import Mesh
 from ..errors import ProblemError, SolverDiagnostics, SolverError
@@ -40,9 +41,12 @@ from ..obstacles import Sphere
 from ..problem import Problem
 from ..trajectory import Trajectory
 from .planar_seed import planar_seed
-from .sqp import sqp
+from .sqp import assemble_kkt, kkt_scaling, lagrangian_gradient, local_forms, sqp
 from .trajectory import ConstrainedTrajectory
-from .transcription import Layout, curve, evaluate, second_derivatives_from
+from .transcription import Layout, curve, curve_kernel, evaluate, evaluate_kernel, second_derivatives_from
+
+#: the transcription's compiled kernels (numba compiles them on their first call)
+_KERNELS = (evaluate_kernel, curve_kernel, assemble_kkt, kkt_scaling, lagrangian_gradient, local_forms)
 
 
 def relaxed_problem(problem: Problem) -> Problem:
@@ -425,4 +429,10 @@ class ConstrainedHermite:
 
     def solve(self, problem, dt=0.01, guess=None, tol=1e-9, max_iter=100, verbose=False, windings=None,
               log_segments=None, sides=None):
-        return solve_constrained(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides)
+        first = kernels.uncompiled(_KERNELS)
+        if first:  # no numpy twin: the first use waits for the compiler
+            kernels.announce("the unicycle's kernels")
+        traj = solve_constrained(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides)
+        if first:
+            traj.info.notes["includes_compilation"] = True
+        return traj

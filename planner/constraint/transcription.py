@@ -604,6 +604,21 @@ def _ibasis(tau, h, CI, out):
 
 
 @numba.njit(**_JIT)
+def knot_before(knots, x):
+    """The last k with knots[k] ≤ x (−1 if none): ``np.searchsorted(knots, x, "right") − 1``
+    for sorted float knots, by bisection (numba's searchsorted compiles its generic
+    comparisons, complex ones included: seconds of the first use)."""
+    lo, hi = 0, knots.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if knots[mid] <= x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo - 1
+
+
+@numba.njit(**_JIT)
 def curve_kernel(knots, hh, X, V, A, Sl, Sr, t, Cd, CI, gt, gw, nder, xo, do):
     """The curve at times t: poses xo (T, 3), v and its derivatives do (T, nder+1, 3)."""
     M = hh.shape[0]
@@ -611,8 +626,7 @@ def curve_kernel(knots, hh, X, V, A, Sl, Sr, t, Cd, CI, gt, gw, nder, xo, do):
     b = np.empty(6)
     D = np.empty((3, 6))
     for n in range(t.shape[0]):
-        k = np.searchsorted(knots, t[n], side="right") - 1
-        k = min(max(k, 0), M - 1)
+        k = min(max(knot_before(knots, t[n]), 0), M - 1)
         h = hh[k]
         tau = min(max((t[n] - knots[k]) / h, 0.0), 1.0)
         for i in range(3):
