@@ -1773,7 +1773,7 @@ def _lock_path(gid) -> str | None:
     cache directory of this module, so every process using this installation sees it),
     or None without a disk cache."""
     try:
-        return os.path.join(evaluate._cache._cache_path, f"planner-build-{int(gid)}.pids")
+        return os.path.join(evaluate._cache._cache_path, f"planner-build-{gid}.pids")
     except Exception:  # pragma: no cover - caching off, or numba's private API changed
         return None
 
@@ -1826,45 +1826,52 @@ def start_build(kernels: dict, gid: int, what: str) -> bool:
     with _PREPARE_LOCK:
         if build_running(gid):
             return True
-        path = _lock_path(gid)
         keys = [f"{q}@{gid}" for q in kernels]
         missing = [k for k in keys if not _is_compiled(*_kernel(k)) and _in_cache(*_kernel(k)) is False]
-        if path is None or not missing:
+        if _lock_path(gid) is None or not missing:
             return False
         costs = {f"{q}@{gid}": c for q, c in kernels.items()}
         shares = _split(missing, costs) if len(missing) > 1 and _NCPU >= 2 else (missing, [])
         children = [c for c in (_start_child(s, detached=True) for s in shares if s) if c is not None]
-        if not children:
-            return False
-        tmp = f"{path}.{os.getpid()}"
+        return _hold(gid, children, what, f"{len(missing)} kernels of {what}", "the numpy reference")
+
+
+def _hold(build_id, children, what: str, desc: str, meanwhile: str) -> bool:
+    """Name the build processes ``children`` in ``build_id``'s lock file (atomically; a
+    stale lock is replaced, a live one wins and these are killed), then announce them."""
+    if not children:
+        return False
+    path = _lock_path(build_id)
+    tmp = f"{path}.{os.getpid()}"
+
+    def kill():
+        for c in children:
+            c.kill()
+            c.wait()
+
+    try:
+        with open(tmp, "w") as f:
+            f.write(" ".join(str(c.pid) for c in children))
         try:
-            with open(tmp, "w") as f:
-                f.write(" ".join(str(c.pid) for c in children))
-            try:
-                os.link(tmp, path)  # atomic: fails if another process holds the lock
-            except FileExistsError:
-                if any(_alive(p) for p in _lock_pids(path)):  # another process's build runs
-                    for c in children:
-                        c.kill()
-                        c.wait()
-                    return True
-                os.replace(tmp, path)  # a stale lock (its processes are gone)
-        except OSError:
-            for c in children:
-                c.kill()
-                c.wait()
-            return False
-        finally:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-        for c in children:  # reap them when they end (no zombie left for the others to see)
-            threading.Thread(target=c.wait, daemon=True, name="planner-build-reaper").start()
-        _BUILDS[gid] = {"children": children, "t0": time.perf_counter(), "what": what}
-        print(f"planner: compiling {what} in the background (first use after installing; cached "
-              "afterwards); until then the solves use the numpy reference", file=sys.stderr, flush=True)
-        logger.info("background build of %d kernels of %s started (processes %s)", len(missing), what,
-                    " ".join(str(c.pid) for c in children))
-        return True
+            os.link(tmp, path)  # atomic: fails if another process holds the lock
+        except FileExistsError:
+            if any(_alive(p) for p in _lock_pids(path)):  # another process's build runs
+                kill()
+                return True
+            os.replace(tmp, path)  # a stale lock (its processes are gone)
+    except OSError:
+        kill()
+        return False
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+    for c in children:  # reap them when they end (no zombie left for the others to see)
+        threading.Thread(target=c.wait, daemon=True, name="planner-build-reaper").start()
+    _BUILDS[build_id] = {"children": children, "t0": time.perf_counter(), "what": what}
+    print(f"planner: compiling {what} in the background (first use after installing; cached "
+          f"afterwards); until then the solves use {meanwhile}", file=sys.stderr, flush=True)
+    logger.info("background build of %s started (processes %s)", desc, " ".join(str(c.pid) for c in children))
+    return True
 
 
 def build_finished(gid) -> None:
