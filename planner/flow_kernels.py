@@ -49,13 +49,15 @@ _ENTRY = {"cache": True, "nogil": True, "error_model": "numpy"}
 # the vector field and one state's flow
 # ---------------------------------------------------------------------------------------
 @njit(**_HELPER)
-def _field(se3, so3, se2, x, z, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2, otaus,
-           out, g3, curv, dV, p, d, P, work, phi):
-    """out = z' = (v', w₂', w₃') of the necessary conditions at (x, z), z and out flat
-    (v, w₂, w₃) of length 3n. (gi, gv): Γ[i, j, :] = ∇_{e_i} e_j as a coordinate list;
-    (ri, rv): Rt[i, j, l, :] = R(e_i, e_j) e_l; iinv = 𝕀⁻¹. The obstacles are taken in the
-    problem's order: okind[r] (SPHERE / ORIENTATION) and opos[r] (row in the sphere arrays
-    (centers, r2, taus) or the forbidden-orientation arrays (Qs, rho2, otaus)).
+def _field(se3, so3, se2, x, z, t, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, cvel, r2, taus, Qs, rho2,
+           otaus, out, g3, curv, dV, p, d, P, work, phi):
+    """out = z' = (v', w₂', w₃') of the necessary conditions at (x, z) at time t (since
+    T_0), z and out flat (v, w₂, w₃) of length 3n. (gi, gv): Γ[i, j, :] = ∇_{e_i} e_j as a
+    coordinate list; (ri, rv): Rt[i, j, l, :] = R(e_i, e_j) e_l; iinv = 𝕀⁻¹. The obstacles
+    are taken in the problem's order: okind[r] (SPHERE / ORIENTATION) and opos[r] (row in
+    the sphere arrays (centers, cvel, r2, taus) or the forbidden-orientation arrays (Qs,
+    rho2, otaus)); sphere s is centred at centers[s] + t cvel[s] (a moving sphere's
+    c + ċ t, :meth:`planner.obstacles.Sphere.center_at`; cvel = 0 for a static one).
     Scratch: g3 (3, n), curv, dV (n), p, d, P (position, p − c and dp/dη), work (≥ 9), phi (3)."""
     n = _dim(se3, so3, se2, iinv)
     # ∇_v v, ∇_v w₂, ∇_v w₃
@@ -95,7 +97,7 @@ def _field(se3, so3, se2, x, z, gi, gv, ri, rv, iinv, sigma, okind, opos, center
             pd = centers.shape[1]
             f = 0.0
             for i in range(pd):
-                di = p[i] - centers[s, i]
+                di = p[i] - (centers[s, i] + t * cvel[s, i])
                 d[i] = di
                 f += di * di
             f -= r2[s]
@@ -128,10 +130,12 @@ def _dexpinv(se3, so3, se2, theta, u, out, b1, b2):
 
 
 @njit(**_HELPER)
-def _flow_state(se3, so3, se2, x0, z0, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus,
-                Qs, rho2, otaus, xo, zo, xs, xe, zs, th, K, L, b1, b2, g3, curv, dV, p, d, P, work, phi):
+def _flow_state(se3, so3, se2, x0, z0, h, t0, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, cvel, r2,
+                taus, Qs, rho2, otaus, xo, zo, xs, xe, zs, th, K, L, b1, b2, g3, curv, dV, p, d, P, work, phi):
     """(xo, zo) = the flow of ``steps`` RKMK4 steps of size h from (x0, z0) (flat point,
-    flat z of length 3n; xo, zo distinct from the inputs). The rest is scratch."""
+    flat z of length 3n; xo, zo distinct from the inputs), starting at time t0 (since T_0;
+    step i at t0 + i h, its stages at that time, + h/2, + h/2, + h, as
+    :func:`planner.integrators.rkmk4_step`). The rest is scratch."""
     n = _dim(se3, so3, se2, iinv)
     m3 = 3 * n
     for i in range(x0.shape[0]):
@@ -140,13 +144,15 @@ def _flow_state(se3, so3, se2, x0, z0, h, steps, gi, gv, ri, rv, iinv, sigma, ok
         zo[i] = z0[i]
     hh = 0.5 * h
     h6 = h / 6.0
-    for _ in range(steps):
-        _field(se3, so3, se2, xo, zo, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2, otaus,
-               L[0], g3, curv, dV, p, d, P, work, phi)
+    for step in range(steps):
+        ts = t0 + step * h
+        _field(se3, so3, se2, xo, zo, ts, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, cvel, r2, taus, Qs,
+               rho2, otaus, L[0], g3, curv, dV, p, d, P, work, phi)
         for i in range(n):
             K[0, i] = zo[i]
         for st in range(1, 4):
             c = hh if st < 3 else h
+            tk = ts + c
             for i in range(n):
                 th[i] = c * K[st - 1, i]
             for i in range(m3):
@@ -154,8 +160,8 @@ def _flow_state(se3, so3, se2, x0, z0, h, steps, gi, gv, ri, rv, iinv, sigma, ok
             _exp(se3, so3, se2, th, xe)
             _compose(se3, so3, se2, xo, xe, xs)
             _dexpinv(se3, so3, se2, th, zs[:n], K[st], b1, b2)
-            _field(se3, so3, se2, xs, zs, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2, taus, Qs, rho2,
-                   otaus, L[st], g3, curv, dV, p, d, P, work, phi)
+            _field(se3, so3, se2, xs, zs, tk, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, cvel, r2, taus,
+                   Qs, rho2, otaus, L[st], g3, curv, dV, p, d, P, work, phi)
         for i in range(n):
             th[i] = h6 * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
         _exp(se3, so3, se2, th, xe)
@@ -179,9 +185,10 @@ def _scratch(Pn, n, pd):
 # batched flow
 # ---------------------------------------------------------------------------------------
 @njit(**_ENTRY)
-def flow(counter, nchunk, gate, se3, so3, se2, X, Z, h, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers, r2,
-         taus, Qs, rho2, otaus, Xo, Zo):
-    """(Xo[b], Zo[b]) = ``steps`` RKMK4 steps of size h[b] from (X[b], Z[b]) for every
+def flow(counter, nchunk, gate, se3, so3, se2, X, Z, h, T0, steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers,
+         cvel, r2, taus, Qs, rho2, otaus, Xo, Zo):
+    """(Xo[b], Zo[b]) = ``steps`` RKMK4 steps of size h[b] from (X[b], Z[b]) at the time
+    T0[b] (since T_0: the moving spheres' centres, see :func:`_field`) for every
     state b of the chunks this call claims (:func:`planner.kernels.run_chunks`): X (B,
     point floats) flat points, Z (B, 3n) flat (v, w₂, w₃). The group helpers of
     :mod:`planner.kernels` count references to the arrays they are given (atomic
@@ -206,9 +213,9 @@ def flow(counter, nchunk, gate, se3, so3, se2, X, Z, h, steps, gi, gv, ri, rv, i
                 x0[i] = X[b, i]
             for i in range(3 * n):
                 z0[i] = Z[b, i]
-            _flow_state(se3, so3, se2, x0, z0, h[b], steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers,
-                        r2, taus, Ql, rho2, otaus, x1, z1, xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d, P,
-                        work, phi)
+            _flow_state(se3, so3, se2, x0, z0, h[b], T0[b], steps, gi, gv, ri, rv, iinv, sigma, okind, opos,
+                        centers, cvel, r2, taus, Ql, rho2, otaus, x1, z1, xs, xe, zs, th, K, L, br1, br2, g3, curv,
+                        dV, p, d, P, work, phi)
             for i in range(Pn):
                 Xo[b, i] = x1[i]
             for i in range(3 * n):
@@ -221,16 +228,16 @@ def flow(counter, nchunk, gate, se3, so3, se2, X, Z, h, steps, gi, gv, ri, rv, i
 # finite-difference flow Jacobians of the shooting defects
 # ---------------------------------------------------------------------------------------
 @njit(**_ENTRY)
-def fd_jacobian(counter, nchunk, gate, se3, so3, se2, X, Z, h, steps, eps, gi, gv, ri, rv, iinv, sigma, okind, opos,
-                centers, r2, taus, Qs, rho2, otaus, A):
+def fd_jacobian(counter, nchunk, gate, se3, so3, se2, X, Z, h, T0, steps, eps, gi, gv, ri, rv, iinv, sigma, okind,
+                opos, centers, cvel, r2, taus, Qs, rho2, otaus, A):
     """Central-difference Jacobians of the shooting defects of every interval m in its
     left node s_m = (x_m, z_m) (X (M+1, point floats), Z (M+1, 3n) flat, h (M,) RKMK4 step
-    sizes, eps (M, 4n)):
+    sizes, T0 (M,) the intervals' start times since T_0, eps (M, 4n)):
 
         A[m, :, j] = (D_m(s_m ⊕ ε_mj e_j) − D_m(s_m ⊕ −ε_mj e_j)) / (2ε_mj),
         D_m(x, z) = (Log(Φ_x(x, z)⁻¹ x_{m+1}), z_{m+1} − Φ_z(x, z)),
 
-    Φ the flow of ``steps`` RKMK4 steps of size h[m], x ⊕ δ e_j = x·Exp(δ e_j) for j < n and
+    Φ the flow of ``steps`` RKMK4 steps of size h[m] from the time T0[m], x ⊕ δ e_j = x·Exp(δ e_j) for j < n and
     z + δ e_{j−n} otherwise (as :meth:`planner.shooting._Shooting.jacobian`). A (M, 4n, 4n)
     is indexed (interval, defect row, column). The (interval, column) pairs t = m·4n + j
     are split into chunks; this call evaluates those it claims (the group helpers only
@@ -278,9 +285,9 @@ def fd_jacobian(counter, nchunk, gate, se3, so3, se2, X, Z, h, steps, eps, gi, g
                     for i in range(Pn):
                         xp[i] = x0[i]
                     zp[j - n] += dj
-                _flow_state(se3, so3, se2, xp, zp, h[m], steps, gi, gv, ri, rv, iinv, sigma, okind, opos, centers,
-                            r2, taus, Ql, rho2, otaus, y, zf, xs, xe, zs, th, K, L, br1, br2, g3, curv, dV, p, d,
-                            P, work, phi)
+                _flow_state(se3, so3, se2, xp, zp, h[m], T0[m], steps, gi, gv, ri, rv, iinv, sigma, okind, opos,
+                            centers, cvel, r2, taus, Ql, rho2, otaus, y, zf, xs, xe, zs, th, K, L, br1, br2, g3,
+                            curv, dV, p, d, P, work, phi)
                 _log_rel(se3, so3, se2, y, x1, dx, work)
                 for i in range(n):
                     D[sg, i] = dx[i]
@@ -294,11 +301,11 @@ def fd_jacobian(counter, nchunk, gate, se3, so3, se2, X, Z, h, steps, eps, gi, g
 
 
 #: the one signature of each kernel (group markers at ``_G``, see planner.kernels.SIGNATURES)
-_OBS = (_I1, _I1, _F2, _F1, _F1, _F2, _F1, _F1)  # okind, opos, centers, r2, taus, Qs, rho2, otaus
+_OBS = (_I1, _I1, _F2, _F2, _F1, _F1, _F2, _F1, _F1)  # okind, opos, centers, cvel, r2, taus, Qs, rho2, otaus
 _TENSORS = (_I2, _F1, _I2, _F1, _F2, _f8)  # gi, gv, ri, rv, iinv, sigma
 SIGNATURES = {
-    "flow": _COUNT + (_G, _F2, _F2, _F1, _i8) + _TENSORS + _OBS + (_F2, _F2),
-    "fd_jacobian": _COUNT + (_G, _F2, _F2, _F1, _i8, _F2) + _TENSORS + _OBS + (_F3,),
+    "flow": _COUNT + (_G, _F2, _F2, _F1, _F1, _i8) + _TENSORS + _OBS + (_F2, _F2),
+    "fd_jacobian": _COUNT + (_G, _F2, _F2, _F1, _F1, _i8, _F2) + _TENSORS + _OBS + (_F3,),
 }
 #: the shooting method's kernels with the CPU seconds compiling each takes (see
 #: planner.kernels.DIRECT_KERNELS)
@@ -311,10 +318,41 @@ COST_STEP_US = 0.5
 # ---------------------------------------------------------------------------------------
 # dispatch helpers (Python)
 # ---------------------------------------------------------------------------------------
+def moves_linearly(ob) -> bool:
+    """True if the obstacle's centre moves as c + ċ t (a :class:`planner.Sphere` with a
+    ``velocity`` whose ``center_at`` is Sphere's own), what the flow kernels compute."""
+    from .obstacles import Sphere
+
+    return isinstance(ob, Sphere) and type(ob).center_at is Sphere.center_at
+
+
+def supports(problem) -> bool:
+    """True if the flow kernels take the problem: :func:`planner.compiled.supports` it, or
+    it would with its moving obstacles held still and they all move linearly
+    (:func:`moves_linearly`: the kernels place sphere s at c_s + ċ_s t at each RKMK4
+    stage). Other moving obstacles keep the numpy flow."""
+    from . import compiled
+
+    if not problem.obstacles or not any(ob.moving for ob in problem.obstacles):
+        return compiled.supports(problem)
+    if not compiled.supports_space(problem.space):
+        return False
+    rot = compiled.kernel_id(problem.space) in (kernels.SO3, kernels.SE3)
+    for ob in problem.obstacles:
+        kind = getattr(ob, "kernel_kind", None)
+        if kind == "sphere":
+            if ob.moving and not moves_linearly(ob):
+                return False
+        elif not (kind == "orientation" and rot and not ob.moving):
+            return False
+    return True
+
+
 class FlowConstants:
     """What the flow kernels read of a problem: the space's tensors (coordinate lists, from
     :func:`planner.compiled.space_constants`), 𝕀⁻¹, and the obstacles in the problem's order
-    (kind and row in :func:`planner.compiled.obstacle_arrays`)."""
+    (kind and row in :func:`planner.compiled.obstacle_arrays`; the spheres' velocities ċ
+    in the same rows, zero for static ones: the centre at t is c + ċ t)."""
 
     def __init__(self, problem):
         from . import compiled
@@ -332,11 +370,19 @@ class FlowConstants:
         opos[ob.sidx] = np.arange(ob.sidx.size)
         okind[ob.oidx] = ORIENTATION
         opos[ob.oidx] = np.arange(ob.oidx.size)
-        self.obstacles = (okind, opos, ob.centers, ob.r2, ob.taus, ob.Qs, ob.rho2, ob.otaus)
+        still = np.zeros_like(ob.centers)
+        cvel = still.copy()
+        for row, j in enumerate(ob.sidx):
+            if problem.obstacles[j].moving:
+                cvel[row] = problem.obstacles[j].velocity
+        self.obstacles = (okind, opos, ob.centers, cvel, ob.r2, ob.taus, ob.Qs, ob.rho2, ob.otaus)
+        self._still = (okind, opos, ob.centers, still, ob.r2, ob.taus, ob.Qs, ob.rho2, ob.otaus)
         self.sigma = float(problem.sigma)
 
-    def args(self):
-        return self.tensors + (self.sigma,) + self.obstacles
+    def args(self, timed: bool = True):
+        """The kernels' tensor and obstacle arguments; ``timed`` False: the spheres held at
+        their centres c (as :func:`planner.integrators.flow_reference` without start times)."""
+        return self.tensors + (self.sigma,) + (self.obstacles if timed else self._still)
 
 
 _READY: set = set()
@@ -356,34 +402,38 @@ def flow_constants(problem) -> FlowConstants:
     return c
 
 
-def compiled_flow(problem, x, z, duration, steps: int):
+def compiled_flow(problem, x, z, duration, steps: int, start=None):
     """The compiled :func:`planner.integrators.flow`: ``steps`` RKMK4 steps over
-    ``duration`` (scalar or batched) from the states (x, z), broadcast as numpy would."""
+    ``duration`` (scalar or batched) from the states (x, z) at the times ``start`` [s since
+    T_0] (scalar or batched; None: the spheres at their centres c), broadcast as numpy would."""
     space = problem.space
     ps = space.point_shape
     n = space.dim
     x = np.asarray(x, dtype=float)
     z = np.asarray(z, dtype=float)
     h = np.asarray(duration, dtype=float) / steps
-    batch = np.broadcast_shapes(x.shape[: x.ndim - len(ps)], z.shape[:-2], h.shape)
+    s0 = np.zeros(()) if start is None else np.asarray(start, dtype=float)
+    batch = np.broadcast_shapes(x.shape[: x.ndim - len(ps)], z.shape[:-2], h.shape, s0.shape)
     B = int(np.prod(batch))
     Pn = int(np.prod(ps))
     X = np.array(np.broadcast_to(x, batch + ps).reshape(B, Pn))  # copies: writeable, C order
     Z = np.array(np.broadcast_to(z, batch + (3, n)).reshape(B, 3 * n))
     H = np.array(np.broadcast_to(h, batch).reshape(B))
+    T0 = np.array(np.broadcast_to(s0, batch).reshape(B))
     Xo = np.empty((B, Pn))
     Zo = np.empty((B, 3 * n))
     c = flow_constants(problem)
     threads = kernels.thread_count(B * int(steps) * COST_STEP_US * (1 + len(problem.obstacles)))
-    kernels.run_chunks(flow, kernels.chunk_count(B, 2), (*c.marks, X, Z, H, int(steps), *c.args(), Xo, Zo),
-                       threads)
+    kernels.run_chunks(flow, kernels.chunk_count(B, 2),
+                       (*c.marks, X, Z, H, T0, int(steps), *c.args(start is not None), Xo, Zo), threads)
     return Xo.reshape(batch + ps), Zo.reshape(batch + (3, n))
 
 
-def shooting_jacobian_blocks(problem, X, Z, durations, steps: int, eps):
+def shooting_jacobian_blocks(problem, X, Z, durations, steps: int, eps, starts=None):
     """The (M, 4n, 4n) blocks of :func:`fd_jacobian` for node points X (M+1, *point_shape),
     states Z (M+1, 3, n), interval lengths ``durations`` (M,) flowed with ``steps`` RKMK4
-    steps each, and difference steps eps (M, 4n)."""
+    steps each from the times ``starts`` (M,) [s since T_0; None: the spheres at their
+    centres c], and difference steps eps (M, 4n)."""
     from .compiled import _arr
 
     space = problem.space
@@ -395,8 +445,9 @@ def shooting_jacobian_blocks(problem, X, Z, durations, steps: int, eps):
     A = np.empty((M, 4 * n, 4 * n))
     c = flow_constants(problem)
     hs = _arr(np.asarray(durations, dtype=float) / steps)  # the step size, as flow() takes it
+    T0 = np.zeros(M) if starts is None else _arr(np.broadcast_to(np.asarray(starts, dtype=float), (M,)))
     T = M * 4 * n
     threads = kernels.thread_count(2 * T * int(steps) * COST_STEP_US * (1 + len(problem.obstacles)))
     kernels.run_chunks(fd_jacobian, kernels.chunk_count(T, 2),
-                       (*c.marks, Xf, Zf, hs, int(steps), _arr(eps), *c.args(), A), threads)
+                       (*c.marks, Xf, Zf, hs, T0, int(steps), _arr(eps), *c.args(starts is not None), A), threads)
     return A

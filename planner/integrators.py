@@ -88,24 +88,26 @@ def rkmk4_step(problem: Problem, x: np.ndarray, z: np.ndarray, h, t=None):
     return x_new, z_new
 
 
-def flow(problem: Problem, x: np.ndarray, z: np.ndarray, duration, steps: int):
-    """Integrate over ``duration`` (scalar or (B,)) with ``steps`` equal RKMK4 steps.
+def flow(problem: Problem, x: np.ndarray, z: np.ndarray, duration, steps: int, start=None):
+    """Integrate over ``duration`` (scalar or (B,)) with ``steps`` equal RKMK4 steps from
+    the times ``start`` [s since T_0] (scalar or (B,): where moving spheres are; None: at
+    their centres as given).
 
     Compiled (:func:`planner.flow_kernels.compiled_flow`) when
-    :func:`planner.compiled.supports` the problem, else :func:`flow_reference`."""
-    from . import compiled
+    :func:`planner.flow_kernels.supports` the problem (the kernels' obstacles, static or
+    spheres moving as c + ċ t), else :func:`flow_reference`."""
+    from . import flow_kernels
 
-    if compiled.supports(problem):
-        from .flow_kernels import compiled_flow
-
-        return compiled_flow(problem, x, z, duration, steps)
-    return flow_reference(problem, x, z, duration, steps)
+    if flow_kernels.supports(problem):
+        return flow_kernels.compiled_flow(problem, x, z, duration, steps, start)
+    return flow_reference(problem, x, z, duration, steps, start)
 
 
 def flow_reference(problem: Problem, x: np.ndarray, z: np.ndarray, duration, steps: int, start=None):
     """:func:`flow` by batched numpy operations (:func:`rkmk4_step`): the reference the
-    compiled kernels are tested against, and the flow with moving obstacles from the times
-    ``start`` [s since T_0] (scalar or (B,))."""
+    compiled kernels are tested against, and the flow of problems they do not take (e.g.
+    obstacles moving otherwise than c + ċ t), from the times ``start`` [s since T_0]
+    (scalar or (B,))."""
     h = np.asarray(duration, dtype=float) / steps
     for i in range(steps):
         x, z = rkmk4_step(problem, x, z, h, None if start is None else start + i * h)

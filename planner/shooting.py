@@ -12,7 +12,8 @@ to zero (without the w₃ component on intervals that end at an interior waypoin
 waypoints x(T_i) = x_i and the end velocities v(T_0) = v0, v(T_N) = vT eliminated from the
 unknowns. The system is square; its Jacobian is block bidiagonal (flow Jacobians by central
 differences, computed by the compiled kernels of :mod:`planner.flow_kernels` when
-:func:`planner.compiled.supports` the problem, else vectorised across nodes in numpy; the
+:func:`planner.flow_kernels.supports` the problem (static obstacles, and spheres moving as
+c + ċ t: each interval flows from its start time), else vectorised across nodes in numpy; the
 right-Jacobian inverse of log for x_{k+1}) and is factorised sparse (SuperLU), O(M) per
 iteration.
 
@@ -32,28 +33,14 @@ from scipy.sparse.linalg import splu
 
 from .direct import internal_waypoints, solve_direct
 from .discretisation import Mesh, evaluate_curve
-from . import compiled
+from . import flow_kernels
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .flow_kernels import shooting_jacobian_blocks
-from .integrators import body_acceleration, flow, flow_reference
+from .integrators import body_acceleration, flow
 from .interpolation import right_jacobian_inverse
 from .problem import Problem
 from .progress import report
 from .trajectory import SolverInfo, Trajectory
-
-
-# ---- moving obstacles: the same equations with ∇V(x, t) -----------------------------------
-def has_moving(problem: Problem) -> bool:
-    return any(ob.moving for ob in problem.obstacles)
-
-
-def timed_flow(problem: Problem, x, z, duration, steps: int, start):
-    """:func:`planner.integrators.flow` from the times ``start`` [s since T_0] (scalar or
-    (B,)): the numpy RKMK4 of :func:`timed_vector_field` when an obstacle moves (the
-    compiled flow kernels take static obstacles only), else the usual flow."""
-    if not has_moving(problem):
-        return flow(problem, x, z, duration, steps)
-    return flow_reference(problem, x, z, duration, steps, np.asarray(start, dtype=float))
 
 
 class ShootingTrajectory(Trajectory):
@@ -82,8 +69,8 @@ class ShootingTrajectory(Trajectory):
         tf = t.reshape(-1)
         k, tau = self.mesh.locate(tf)
         s = tau * self.mesh.h[k]
-        x, z = timed_flow(self.problem, self.X[k], self.Z[k], s, self.substeps,
-                          self.mesh.knots[k] - self.problem.times[0])
+        x, z = flow(self.problem, self.X[k], self.Z[k], s, self.substeps,
+                    self.mesh.knots[k] - self.problem.times[0])
         a = body_acceleration(self.problem, z)
         ps = self.space.point_shape
         n = self.space.dim
@@ -185,7 +172,7 @@ class _Shooting:
 
     def defects(self, X, Z):
         """(M, 4, n) defects of all intervals (full, including the rows that are dropped)."""
-        Y, Zf = timed_flow(self.problem, X[:-1], Z[:-1], self.mesh.h, self.substeps, self._starts)
+        Y, Zf = flow(self.problem, X[:-1], Z[:-1], self.mesh.h, self.substeps, self._starts)
         dx = self.space.difference(Y, X[1:])
         return np.concatenate([dx[:, None, :], Z[1:] - Zf], axis=1)
 
@@ -195,8 +182,8 @@ class _Shooting:
         Z0 = Z[:-1]
         scale = np.concatenate([np.zeros((M, 1, n)), np.abs(Z0)], axis=1).reshape(M, b)
         eps = self.fd_step * (1.0 + scale)  # (M, b)
-        if compiled.supports(self.problem) and not has_moving(self.problem):
-            A = shooting_jacobian_blocks(self.problem, X, Z, self.mesh.h, self.substeps, eps)
+        if flow_kernels.supports(self.problem):  # static obstacles or spheres at c + ċ t
+            A = shooting_jacobian_blocks(self.problem, X, Z, self.mesh.h, self.substeps, eps, self._starts)
         else:
             A = self._flow_jacobian_reference(X, Z, eps)
         return self._assemble(A, D)
@@ -221,7 +208,7 @@ class _Shooting:
         Xb = np.concatenate(Xs)
         Zb = np.concatenate(Zs)
         hb = np.tile(self.mesh.h, 2 * b)
-        Y, Zf = timed_flow(self.problem, Xb, Zb, hb, self.substeps, np.tile(self._starts, 2 * b))
+        Y, Zf = flow(self.problem, Xb, Zb, hb, self.substeps, np.tile(self._starts, 2 * b))
         X1 = np.concatenate([X[1:]] * (2 * b))
         Z1 = np.concatenate([Z[1:]] * (2 * b))
         Db = np.concatenate([space.difference(Y, X1)[:, None, :], Z1 - Zf], axis=1)
