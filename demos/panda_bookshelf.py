@@ -19,8 +19,6 @@ import pathlib
 import sys
 import webbrowser
 
-import numpy as np
-
 import planner
 from planner.viz.animate import animate
 from planner.viz.plots import save_figures
@@ -31,19 +29,14 @@ SCENE = pathlib.Path(__file__).resolve().parents[1] / "models" / "panda_bookshel
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/panda_bookshelf"))
-    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.1 s)")
+    parser.add_argument("--fast", action="store_true", help="coarse knots ([solver] fast_dt of the scenario file)")
     parser.add_argument("--open", action="store_true", help="open the animation in a browser")
     args = parser.parse_args(argv)
 
     scene = planner.load_scenario(SCENE)            # obstacles: planner.shapes.Box / Cylinder
-    q_ready, q_goal = scene.problem.waypoints       # joint configurations (7,) [rad]
-
-    robot = planner.Robot.from_example("panda")     # the fingers are locked: nq = nv = 7
-    space = planner.JointSpace(robot, metric="kinetic")
-    problem = planner.Problem(space, times=[0.0, 3.0], waypoints=[q_ready, q_goal],
-                              v0=np.zeros(robot.nv), vT=np.zeros(robot.nv), sigma=0.0,
-                              obstacles=scene.problem.obstacles)
-    traj = planner.solve(problem, dt=0.1 if args.fast else 0.01)
+    # scene.problem: from the ready pose to the goal, q (7,) [rad], in T = 3 s, on
+    # planner.JointSpace(planner.Robot.from_example("panda"), metric="kinetic") (fingers locked)
+    traj = scene.solve(fast=args.fast)              # the file's [solver]: direct, dt (--fast: fast_dt)
     print(traj.summary())                           # J by term, clearances, peak |v|, time
 
     args.out.mkdir(parents=True, exist_ok=True)

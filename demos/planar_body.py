@@ -24,16 +24,15 @@ from planner.viz.results import write_results
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/planar_body"))
-    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.08 s)")
+    parser.add_argument("--fast", action="store_true", help="coarse knots ([solver] fast_dt of the scenario file)")
     parser.add_argument("--open", action="store_true", help="open the animation in a browser")
     args = parser.parse_args(argv)
-    dt = 0.08 if args.fast else 0.02
-
-    body = planner.bundled("planar_body").problem        # space: planner.SE2(1, 2)
-    traj = planner.solve(body, dt=dt)
+    scene = planner.bundled("planar_body")
+    body = scene.problem                                 # space: planner.SE2(1, 2)
+    traj = scene.solve(fast=args.fast)                   # each with its file's [solver] table
     print(traj.summary())
     print(planner.certify(body, traj))
-    wheel = planner.solve(planner.bundled("unicycle").problem, dt=dt)
+    wheel = planner.bundled("unicycle").solve(fast=args.fast)
     for name, tr in (("free body", traj), ("unicycle", wheel)):
         vy = tr.sample(1000.0)["v"][:, 1]                # body twist (vx, vy, ω)
         print(f"{name:>9s}: J = {tr.cost:.6g}, largest lateral velocity |vy| = {np.abs(vy).max():.3g} m/s")

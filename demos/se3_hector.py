@@ -25,15 +25,14 @@ from planner.viz.results import write_results
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/se3_hector"))
-    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.05 s)")
+    parser.add_argument("--fast", action="store_true", help="coarse knots ([solver] fast_dt of the scenario file)")
     parser.add_argument("--open", action="store_true", help="open the animation in a browser")
     args = parser.parse_args(argv)
-    dt = 0.05 if args.fast else 0.01
-
-    hector = planner.bundled("se3_hector").problem
+    scene = planner.bundled("se3_hector")
+    hector = scene.problem
     print("inertia (6x6, linear then angular):\n", np.round(hector.space.metric.inertia, 4))
-    traj = planner.solve(hector, dt=dt)
-    paper = planner.solve(planner.bundled("se3_two_spheres").problem, dt=dt)   # J = M = I
+    traj = scene.solve(fast=args.fast)                    # the file's [solver] dt, tol
+    paper = planner.bundled("se3_two_spheres").solve(fast=args.fast)   # J = M = I
     print(traj.summary())
     print(planner.certify(hector, traj))
     t = np.linspace(traj.t0, traj.tf, 400)

@@ -21,7 +21,6 @@ import sys
 import webbrowser
 
 import numpy as np
-import pinocchio as pin
 
 import planner
 from planner.viz.animate import animate
@@ -31,27 +30,22 @@ from planner.viz.plots import plot_clearance, save_figures
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/se3_moving_sphere"))
-    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.05 s)")
+    parser.add_argument("--fast", action="store_true", help="coarse knots ([solver] fast_dt of the scenario file)")
     parser.add_argument("--open", action="store_true", help="open the animation in a browser")
     args = parser.parse_args(argv)
-    dt = 0.05 if args.fast else 0.01
 
-    space = planner.SE3(pin.Inertia(1.5, np.zeros(3), np.diag([0.05, 0.08, 0.1])))
-    start = pin.SE3.Identity()
-    goal = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, np.pi / 2), np.array([4.0, 0.0, 0.0]))
-    sphere = planner.Sphere([2.0, -2.0, 0.0], radius=0.6, tau=1.0, velocity=[0.0, 2.5, 0.0])
+    scene = planner.bundled("se3_moving_sphere")    # models/se3_moving_sphere.toml
+    problem = scene.problem                         # SE3(pin.Inertia(1.5, 0, diag(0.05, 0.08, 0.1)))
+    space, sphere = problem.space, problem.obstacles[0]   # Sphere(c, ρ, τ, velocity=ċ)
     still = planner.Sphere(sphere.center, sphere.radius, sphere.tau)        # the same, not moving
-
-    def plan(obstacle):
-        problem = planner.Problem(space, times=[0.0, 2.0], waypoints=[start, goal], v0=np.zeros(6),
-                                  vT=np.zeros(6), sigma=0.1, obstacles=[obstacle])
-        return planner.solve(problem, dt=dt)
-
-    traj, static = plan(sphere), plan(still)
+    frozen = planner.Problem(space, problem.times, [space.to_user_point(w) for w in problem.waypoints],
+                             problem.v0, problem.vT, sigma=problem.sigma, obstacles=[still])
+    traj = scene.solve(fast=args.fast)                                      # [solver]: dt, fast_dt
+    static = planner.solve(frozen, **scene.settings(fast=args.fast))
     print(traj.summary())
-    t = np.linspace(0.0, 2.0, 2001)                                         # 1 kHz
-    clear = sphere.clearance(space, traj.points(t), t)                     # against c + ċ t
-    naive = sphere.clearance(space, static.points(t), t)
+    t = np.linspace(problem.times[0], problem.times[-1], 2001)               # 1 kHz
+    clear = sphere.clearance(space, traj.points(t), t - problem.times[0])  # against c + ċ t
+    naive = sphere.clearance(space, static.points(t), t - problem.times[0])
     k, j = np.argmin(clear), np.argmin(naive)
     y_body, y_sphere = traj(t[k]).translation[1], sphere.center_at(t[k])[1]
     print(f"moving sphere: closest approach {clear[k]:.3f} m at t = {t[k]:.3f} s (the body at "

@@ -22,14 +22,16 @@ from planner.viz.plots import save_figures
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/se3_two_spheres"))
-    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.05 s)")
+    parser.add_argument("--fast", action="store_true", help="coarse knots ([solver] fast_dt of the scenario file)")
     parser.add_argument("--verbose", action="store_true", help="one line per solver iteration")
     parser.add_argument("--live", action="store_true", help="also serve the animation on 127.0.0.1")
     parser.add_argument("--open", action="store_true", help="open the animation in a browser")
     args = parser.parse_args(argv)
 
-    problem = planner.bundled("se3_two_spheres").problem     # times, waypoints, v0, vT, σ, spheres
-    traj = planner.solve(problem, method="direct", dt=0.05 if args.fast else 0.01, verbose=args.verbose)
+    scene = planner.bundled("se3_two_spheres")              # models/se3_two_spheres.toml
+    problem = scene.problem                                  # times, waypoints, v0, vT, σ, spheres
+    # planner.solve(problem, **scene.settings(fast)): the file's [solver] method, dt, tol
+    traj = scene.solve(fast=args.fast, verbose=args.verbose)
     print(traj.summary())                    # J by term, clearance per sphere, errors, solve time
     print(planner.certify(problem, traj))    # residual of the necessary conditions per segment
 

@@ -26,16 +26,15 @@ from planner.viz.results import write_results
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/so3_forbidden_orientation"))
-    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.05 s)")
+    parser.add_argument("--fast", action="store_true", help="coarse knots ([solver] fast_dt of the scenario file)")
     parser.add_argument("--open", action="store_true", help="open the animation in a browser")
     args = parser.parse_args(argv)
-    dt = 0.05 if args.fast else 0.01
-
-    problem = planner.bundled("so3_forbidden").problem
+    scene = planner.bundled("so3_forbidden")
+    problem, opts = scene.problem, scene.settings(fast=args.fast)           # [solver]: method, dt
     space = problem.space
     free = planner.Problem(space, problem.times, [space.to_user_point(w) for w in problem.waypoints],
                            problem.v0, problem.vT, sigma=problem.sigma)       # the same, no obstacle
-    traj, free_traj = planner.solve(problem, dt=dt), planner.solve(free, dt=dt)
+    traj, free_traj = planner.solve(problem, **opts), planner.solve(free, **opts)
     print(traj.summary())
     print(planner.certify(problem, traj))
     t = np.linspace(traj.t0, traj.tf, 301)

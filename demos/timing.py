@@ -31,17 +31,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=pathlib.Path, default=MODELS / "timing.toml")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/timing"))
-    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.05 s)")
+    parser.add_argument("--fast", action="store_true", help="coarse knots ([solver] fast_dt of the scenario file)")
     parser.add_argument("--open", action="store_true", help="open the animation in a browser")
     args = parser.parse_args(argv)
-    dt = 0.05 if args.fast else 0.01
 
     scene = planner.load_scenario(args.scenario)
     problem = scene.problem                                  # times as written in the file
     t0 = time.perf_counter()
-    given = planner.solve(problem, dt=dt)
+    given = scene.solve(fast=args.fast, optimize_times=False)   # [solver] dt (fast_dt), tol
     t1 = time.perf_counter()
-    best = planner.solve(problem, dt=dt, optimize_times=True)
+    best = scene.solve(fast=args.fast, optimize_times=True)     # and min_duration
     t2 = time.perf_counter()
     notes = best.info.notes["timing"]                        # solves, iterations, converged, ...
     fmt = lambda ts: "[" + ", ".join(f"{t:.4f}" for t in ts) + "] s"

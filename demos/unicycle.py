@@ -25,12 +25,13 @@ from planner.viz.results import write_results
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/unicycle"))
-    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.08 s)")
+    parser.add_argument("--fast", action="store_true", help="coarse knots ([solver] fast_dt of the scenario file)")
     parser.add_argument("--open", action="store_true", help="open the animation in a browser")
     args = parser.parse_args(argv)
 
-    problem = planner.bundled("unicycle").problem                 # space: planner.Unicycle
-    direct = planner.solve(problem, method="direct", dt=0.08 if args.fast else 0.05)
+    scene = planner.bundled("unicycle")
+    problem = scene.problem                                       # space: planner.Unicycle
+    direct = scene.solve(fast=args.fast)                          # [solver]: direct, its dt
     traj = planner.solve(problem, method="shooting", guess=direct)    # the extremal, refined
     print(traj.summary())
     print(planner.certify(problem, traj))

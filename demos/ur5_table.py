@@ -31,7 +31,7 @@ SCENE = pathlib.Path(__file__).resolve().parents[1] / "models" / "ur5_table.toml
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/ur5_table"))
-    parser.add_argument("--fast", action="store_true", help="coarse knots (dt = 0.1 s)")
+    parser.add_argument("--fast", action="store_true", help="coarse knots ([solver] fast_dt of the scenario file)")
     parser.add_argument("--open", action="store_true", help="open the animation in a browser")
     args = parser.parse_args(argv)
 
@@ -39,14 +39,16 @@ def main(argv: list[str] | None = None) -> int:
     problem = scene.problem                          # JointSpace('ur5', kinetic), T = 3 s
     q_start, q_goal = problem.waypoints              # (6,) [rad]
 
-    # the seed: through a via configuration at t = 1.5 s (shoulder lifted, elbow bent)
+    # the seed: through a via configuration at mid-time (shoulder lifted, elbow bent), on
+    # the coarse knots of --fast
+    t_mid = 0.5 * (problem.times[0] + problem.times[-1])
     via = 0.5 * (q_start + q_goal) + np.array([0.0, -1.0, 0.7, 0.0, 0.0, 0.0])
-    detour = planner.Problem(problem.space, [0.0, 1.5, 3.0], [q_start, via, q_goal],
-                             v0=np.zeros(6), vT=np.zeros(6), obstacles=problem.obstacles)
-    seed = planner.solve(detour, dt=0.1)
+    detour = planner.Problem(problem.space, [problem.times[0], t_mid, problem.times[-1]], [q_start, via, q_goal],
+                             v0=problem.v0, vT=problem.vT, obstacles=problem.obstacles)
+    seed = planner.solve(detour, dt=scene.settings(fast=True)["dt"])
 
-    # tol 1e-6: J is settled long before the rounding floor of the Gauss-Newton steps
-    traj = planner.solve(problem, dt=0.1 if args.fast else 0.02, guess=seed, tol=1e-6)
+    # the file's [solver]: dt, fast_dt and tol (J is settled long before the rounding floor)
+    traj = scene.solve(fast=args.fast, guess=seed)
     print(traj.summary())                            # J by term, clearances, peak |v|, time
 
     args.out.mkdir(parents=True, exist_ok=True)

@@ -185,17 +185,8 @@ def run_case(problem, out: str | pathlib.Path, name: str, body: str = "auto",
 
 def scenario_settings(sc, method: str | None = None, dt: float | None = None, fast: bool = False,
                       options: dict | None = None) -> tuple[str, float, dict]:
-    """(method, dt, options) for :func:`planner.solve` of a loaded scenario: its ``[solver]``
-    table, then ``fast`` (dt >= 0.05 s), then the given overrides (None keeps the file's)."""
-    solver = dict(sc.solver)
-    file_method = solver.pop("method", "direct")
-    method = method or file_method
-    step = solver.pop("dt", 0.01)
-    if fast:
-        step = max(step, 0.05)
-    if dt is not None:
-        step = dt
-    solver.update({k: v for k, v in (options or {}).items() if v is not None})
-    if not solver.get("optimize_times"):  # e.g. --no-optimize-times on a file that sets it
-        solver.pop("min_duration", None)
-    return method, step, solver
+    """(method, dt, options) for :func:`planner.solve` of a loaded scenario:
+    :meth:`planner.Scenario.settings` (its ``[solver]`` table, ``fast``: its ``fast_dt``),
+    then the given overrides (None keeps the file's)."""
+    opts = sc.settings(fast, method=method, dt=dt, **(options or {}))
+    return opts.pop("method"), opts.pop("dt"), opts

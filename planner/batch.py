@@ -88,7 +88,8 @@ class Settings:
     """How the workers solve (and, for the command line, write) each item.
 
     ``method``/``dt`` None: the scenario file's ``[solver]`` value (``"direct"``/0.01 for a
-    Problem); ``fast``: dt >= 0.05 s before the ``dt`` override (as ``planner solve --fast``);
+    Problem); ``fast``: the file's ``[solver] fast_dt`` (default max(dt, 0.05 s)) before the
+    ``dt`` override (as ``planner solve --fast``, :meth:`planner.Scenario.settings`);
     ``options``: keywords of :func:`planner.solve` (over the file's); ``render``: None, or the
     output switches of :func:`planner.app.write_outputs` (``html``, ``plots``, ``body``) to
     render each solved item's output folder on the worker and return its files' bytes.

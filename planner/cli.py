@@ -26,7 +26,7 @@ import pathlib
 import sys
 import textwrap
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -42,37 +42,34 @@ EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_SOLVER = 0, 1, 2, 3
 # ------------------------------------------------------------------------- demos
 @dataclass
 class Demo:
-    """A demo: a bundled scenario file (its problem, ``[solver]`` and ``[view]`` tables) and
-    what the demo changes when it runs it."""
+    """A demo: a bundled scenario file, run with its problem, ``[solver]`` table (method,
+    dt, tol, ...; ``--fast``: its ``fast_dt``, see :meth:`planner.Scenario.settings`) and
+    ``[view]`` table."""
 
     name: str
     #: the bundled scenario file ``models/<scenario>.toml``
     scenario: str
     description: str
-    #: the knot spacing of ``--fast`` [s]
-    fast_dt: float = 0.05
-    #: the knot spacing [s] (None: the file's ``[solver].dt``)
-    dt: float | None = None
-    #: solver options over the file's ``[solver]`` table
-    solver: dict = field(default_factory=dict)
-    #: problem -> a collision-free initial trajectory (``guess=`` of planner.solve), for
+    #: scenario -> a collision-free initial trajectory (``guess=`` of planner.solve), for
     #: problems whose straight path collides
     guess: Callable[[Any], Any] | None = None
 
 
-def ur5_via_guess(problem, dt: float = 0.1):
-    """A collision-free initial trajectory for the UR5 table scene: the straight joint
-    path swings the arm through the post, so solve first through a via configuration at
-    mid-time that folds the arm in front of it (shoulder lift −1.0 rad, elbow +0.7 rad
-    from the midpoint of the two waypoints)."""
+def ur5_via_guess(sc):
+    """A collision-free initial trajectory for the UR5 table scene ``sc``: the straight
+    joint path swings the arm through the post, so solve first through a via configuration
+    at mid-time that folds the arm in front of it (shoulder lift −1.0 rad, elbow +0.7 rad
+    from the midpoint of the two waypoints), on the knots of ``--fast`` (the file's
+    ``fast_dt``)."""
     import planner
 
+    problem = sc.problem
     q0, q1 = problem.waypoints[0], problem.waypoints[-1]
     via = 0.5 * (q0 + q1) + np.array([0.0, -1.0, 0.7, 0.0, 0.0, 0.0])
     t0, t1 = problem.times[0], problem.times[-1]
     detour = planner.Problem(problem.space, [t0, 0.5 * (t0 + t1), t1], [q0, via, q1], problem.v0,
                              problem.vT, sigma=problem.sigma, obstacles=problem.obstacles)
-    return planner.solve(detour, dt=dt)
+    return planner.solve(detour, dt=sc.settings(fast=True)["dt"])
 
 
 DEMOS: dict[str, Demo] = {d.name: d for d in (
@@ -83,14 +80,13 @@ DEMOS: dict[str, Demo] = {d.name: d for d in (
     Demo("so3_forbidden_orientation", "so3_forbidden",
          "an attitude on SO(3) (non-symmetric inertia) avoiding a forbidden orientation cone"),
     Demo("unicycle", "unicycle", "the paper's unicycle (knife edge, vy = 0) between two disks "
-         "(nearest admissible data)", fast_dt=0.08),
+         "(nearest admissible data)"),
     Demo("planar_body", "planar_body",
          "a free rigid body on SE(2) on the unicycle's data (no velocity constraint)"),
     Demo("panda_bookshelf", "panda_bookshelf_tall", "the Panda reaching from its ready pose into "
-         "MotionBenchMaker's tall bookshelf (models/panda_bookshelf_tall.toml)", fast_dt=0.1),
+         "MotionBenchMaker's tall bookshelf (models/panda_bookshelf_tall.toml)"),
     Demo("ur5_table", "ur5_table", "a UR5 over a table, around a post (models/ur5_table.toml; "
-         "seeded through a via configuration)", fast_dt=0.1, dt=0.02, solver={"tol": 1e-6},
-         guess=ur5_via_guess),
+         "seeded through a via configuration)", guess=ur5_via_guess),
     Demo("se3_moving_sphere", "se3_moving_sphere", "a rigid body passing behind a sphere that "
          "crosses its path at 2.5 m/s (models/se3_moving_sphere.toml)"),
     Demo("timing", "timing", "optimal waypoint times: the hector quadrotor through four unevenly "
@@ -103,10 +99,11 @@ def _demo_options(p: argparse.ArgumentParser, default_out: str | None) -> None:
     p.add_argument("--out", type=pathlib.Path, default=None if default_out is None else pathlib.Path(default_out),
                    help="output folder (default: %(default)s)" if default_out else
                    "output folder (default: out/NAME)")
-    p.add_argument("--dt", type=float, default=None, help="knot spacing [s] (default: the demo's)")
+    p.add_argument("--dt", type=float, default=None, help="knot spacing [s] (default: the scenario's [solver].dt)")
     p.add_argument("--method", default=None,
                    help="solver method: direct, shooting, paper (default: the scenario's, direct)")
-    p.add_argument("--fast", action="store_true", help="coarse knots for a quick check")
+    p.add_argument("--fast", action="store_true",
+                   help="coarse knots for a quick check (the scenario's [solver].fast_dt)")
     _output_options(p)
 
 
@@ -124,11 +121,10 @@ def _run_demo(demo: Demo, args) -> int:
     from planner.scenario import bundled
 
     sc = bundled(demo.scenario)
-    dt = args.dt if args.dt is not None else (demo.fast_dt if args.fast else demo.dt)
-    method, dt, options = scenario_settings(sc, args.method, dt, False, demo.solver)
+    method, dt, options = scenario_settings(sc, args.method, args.dt, args.fast)
     out = args.out if args.out is not None else pathlib.Path("out") / demo.name
     if demo.guess is not None:
-        options["guess"] = demo.guess(sc.problem)
+        options["guess"] = demo.guess(sc)
     run_case(sc.problem, out, demo.name, body=sc.view.get("body", "auto"), method=method, dt=dt,
              options=options, html=not args.no_html, plots=not args.no_plots, live=args.live,
              open_browser=args.open, show=args.show, verbose=not args.quiet,
@@ -437,7 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--optimize-times", dest="optimize_times", action=argparse.BooleanOptionalAction,
                    default=None, help="override [solver].optimize_times: choose the interior "
                                       "waypoint times that minimise J")
-    s.add_argument("--fast", action="store_true", help="coarse knots (dt >= 0.05 s) for a quick check")
+    s.add_argument("--fast", action="store_true",
+                   help="coarse knots for a quick check: [solver].fast_dt (default max(dt, 0.05 s))")
     _output_options(s)
     s.set_defaults(func=_cmd_solve)
     b = sub.add_parser("batch", help="solve many scenario files on Dask (this machine or a cluster)",
@@ -463,7 +460,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--tol", type=float, default=None, help="override [solver].tol")
     b.add_argument("--max-iter", dest="max_iter", type=int, default=None, help="override [solver].max_iter")
     b.add_argument("--body", default=None, help="override [view].body: auto, box, hector, wheel or a .urdf")
-    b.add_argument("--fast", action="store_true", help="coarse knots (dt >= 0.05 s) for a quick check")
+    b.add_argument("--fast", action="store_true",
+                   help="coarse knots for a quick check: [solver].fast_dt (default max(dt, 0.05 s))")
     b.add_argument("--no-html", action="store_true", help="do not write the HTML animations")
     b.add_argument("--no-plots", action="store_true", help="do not write the PNG figures")
     b.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,

@@ -1,8 +1,10 @@
 """Scenario files: a planning problem and its solver options in TOML.
 
 ``load_scenario(path)`` reads a TOML file (stdlib ``tomllib``) and returns a
-:class:`Scenario` (``.problem``, ``.solver`` options for :func:`planner.solve`, ``.view``
-options for :func:`planner.viz.animate.animate`). Any malformed entry raises
+:class:`Scenario` (``.problem``, ``.solver`` options for :func:`planner.solve`, ``.fast_dt``
+the knot spacing of a quick check, ``.view`` options for :func:`planner.viz.animate.animate`;
+``.settings(fast=...)`` the keywords of :func:`planner.solve` from the ``[solver]`` table,
+the one place the demos, ``planner demo|solve|batch`` and their ``--fast`` read them). Any malformed entry raises
 :class:`ScenarioError` (a :class:`planner.ProblemError`) naming the file, the key and what
 was expected, e.g. ``models/x.toml: [[obstacles]][1].radius: expected a positive number,
 got -1`` (array-of-table indices count from 0).
@@ -50,7 +52,10 @@ Format (lengths in m, angles in rad, times in s)::
 
     [solver]                            # all optional
     method = "direct"                   # "direct" | "shooting" | "paper"
-    dt = 0.01                           # knot spacing [s]
+    dt = 0.01                           # knot spacing [s] (default 0.01)
+    fast_dt = 0.05                      # knot spacing of a quick check (--fast of the demos
+                                        #   and of planner demo|solve|batch) [s]; not passed
+                                        #   to the method (default: max(dt, 0.05))
     tol = 1e-8
     max_iter = 100
     optimize_times = false              # true: choose the interior waypoint times that
@@ -117,7 +122,10 @@ import numpy as np
 
 from .errors import ProblemError
 
-SOLVER_KEYS = ("method", "dt", "tol", "max_iter", "optimize_times", "min_duration")
+SOLVER_KEYS = ("method", "dt", "fast_dt", "tol", "max_iter", "optimize_times", "min_duration")
+#: ``[solver]`` defaults: the method, the knot spacing [s], and the least knot spacing of
+#: ``--fast`` when the file gives no ``fast_dt`` [s]
+DEFAULT_METHOD, DEFAULT_DT, DEFAULT_FAST_DT = "direct", 0.01, 0.05
 
 
 class ScenarioError(ProblemError):
@@ -131,9 +139,12 @@ class Scenario:
     name: str
     description: str
     problem: Any
+    #: the ``[solver]`` table as keywords of :func:`planner.solve` (without ``fast_dt``)
     solver: dict = field(default_factory=dict)
     view: dict = field(default_factory=dict)
     path: pathlib.Path | None = None
+    #: ``[solver].fast_dt``: the knot spacing of a quick check [s] (None: max(dt, 0.05))
+    fast_dt: float | None = None
     #: ``[[queries]]``: alternative final waypoints (robots: joint configurations (nq,))
     queries: list = field(default_factory=list)
     #: the ``frame_pose`` of each query ([x, y, z, qx, qy, qz, qw]) or None, informative
@@ -153,12 +164,25 @@ class Scenario:
         except ProblemError as exc:
             raise ScenarioError(f"{self.path}: [[queries]][{i}]: {exc}") from None
 
-    def solve(self, **overrides):
-        """``planner.solve(self.problem, **self.solver, **overrides)``."""
+    def settings(self, fast: bool = False, **overrides) -> dict:
+        """The keywords of :func:`planner.solve` for this scenario: the ``[solver]`` table
+        with ``method`` and ``dt`` always given (defaults "direct", 0.01 s), ``dt`` the
+        ``fast_dt`` when ``fast``, then the ``overrides`` that are not None (so
+        ``dt=args.dt`` keeps the file's when no --dt was given). ``min_duration`` is
+        dropped unless ``optimize_times`` is on."""
+        opts = {"method": DEFAULT_METHOD, "dt": DEFAULT_DT, **self.solver}
+        if fast:
+            opts["dt"] = self.fast_dt if self.fast_dt is not None else max(opts["dt"], DEFAULT_FAST_DT)
+        opts.update({k: v for k, v in overrides.items() if v is not None})
+        if not opts.get("optimize_times"):  # e.g. optimize_times=False on a file that sets it
+            opts.pop("min_duration", None)
+        return opts
+
+    def solve(self, fast: bool = False, **overrides):
+        """``planner.solve(self.problem, **self.settings(fast, **overrides))``."""
         from .solve import solve
 
-        opts = {**self.solver, **{k: v for k, v in overrides.items() if v is not None}}
-        return solve(self.problem, **opts)
+        return solve(self.problem, **self.settings(fast, **overrides))
 
 
 def models_dir() -> pathlib.Path:
@@ -745,9 +769,10 @@ def parse_scenario(data: dict, path: str | pathlib.Path = "<scenario>") -> Scena
         from .solve import METHODS
 
         r.choice(solver, "method", "[solver].method", tuple(METHODS))
-    for k in ("dt", "tol"):
+    for k in ("dt", "fast_dt", "tol"):
         if k in solver:
             r.number(solver, k, f"[solver].{k}", positive=True)
+    fast_dt = float(solver.pop("fast_dt")) if "fast_dt" in solver else None
     if "max_iter" in solver:
         m = solver["max_iter"]
         if isinstance(m, bool) or not isinstance(m, int) or m < 1:
@@ -764,7 +789,7 @@ def parse_scenario(data: dict, path: str | pathlib.Path = "<scenario>") -> Scena
     if "fps" in view:
         r.number(view, "fps", "[view].fps", positive=True)
     return Scenario(name=name, description=desc, problem=problem, solver=solver, view=view, path=path,
-                    queries=queries, query_poses=query_poses)
+                    queries=queries, query_poses=query_poses, fast_dt=fast_dt)
 
 
 def _timing_options(r: _Reader, solver: dict, times: list) -> None:

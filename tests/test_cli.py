@@ -79,3 +79,30 @@ def test_demo_default_is_the_paper_se3(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), "--fast", "-q", "--no-plots"]) == 0
     out = capsys.readouterr().out
     assert "== se3_two_spheres ==" in out and (tmp_path / "animation.html").exists()
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_demos_run_with_their_scenario_settings(fast, monkeypatch, tmp_path):
+    """``planner demo NAME [--fast]`` passes the scenario file's [solver] dt (--fast: its
+    fast_dt), method and tol to the solve (no demo entry sets its own); the UR5's via-point
+    seed is solved on the file's fast_dt."""
+    import tomllib
+
+    import planner
+    from planner import cli
+
+    got, seeds = {}, []
+    monkeypatch.setattr(cli, "run_case", lambda problem, out, name, **kw: got.__setitem__(name, kw))
+    monkeypatch.setattr(planner, "solve", lambda problem, **kw: seeds.append(kw) or object())
+    for name, demo in cli.DEMOS.items():
+        assert main(["demo", name, "--out", str(tmp_path / name), "-q"] + (["--fast"] if fast else [])) == 0
+        table = tomllib.loads((ROOT / "models" / f"{demo.scenario}.toml").read_text())["solver"]
+        kw = got[name]
+        assert kw["dt"] == (table["fast_dt"] if fast else table["dt"]), name
+        assert kw["method"] == table.get("method", "direct"), name
+        assert kw["options"].get("tol") == table.get("tol"), name
+        assert kw["options"].get("optimize_times", False) == table.get("optimize_times", False), name
+    ur5 = tomllib.loads((ROOT / "models" / "ur5_table.toml").read_text())["solver"]
+    assert [s["dt"] for s in seeds] == [ur5["fast_dt"]]
+    assert main(["demo", "unicycle", "--dt", "0.07", "--out", str(tmp_path / "u"), "-q"]) == 0
+    assert got["unicycle"]["dt"] == 0.07  # --dt over the file's

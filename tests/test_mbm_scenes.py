@@ -138,7 +138,8 @@ def test_format(name):
         keys = {"type", "position", "quaternion", "tau"} | ({"size"} if ob["type"] == "box" else {"radius", "length"})
         assert set(ob) == keys, ob
         assert ob["tau"] == 1e-3 and len(ob["position"]) == 3 and len(ob["quaternion"]) == 4
-    assert sc["solver"] == {"method": "direct", "dt": 0.01}
+    solver = {"method": "direct", "dt": 0.01, "fast_dt": 0.1}  # the UR5: coarser knots, tol 1e-6
+    assert sc["solver"] == (solver | {"dt": 0.02, "tol": 1e-6} if sp["robot"] == "ur5" else solver)
     if sp["robot"] == "panda":
         assert len(sc["queries"]) == 2                      # 3 goals: the final waypoint + 2 queries
         assert "KavrakiLab/motion_bench_maker" in text and "base_offset" in text

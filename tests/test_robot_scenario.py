@@ -39,7 +39,7 @@ def test_ur5_table_loads():
     np.testing.assert_allclose(post.placement, pin.SE3(np.eye(3), np.array([0.5, 0, 0.3])).homogeneous)
     assert (post.radius, post.length, post.tau) == (0.05, 0.6, 1e-3)
     np.testing.assert_array_equal(p.v0, np.zeros(6))
-    assert sc.queries == [] and sc.solver["dt"] == 0.01
+    assert sc.queries == [] and sc.solver == {"method": "direct", "dt": 0.02, "tol": 1e-6} and sc.fast_dt == 0.1
 
 
 @needs_panda

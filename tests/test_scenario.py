@@ -95,7 +95,12 @@ def test_bundled_by_name():
 
 def test_solver_and_view_options():
     sc = load_scenario(bundled_scenarios()["se3_hector"])
-    assert sc.solver == {"method": "direct", "dt": 0.01, "tol": 1e-8}
+    assert sc.solver == {"method": "direct", "dt": 0.01, "tol": 1e-8}  # fast_dt is not a solve keyword
+    assert sc.fast_dt == 0.05
+    assert sc.settings() == {"method": "direct", "dt": 0.01, "tol": 1e-8}
+    assert sc.settings(fast=True) == {"method": "direct", "dt": 0.05, "tol": 1e-8}
+    assert sc.settings(fast=True, dt=0.02, tol=None, max_iter=3) == {"method": "direct", "dt": 0.02,
+                                                                       "tol": 1e-8, "max_iter": 3}
     assert sc.view["body"] == "hector"
     rb = load_scenario(bundled_scenarios()["se3_rigid_body"])
     assert rb.problem.space.metric.inertia[0, 0] == pytest.approx(2.0)  # the URDF's mass
@@ -130,6 +135,7 @@ def test_rotation_forms_agree():
      "[[waypoints]][1].rotation: rotation has determinant"),
     (MINIMAL.format(radius=0.5).replace("center = [1.5, 1.0, 0]", "center = [0.0, 0.0, 0]"), "waypoints[0]: inside obstacle 0"),
     (MINIMAL.format(radius=0.5) + "\n[solver]\nmethod = \"magic\"\n", "[solver].method: expected one of"),
+    (MINIMAL.format(radius=0.5) + "\n[solver]\nfast_dt = 0\n", "[solver].fast_dt: expected a positive number"),
     ("[space\ntype = 1", "TOML syntax error"),
     ("[problem]\nsigma = 1\n", "[space]: missing"),
 ])
@@ -147,3 +153,19 @@ def test_malformed_files_name_file_and_key(tmp_path, text, key):
 def test_missing_file():
     with pytest.raises(ScenarioError, match="no such file"):
         load_scenario("/nonexistent/planner/x.toml")
+
+
+def test_settings_defaults_and_timing_options():
+    """Without [solver]: direct, dt 0.01, --fast max(dt, 0.05); min_duration only with
+    optimize_times; every bundled file gives its fast_dt."""
+    sc = parse_scenario(__import__("tomllib").loads(MINIMAL.format(radius=0.5)), "x.toml")
+    assert sc.solver == {} and sc.fast_dt is None
+    assert sc.settings() == {"method": "direct", "dt": 0.01}
+    assert sc.settings(fast=True) == {"method": "direct", "dt": 0.05}
+    tm = planner.bundled("timing")
+    assert tm.settings(fast=True) == {"method": "direct", "dt": tm.fast_dt, "optimize_times": True,
+                                      "min_duration": 0.2}
+    assert tm.settings(optimize_times=False) == {"method": "direct", "dt": 0.01, "optimize_times": False}
+    for path in bundled_scenarios().values():
+        s = load_scenario(path)
+        assert s.fast_dt is not None and s.fast_dt >= s.settings()["dt"], path

@@ -70,6 +70,11 @@ N_SEEDS = 64              # random IK seeds per goal pose (plus the start state)
 N_EXTRA_SEEDS = 192       # more seeds per pose when the first ones give fewer than N_GOALS goals
 N_GOALS = 3               # goal configurations per Panda scene
 T_GOAL = 3.0              # time of the goal waypoint in the TOML
+#: the [solver] tables: the Panda scenes, and the UR5's (coarser knots; tol 1e-6: J is
+#: settled long before the rounding floor of the Gauss-Newton steps)
+PANDA_SOLVER = ['method = "direct"', "dt = 0.01", "fast_dt = 0.1     # --fast [s]"]
+UR5_SOLVER = ['method = "direct"', "dt = 0.02", "fast_dt = 0.1     # --fast, and the via-point seed [s]",
+              "tol = 1e-6"]
 
 PANDA_SCENES = ["bookshelf_tall", "bookshelf_small", "bookshelf_thin", "table"]
 
@@ -400,7 +405,8 @@ def obstacle_block(ob) -> str:
     return "\n".join(lines)
 
 
-def write_toml(path: Path, name, description, header, robot_name, locked, q_start, goals, objects, tip):
+def write_toml(path: Path, name, description, header, robot_name, locked, q_start, goals, objects, tip,
+               solver=PANDA_SOLVER):
     nv = len(q_start)
     zeros = flist([0] * nv, lambda x: "0")
     out = ["\n".join("# " + h if h else "#" for h in header), "",
@@ -417,7 +423,7 @@ def write_toml(path: Path, name, description, header, robot_name, locked, q_star
                 f"frame_pose = {flist(pose7(g['pose']))}   # {tip} [x, y, z, qx, qy, qz, qw], base frame", ""]
     for ob in objects:
         out += [obstacle_block(ob), ""]
-    out += ["[solver]", 'method = "direct"', "dt = 0.01", ""]
+    out += ["[solver]", *solver, ""]
     text = "\n".join(out)
     return text
 
@@ -529,7 +535,7 @@ def make_ur5_table(log):
     description = ("UR5 over a table around a vertical post (a scene made for this project, not MotionBenchMaker's): "
                    "tool0 pointing down, from the left of the post to its right, >= 1 cm clearance at both ends.")
     text = write_toml(MODELS / "ur5_table.toml", "ur5_table", description, header, "ur5", [], start["q"], [goal],
-                      scene["objects"], robot.tip)
+                      scene["objects"], robot.tip, solver=UR5_SOLVER)
     log(f"ur5_table: {len(scene['objects'])} objects")
     return "ur5_table.toml", text
 
