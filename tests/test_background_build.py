@@ -93,6 +93,7 @@ def fake_build(tmp_path, monkeypatch):
 
     monkeypatch.setattr(kernels, "_lock_path", lambda gid: str(lock))
     monkeypatch.setattr(kernels, "_in_cache", lambda disp, sig: False)
+    monkeypatch.setattr(kernels, "_is_compiled", lambda disp, sig: False)
     monkeypatch.setattr(kernels, "_start_child", child)
     monkeypatch.setattr(kernels, "_BUILDS", {})
     yield lock, started
@@ -135,6 +136,7 @@ def test_no_build_without_a_disk_cache(monkeypatch):
     """Without a disk cache (or nothing missing) no build starts: the caller compiles."""
     monkeypatch.setattr(kernels, "_lock_path", lambda gid: None)
     monkeypatch.setattr(kernels, "_in_cache", lambda disp, sig: False)
+    monkeypatch.setattr(kernels, "_is_compiled", lambda disp, sig: False)
     monkeypatch.setattr(kernels, "_BUILDS", {})
     assert kernels.start_build({"planner.kernels:retract": 0.8}, 0, "x") is False
 
