@@ -276,7 +276,7 @@ def test_normal_sign_convention(rc, rng):
     pin.updateGeometryPlacements(model, rc._data, rc._gmodel, rc._gdata)
     pairs = np.arange(rc.num_pairs)
     d, n, p1, _ = rc._narrow(pairs, True)
-    gm, gd = rc._gmodel, rc._gdata
+    gd = rc._gdata
     p2 = np.array([gd.distanceResults[int(k)].getNearestPoint2() for k in pairs])
     assert np.allclose(np.einsum("ai,ai->a", n, p2 - p1), d, atol=1e-9)
     sep = d > 1e-3
@@ -509,7 +509,7 @@ def test_broad_phase_bounds_are_bounds(cluttered, cluttered_data):
     configuration's normal), penetrations included."""
     rc = cluttered
     Q, (D, mins) = cluttered_data
-    P, O = len(Q), len(rc.obstacles)
+    P = len(Q)
     R, t, c = rc._frames(Q)
     p, k = np.indices((P, rc.num_pairs)).reshape(2, -1)
     d = D[p, k]
