@@ -21,8 +21,9 @@ Metrics:
 Obstacles (Sphere, Box, Cylinder) act on every collision geometry of the robot through
 coal's signed distances (:mod:`planner.robot_collision`), and the robot's SRDF-enabled
 self-collision pairs are kept apart the same way. A Sphere with a ``velocity`` is met at
-each configuration's time (:class:`~planner.robot_collision.TimedCollision`: quadrature
-points, the fine-grid checks, the waypoints at their times), and a colliding start is
+each configuration's time (the queries of :class:`~planner.robot_collision.RobotCollision`
+take the configurations' times: quadrature points, the fine-grid checks, the waypoints at
+their times), and a colliding start is
 repaired against it (:meth:`JointSpace._moving_guess`). Bounded joints carry a barrier that
 keeps them strictly inside their position limits
 (:func:`planner.joint_transcription.limit_barrier`).
@@ -212,17 +213,15 @@ class JointSpace(Space):
     # ---- limits and collisions ---------------------------------------------------------------
     def collision(self, obstacles: Sequence):
         """The :class:`~planner.robot_collision.RobotCollision` of this robot against
-        ``obstacles`` (and its enabled self pairs), built once per obstacle set; with a
-        moving sphere among them a :class:`~planner.robot_collision.TimedCollision` (the
-        same queries with a time per configuration)."""
+        ``obstacles`` (and its enabled self pairs), built once per obstacle set (its
+        queries take the configurations' times, where any moving sphere is)."""
         key = tuple(id(ob) for ob in obstacles)
         hit = self._collisions.get(key)
         if hit is None or hit[0] != list(obstacles):
-            from .robot_collision import RobotCollision, TimedCollision
+            from .robot_collision import RobotCollision
 
             pairs = self.robot.self_collision_pairs if self.self_collision else ()
-            kind = TimedCollision if any(ob.moving for ob in obstacles) else RobotCollision
-            rc = kind(self.robot.model, self.robot.collision_model, list(obstacles),
+            rc = RobotCollision(self.robot.model, self.robot.collision_model, list(obstacles),
                       self_pairs=pairs, influence=self.influence)
             hit = self._collisions[key] = (list(obstacles), rc)
         return hit[1]
@@ -341,11 +340,8 @@ class JointSpace(Space):
         x = np.asarray(x, dtype=float)
         flat = x.reshape(-1, self.nq)
         rc = self.collision(obstacles)
-        if any(ob.moving for ob in obstacles):
-            tt = np.zeros(x.shape[:-1]) if t is None else np.broadcast_to(np.asarray(t, float), x.shape[:-1])
-            clr = rc.clearances(flat, t=tt.reshape(-1))[:, : len(obstacles)]
-        else:
-            clr = rc.clearances(flat)[:, : len(obstacles)]
+        tt = None if t is None else np.broadcast_to(np.asarray(t, float), x.shape[:-1]).reshape(-1)
+        clr = rc.clearances(flat, t=tt)[:, : len(obstacles)]
         return clr.T.reshape((len(obstacles),) + x.shape[:-1])
 
     def self_clearance(self, x) -> np.ndarray:

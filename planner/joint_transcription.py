@@ -171,8 +171,7 @@ class JointTranscription:
         nob = len(problem.obstacles)
         pot = np.zeros(nob + 1)  # per obstacle, then self collision
         if rc.num_pairs:
-            timed = {"t": t} if any(ob.moving for ob in problem.obstacles) else {}
-            res = rc.potentials(q, want=want, stop_at_collision=True, **timed)
+            res = rc.potentials(q, want=want, stop_at_collision=True, t=t)
             if not res["feasible"]:
                 feasible = False
             else:
@@ -281,7 +280,7 @@ class JointTranscription:
         tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
         x = self.points(mesh, X, V, A, tau, chart)
         rc = self.space.collision(problem.obstacles)
-        timed = {}
-        if any(ob.moving for ob in problem.obstacles):  # each sample at its time
-            timed["t"] = quadrature_times(problem, mesh, tau).reshape(-1)
-        return rc.min_clearances(x.reshape(-1, self.space.nq), pairs="world", **timed)[0][: len(problem.obstacles)]
+        t = None  # each sample at its time (where a sphere moves)
+        if any(ob.moving for ob in problem.obstacles):
+            t = quadrature_times(problem, mesh, tau).reshape(-1)
+        return rc.min_clearances(x.reshape(-1, self.space.nq), pairs="world", t=t)[0][: len(problem.obstacles)]

@@ -100,11 +100,15 @@ Batched queries (P configurations Q at once)
     follow geometry, not coal.
 
 Moving spheres
-    :class:`TimedCollision` takes spheres with a ``velocity`` too: every query gets a time
-    per configuration, the static obstacles and self pairs go through the pipeline above
-    and the moving spheres are placed at their centre at each configuration's time before
-    coal's queries (per-configuration sphere bounds only: nothing carried between
-    configurations, whose sphere centres differ).
+    A Sphere with a ``velocity`` ċ (``moving``) is at c + ċ t at time t [s since T_0]:
+    every query takes the configurations' times ``t`` (one per configuration for the
+    batched ones, a scalar for one q; None = t = 0, the centres as given; ignored without
+    moving spheres). Its pairs go through the same pipeline: the sphere bounds (1.–3.) use
+    the centre at each configuration's time, coal's queries (5.) are made with the
+    sphere's placement set there (``GeometryData.oMg`` after updateGeometryPlacements),
+    and no bound is carried between configurations (4.: the sphere moves between them).
+    Their pairs are named "obstacle j (moving sphere)". The distance's Jacobian is the
+    static one (the centre does not depend on q).
 
 An instance owns its pin.Data and pin.GeometryData (not thread-safe; one per process or
 thread). It pickles by its constructor arguments (rebuilt on unpickling).
@@ -122,7 +126,7 @@ from .errors import ProblemError
 from .obstacles import _positive
 from .shapes import Box, Cylinder, coal_shape
 
-__all__ = ["RobotCollision", "TimedCollision", "barrier", "convex_hull"]
+__all__ = ["RobotCollision", "barrier", "convex_hull"]
 
 
 def _cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -548,9 +552,12 @@ class RobotCollision:
         self._ob_h = np.zeros((O, 3))  # box half sides; cylinder (ρ, 0, L/2); sphere 0
         self._ob_round = np.zeros(O)  # sphere radius
         self._ob_cyl = np.zeros(O, dtype=bool)
+        self._ob_v = np.zeros((O, 3))  # a moving sphere's velocity (0 for the others)
         ob_ids = []
         for j, ob in enumerate(self.obstacles):
             shape, M = coal_shape(ob, f"obstacles[{j}]")
+            if getattr(ob, "moving", False):
+                self._ob_v[j] = np.asarray(ob.velocity, dtype=float)
             self._ob_R[j] = M.rotation
             self._ob_t[j] = M.translation
             if isinstance(ob, Box):
@@ -565,12 +572,17 @@ class RobotCollision:
             )
             ob_ids.append(gid)
         self._ob_tau = np.array([ob.tau for ob in self.obstacles], dtype=float)
+        # moving spheres: their indices, geometry ids, and a name that says so
+        self._ob_moving = np.array([bool(getattr(ob, "moving", False)) for ob in self.obstacles], dtype=bool)
+        self._mov_ob = np.flatnonzero(self._ob_moving)
+        self._mov_gid = [int(ob_ids[j]) for j in self._mov_ob]
+        kinds = [("moving " if m else "") + ob.kind for ob, m in zip(self.obstacles, self._ob_moving)]
 
         names, pair_ob, tau, first, second = [], [], [], [], []
         for g in moving:
             for j in range(O):
                 gm.addCollisionPair(pin.CollisionPair(int(g), int(ob_ids[j])))
-                names.append((self._robot_names[g], f"obstacle {j} ({self.obstacles[j].kind})"))
+                names.append((self._robot_names[g], f"obstacle {j} ({kinds[j]})"))
                 pair_ob.append(j)
                 tau.append(self._ob_tau[j])
                 first.append(g)
@@ -681,6 +693,12 @@ class RobotCollision:
         # that other joints move gets none: _lip_ok False)
         self._lip, self._lip_ok = _lipschitz(model, joints, centres, radii, self._first,
                                              self._second)
+        # a moving sphere's pairs: no bound carried between configurations (the sphere
+        # moves between them), only the per-configuration ones
+        self._pair_moving = np.zeros(self.num_pairs, dtype=bool)
+        self._pair_moving[: self.num_world_pairs] = np.tile(self._ob_moving, len(moving))
+        self._lip_ok &= ~self._pair_moving
+        self._lip[self._pair_moving] = 0.0
         self._n_moving = len(moving)
         self._pair_col = np.where(self._pair_ob < 0, O, self._pair_ob)
 
@@ -719,6 +737,50 @@ class RobotCollision:
             raise ProblemError(f"q: expected shape ({self.model.nq},), got {q.shape}")
         return q
 
+    # ---- moving spheres ----------------------------------------------------------------------
+    def _times(self, t, P: int):
+        """The configurations' times (P,) [s since T_0], or None when nothing moves or t is
+        None (every centre as given, t = 0)."""
+        if t is None or not self._mov_ob.size:
+            return None
+        t = np.asarray(t, dtype=float).reshape(-1)
+        if t.size == 1:
+            return np.full(P, float(t[0]))
+        if t.size != P:
+            raise ProblemError(f"t: expected {P} times (one per configuration), got {t.size}")
+        return t
+
+    def _time(self, t):
+        """A single configuration's time, or None (see :meth:`_times`)."""
+        if t is None or not self._mov_ob.size:
+            return None
+        t = np.asarray(t, dtype=float).reshape(-1)
+        if t.size != 1:
+            raise ProblemError(f"t: expected one time, got {t.size}")
+        return float(t[0])
+
+    def _move_spheres(self, tt: float) -> None:
+        """The moving spheres' placements (after updateGeometryPlacements, which puts them
+        at their centres at t = 0) at time tt."""
+        oMg = self._gdata.oMg
+        for j, gid in zip(self._mov_ob.tolist(), self._mov_gid):
+            oMg[gid] = pin.SE3(self._ob_R[j], self._ob_t[j] + tt * self._ob_v[j])
+
+    def _sphere_centres(self, T: np.ndarray) -> np.ndarray:
+        """The moving spheres' centres at the times T (P,), (P, n_moving, 3)."""
+        m = self._mov_ob
+        return self._ob_t[m][None] + T[:, None, None] * self._ob_v[m][None]
+
+    def _centre_gaps2(self, cm: np.ndarray, T) -> np.ndarray:
+        """Squared distances (P, G, O) between the moving geometries' bounding-sphere
+        centres cm (P, G, 3) and the obstacles' centres, the moving spheres' at the times T
+        (None: t = 0)."""
+        g2 = _mm(cm * cm, _ONES3)[:, :, None] + self._ob_c2[None] - 2.0 * _mm(cm, self._ob_t.T)
+        if T is not None:
+            diff = cm[:, :, None, :] - self._sphere_centres(T)[:, None, :, :]
+            g2[:, :, self._mov_ob] = np.einsum("pgsi,pgsi->pgs", diff, diff)
+        return g2
+
     def _world_centres(self) -> np.ndarray:
         """World positions (N, 3) of every robot geometry's bounding-sphere centre at the
         current q in self._data."""
@@ -728,12 +790,14 @@ class RobotCollision:
         cw = (Ms.reshape(-1, 4) @ self._centres_h).reshape(len(Ms), 4, -1)
         return cw[self._joints, :3, self._geom_range]
 
-    def _shape_gaps(self, c: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    def _shape_gaps(self, c: np.ndarray, idx: np.ndarray, ob_t=None) -> np.ndarray:
         """Squared distance from the points c[g] to obstacle o, for the robot-major pair
         indices idx = g·O + o (the obstacle's rounding radius — a sphere's — not
-        subtracted). Boxes and cylinders in closed form in their own frames."""
+        subtracted). Boxes and cylinders in closed form in their own frames. ``ob_t``: the
+        obstacles' translations (O, 3) (default: at t = 0)."""
         gi, oi = np.divmod(idx, len(self.obstacles))
-        x = np.einsum("ai,aij->aj", c[gi] - self._ob_t[oi], self._ob_R[oi])
+        ob_t = self._ob_t if ob_t is None else ob_t
+        x = np.einsum("ai,aij->aj", c[gi] - ob_t[oi], self._ob_R[oi])
         e = np.abs(x)
         e -= self._ob_h[oi]
         np.maximum(e, 0.0, out=e)
@@ -746,14 +810,18 @@ class RobotCollision:
                 e[cyl, 1] = 0.0
         return np.einsum("ai,ai->a", e, e)
 
-    def _lower_bounds(self) -> np.ndarray:
+    def _ob_t_at(self, tt):
+        """The obstacles' translations (O, 3) at time tt (None: t = 0)."""
+        return self._ob_t if tt is None else self._ob_t + tt * self._ob_v
+
+    def _lower_bounds(self, t=None) -> np.ndarray:
         """Lower bounds (P,) of the coal distances at the current q (bounding spheres; a
-        centre inside a shape counts its depth)."""
+        centre inside a shape counts its depth), the moving spheres at time t."""
         cw = self._world_centres()
         parts = []
         if self.num_world_pairs:
             gi, oi = np.divmod(np.arange(self.num_world_pairs), len(self.obstacles))
-            xl, xs, depth = self._obstacle_local(cw[self._moving][gi], oi)
+            xl, xs, depth = self._obstacle_local(cw[self._moving][gi], oi, self._ob_t_at(self._time(t))[oi])
             gap = np.sqrt(np.einsum("ai,ai->a", xl - xs, xl - xs)) - depth
             parts.append(gap - self._ob_round_w - self._r_w)
         if len(self._self_a):
@@ -761,12 +829,13 @@ class RobotCollision:
             parts.append(np.sqrt(np.einsum("ai,ai->a", diff, diff)) - self._sp_r)
         return np.concatenate(parts) if parts else np.zeros(0)
 
-    def _candidates(self, within: float) -> np.ndarray:
+    def _candidates(self, within: float, tt=None) -> np.ndarray:
         """Indices (ascending) of the pairs the broad phase cannot prove farther than
         ``within`` (margin included): first the robot spheres against the obstacles'
         bounding spheres, (G, O) in one product, then the survivors against the shapes
-        themselves."""
+        themselves; the moving spheres at time tt (None: t = 0)."""
         cw = self._world_centres()
+        ob_t = self._ob_t_at(tt)
         if within == self.influence:
             ts, tw, ts_self = self._thr2_bsphere, self._thr2_world, self._thr2_self
         else:
@@ -778,10 +847,11 @@ class RobotCollision:
         out = []
         if self.num_world_pairs:
             c = cw[self._moving]
-            g2 = np.einsum("gi,gi->g", c, c)[:, None] + self._ob_c2 - 2.0 * (c @ self._ob_t.T)
+            c2 = self._ob_c2 if tt is None else np.einsum("oi,oi->o", ob_t, ob_t)[None, :]
+            g2 = np.einsum("gi,gi->g", c, c)[:, None] + c2 - 2.0 * (c @ ob_t.T)
             idx = np.flatnonzero(g2 < ts)
             if idx.size:
-                out.append(idx[self._shape_gaps(c, idx) < tw[idx]])
+                out.append(idx[self._shape_gaps(c, idx, ob_t) < tw[idx]])
         if len(self._self_a):
             diff = cw[self._self_a] - cw[self._self_b]
             gap2 = np.einsum("ai,ai->a", diff, diff)
@@ -841,28 +911,35 @@ class RobotCollision:
     # ---- public queries ------------------------------------------------------------------
     def distances(self, q, t=None) -> np.ndarray:
         """Signed distances of every pair at q [m] (negative = penetration), exact (no
-        broad phase), shape (P,). ``t`` (the time, for :class:`TimedCollision`'s moving
-        spheres) does not matter here: every obstacle is static."""
+        broad phase), shape (P,), the moving spheres at time ``t`` [s since T_0] (None:
+        t = 0)."""
         q = self._q(q)
+        tt = self._time(t)
         pin.forwardKinematics(self.model, self._data, q)
         pin.updateGeometryPlacements(self.model, self._data, self._gmodel, self._gdata)
+        if tt is not None:
+            self._move_spheres(tt)
         d, *_ = self._narrow(np.arange(self.num_pairs), False)
         return d
 
-    def distances_and_jacobians(self, q, within: float | None = None):
+    def distances_and_jacobians(self, q, within: float | None = None, t=None):
         """Signed distances d (P,) and their Jacobians D (P, nv):
-        d(q ⊕ εη) = d + ε D η + o(ε), q ⊕ v = pin.integrate(q, v).
+        d(q ⊕ εη) = d + ε D η + o(ε), q ⊕ v = pin.integrate(q, v); the moving spheres at
+        time ``t`` (their centres do not depend on q).
 
         With ``within`` set, pairs the broad phase proves farther than ``within`` are not
         queried: their d is +inf and their row of D zero.
         """
         q = self._q(q)
+        tt = self._time(t)
         pin.computeJointJacobians(self.model, self._data, q)
         pin.updateGeometryPlacements(self.model, self._data, self._gmodel, self._gdata)
+        if tt is not None:
+            self._move_spheres(tt)
         if within is None:
             pairs = np.arange(self.num_pairs)
         else:
-            pairs = self._candidates(float(within))
+            pairs = self._candidates(float(within), tt)
         d = np.full(self.num_pairs, np.inf)
         Dq = np.zeros((self.num_pairs, self.model.nv))
         if len(pairs):
@@ -877,8 +954,9 @@ class RobotCollision:
             return 0.0, np.zeros(nv), np.zeros((nv, nv)), d
         return 0.0, None, None, d
 
-    def potential(self, q, want: bool = True):
-        """V = Σ_p τ_p b(d_p) and, if ``want``, dV (nv,) and the Gauss–Newton H (nv, nv).
+    def potential(self, q, want: bool = True, t=None):
+        """V = Σ_p τ_p b(d_p) and, if ``want``, dV (nv,) and the Gauss–Newton H (nv, nv),
+        the moving spheres at time ``t`` (None: t = 0).
 
         Returns:
             (V, dV, H, d): d (P,) the signed distances, +inf for pairs the broad phase
@@ -886,16 +964,19 @@ class RobotCollision:
             dV = H = None; without ``want`` dV = H = None.
         """
         q = self._q(q)
+        tt = self._time(t)
         D = self.influence
         if want:
             pin.computeJointJacobians(self.model, self._data, q)
         else:
             pin.forwardKinematics(self.model, self._data, q)
         d = np.full(self.num_pairs, np.inf)
-        pairs = self._candidates(D) if self.num_pairs else np.zeros(0, dtype=int)
+        pairs = self._candidates(D, tt) if self.num_pairs else np.zeros(0, dtype=int)
         if len(pairs) == 0:
             return self._zero(want, d)
         pin.updateGeometryPlacements(self.model, self._data, self._gmodel, self._gdata)
+        if tt is not None:
+            self._move_spheres(tt)
         da, n, p1, p2 = self._narrow(pairs, want)
         d[pairs] = da
         if da.min() <= 0:
@@ -983,11 +1064,12 @@ class RobotCollision:
             v[ref] = base[ref] + self._support_min(g[ref], U[ref], True)
         return v
 
-    def _obstacle_local(self, x: np.ndarray, o: np.ndarray):
+    def _obstacle_local(self, x: np.ndarray, o: np.ndarray, ot=None):
         """Points x (A, 3) in obstacle o's frame: xl, the closest point xs of the core
         (box, cylinder; a sphere's centre) in that frame, and the depth (A,) of the points
-        inside the core (distance to its boundary; 0 outside)."""
-        xl = np.einsum("ai,aij->aj", x - self._ob_t[o], self._ob_R[o])
+        inside the core (distance to its boundary; 0 outside). ``ot``: the obstacles'
+        translations per item (A, 3) (default: at t = 0)."""
+        xl = np.einsum("ai,aij->aj", x - (self._ob_t[o] if ot is None else ot), self._ob_R[o])
         h = self._ob_h[o]
         xs = np.clip(xl, -h, h)
         depth = np.maximum(np.min(h - np.abs(xl), axis=1), 0.0)
@@ -1003,13 +1085,15 @@ class RobotCollision:
                 depth[cyl] = np.maximum(np.minimum(rho - rad, h[cyl, 2] - np.abs(xc[:, 2])), 0.0)
         return xl, xs, depth
 
-    def _world_lb(self, R, t, c, p, gl, o, cutoff) -> np.ndarray:
+    def _world_lb(self, R, t, c, p, gl, o, cutoff, T=None) -> np.ndarray:
         """Lower bounds of the world pairs (moving geometry gl, obstacle o) at points p
         (margin included): the robot geometry's support along the direction u from the
         obstacle's point closest to its bounding-sphere centre, min_A u·a − max_B u·b, at
-        least the sphere-to-shape bound. Bounds above ``cutoff`` may be left looser."""
+        least the sphere-to-shape bound. Bounds above ``cutoff`` may be left looser. T: the
+        points' times (moving spheres; None: t = 0)."""
         g = self._moving[gl]
-        xl, xs, depth = self._obstacle_local(c[p, g], o)
+        ot = self._ob_t[o] if T is None else self._ob_t[o] + T[p][:, None] * self._ob_v[o]
+        xl, xs, depth = self._obstacle_local(c[p, g], o, ot)
         diff = xl - xs
         dist = np.sqrt(np.einsum("ai,ai->a", diff, diff))
         # the bounding sphere against the shape (a centre inside it: minus its depth)
@@ -1021,7 +1105,7 @@ class RobotCollision:
             u = np.einsum("aij,aj->ai", Ro, diff[ok] / dist[ok, None])  # obstacle -> robot
             j = self._joints[go]
             ul = np.einsum("aji,aj->ai", R[j, po], u)
-            pstar = np.einsum("aij,aj->ai", Ro, xs[ok]) + self._ob_t[oo]
+            pstar = np.einsum("aij,aj->ai", Ro, xs[ok]) + ot[ok]
             base = np.einsum("ai,ai->a", u, t[j, po] - pstar)
             base -= self._rho[go] + self._ob_round[oo] + (self.margin + self._SLACK)
             cut = cutoff[ok] if np.ndim(cutoff) else cutoff
@@ -1056,16 +1140,15 @@ class RobotCollision:
             lb[ok] = np.maximum(lb[ok], base + va + vb)
         return lb
 
-    def _sphere_items(self, c, cutoff: float, world: bool = True, selfp: bool = True):
+    def _sphere_items(self, c, cutoff: float, world: bool = True, selfp: bool = True, T=None):
         """(point, pair) of the pairs whose bounding spheres are within cutoff (margin
-        included) at the block's points: world pairs from one (P, G, O) product."""
+        included) at the block's points (times T: the moving spheres' centres): world pairs
+        from one (P, G, O) product."""
         ext = cutoff + self.margin + self._SLACK
         O = len(self.obstacles)
         ps, ks = [], []
         if world and self.num_world_pairs:
-            cm = np.take(c, self._moving, axis=1)
-            g2 = _mm(cm * cm, _ONES3)
-            g2 = g2[:, :, None] + self._ob_c2[None] - 2.0 * _mm(cm, self._ob_t.T)
+            g2 = self._centre_gaps2(np.take(c, self._moving, axis=1), T)
             thr = ext + self._ob_bradius[None, :] + self._radii[self._moving, None]
             p, gl, o = np.nonzero(g2 <= np.where(thr > 0, thr * thr, -1.0))
             ps.append(p)
@@ -1082,16 +1165,17 @@ class RobotCollision:
             return z, z
         return np.concatenate(ps), np.concatenate(ks)
 
-    def _near_items(self, R, t, c, cutoff: float, world: bool = True, selfp: bool = True):
+    def _near_items(self, R, t, c, cutoff: float, world: bool = True, selfp: bool = True, T=None):
         """(point, pair, lower bound) of the pairs whose lower bound is ≤ cutoff at the
-        block's points: spheres first, then the support bounds of the survivors."""
-        p, k = self._sphere_items(c, cutoff, world, selfp)
-        lb = self._tight_lb(R, t, c, p, k, np.full(len(p), float(cutoff)))
+        block's points (times T): spheres first, then the support bounds of the survivors."""
+        p, k = self._sphere_items(c, cutoff, world, selfp, T)
+        lb = self._tight_lb(R, t, c, p, k, np.full(len(p), float(cutoff)), T)
         keep = lb <= cutoff
         return p[keep], k[keep], lb[keep]
 
-    def _distances_at(self, Q, p, k) -> np.ndarray:
-        """Exact d (margin included) of the items (global point p, pair k), p sorted."""
+    def _distances_at(self, Q, p, k, T=None) -> np.ndarray:
+        """Exact d (margin included) of the items (global point p, pair k), p sorted; T:
+        the points' times (None: t = 0)."""
         model, data, gm, gd = self.model, self._data, self._gmodel, self._gdata
         fk, upd, comp = pin.forwardKinematics, pin.updateGeometryPlacements, pin.computeDistance
         out = []
@@ -1100,11 +1184,13 @@ class RobotCollision:
             if pp != cur:
                 fk(model, data, Q[pp])
                 upd(model, data, gm, gd)
+                if T is not None:
+                    self._move_spheres(T[pp])
                 cur = pp
             out.append(comp(gm, gd, kk).min_distance)
         return np.array(out) - self.margin
 
-    def _coherent_items(self, Q, s, e, R, t, c, cutoff: float):
+    def _coherent_items(self, Q, s, e, R, t, c, cutoff: float, T=None):
         """(block point, pair) of the pairs at points s..e whose distance may be < cutoff.
 
         Every _ANCHOR-th point is an anchor: its pairs that pass the sphere test are
@@ -1113,9 +1199,11 @@ class RobotCollision:
         bound at the anchor stands in for a pair not queried there), the support bounds
         then test what remains. Along a trajectory most pairs are settled by the anchors;
         for unrelated points the anchors cost one exact query per pair every _ANCHOR
-        points. R, t, c: the block's frames."""
+        points (a moving sphere's pairs have no Lipschitz bound: the support bounds only).
+        R, t, c: the block's frames; T: all the points' times (None: t = 0)."""
         n = e - s
-        p, k = self._sphere_items(c, cutoff)
+        Tb = None if T is None else T[s:e]
+        p, k = self._sphere_items(c, cutoff, T=Tb)
         if not len(p):
             return p, k
         step = self._ANCHOR
@@ -1123,9 +1211,9 @@ class RobotCollision:
         pa, ka = p[at], k[at]
         order = np.argsort(pa, kind="stable")
         pa, ka = pa[order], ka[order]
-        da = self._distances_at(Q, pa + s, ka)
+        da = self._distances_at(Q, pa + s, ka, T)
         rows = np.arange(0, n, step)
-        val = self._pair_table(*self._sphere_bounds(c[rows]))
+        val = self._pair_table(*self._sphere_bounds(c[rows], T=None if Tb is None else Tb[rows]))
         val[pa // step, ka] = da
         # the points between the anchors
         pr, kr = p[~at], k[~at]
@@ -1141,18 +1229,17 @@ class RobotCollision:
             lip[h] = np.maximum(lip[h], v)
         keep = ~ok | (lip <= cutoff)
         pr, kr = pr[keep], kr[keep]
-        lb = self._tight_lb(R, t, c, pr, kr, np.full(len(pr), float(cutoff)))
+        lb = self._tight_lb(R, t, c, pr, kr, np.full(len(pr), float(cutoff)), Tb)
         keep = lb <= cutoff
         near = da < cutoff
         return np.concatenate([pa[near], pr[keep]]), np.concatenate([ka[near], kr[keep]])
 
-    def _sphere_bounds(self, c, world: bool = True, selfp: bool = True):
+    def _sphere_bounds(self, c, world: bool = True, selfp: bool = True, T=None):
         """Sphere lower bounds (margin included): world (P, G, O), self (P, S) (None when
-        not asked for or without pairs)."""
+        not asked for or without pairs); T: the points' times (moving spheres)."""
         lw = ls = None
         if world and self.num_world_pairs:
-            cm = np.take(c, self._moving, axis=1)
-            g2 = _mm(cm * cm, _ONES3)[:, :, None] + self._ob_c2[None] - 2.0 * _mm(cm, self._ob_t.T)
+            g2 = self._centre_gaps2(np.take(c, self._moving, axis=1), T)
             lw = np.sqrt(np.maximum(g2, 0.0))
             lw -= self._ob_bradius[None, None, :] + self._radii[self._moving, None][None]
             lw -= self.margin + self._SLACK
@@ -1171,14 +1258,15 @@ class RobotCollision:
             out[:, self.num_world_pairs :] = ls
         return out
 
-    def _tight_lb(self, R, t, c, p, k, cutoff):
-        """Centre-direction support bounds of the items (block point p, pair k)."""
+    def _tight_lb(self, R, t, c, p, k, cutoff, T=None):
+        """Centre-direction support bounds of the items (block point p, pair k; T the
+        points' times)."""
         lb = np.empty(len(p))
         nw, O = self.num_world_pairs, len(self.obstacles)
         w = np.flatnonzero(k < nw)
         if w.size:
             gl, o = np.divmod(k[w], O)
-            lb[w] = self._world_lb(R, t, c, p[w], gl, o, cutoff[w])
+            lb[w] = self._world_lb(R, t, c, p[w], gl, o, cutoff[w], T)
         s = np.flatnonzero(k >= nw)
         if s.size:
             lb[s] = self._self_lb(R, t, c, p[s], k[s] - nw, cutoff[s])
@@ -1291,6 +1379,10 @@ class RobotCollision:
         hi = np.clip(i, 0, len(hk) - 1)
         dlo = np.where(hk[lo] == k, np.abs(hp[lo] - p), big)
         dhi = np.where(hk[hi] == k, np.abs(hp[hi] - p), big)
+        if self._mov_ob.size:  # a moving sphere's distance elsewhere bounds nothing here
+            mv = self._pair_moving[k]
+            dlo[mv] = big
+            dhi[mv] = big
         if not np.any(np.minimum(dlo, dhi) < big):
             return out
         ip = p
@@ -1324,11 +1416,12 @@ class RobotCollision:
         out[has] = np.maximum(out[has], self._separation(R, t, inv, kk, u, cutoff[has]))
         return out
 
-    def _branch_and_bound(self, Q, p, k, key, lb, best, arg, record=None):
+    def _branch_and_bound(self, Q, p, k, key, lb, best, arg, record=None, T=None):
         """Exact minima by key over items sorted by (key, lb): within a key the items are
         queried in ascending lower bound until the bound comes within _TAU of the best
         distance found. best, arg (flat by key): updated in place (distance, point).
-        ``record``: a list that receives (pair, point, normal) of every query."""
+        ``record``: a list that receives (pair, point, normal) of every query. T: the
+        points' times (None: t = 0)."""
         A = len(p)
         if not A:
             return
@@ -1348,6 +1441,8 @@ class RobotCollision:
                 if pp != cur:
                     fk(model, data, Q[pp])
                     upd(model, data, gm, gd)
+                    if T is not None:
+                        self._move_spheres(T[pp])
                     cur = pp
                 res = comp(gm, gd, kl[a])
                 v = res.min_distance - margin
@@ -1357,11 +1452,11 @@ class RobotCollision:
                     b, ba = v, pp
             best[kk], arg[kk] = b, ba
 
-    def _point_minima(self, Q, s, R, t, c, lw, ls, rows, best, arg, hints, record, frames):
+    def _point_minima(self, Q, s, R, t, c, lw, ls, rows, best, arg, hints, record, frames, T=None):
         """Per-point branch and bound at the block's rows (block point indices; the block
         starts at point s): one query per (point, column) at its smallest sphere bound,
         then the other pairs whose bounds (hints, centre direction) stay below the best.
-        frames: the (R, t) of all the points."""
+        frames: the (R, t) of all the points; T: all the points' times."""
         O = len(self.obstacles)
         ncol = O + 1
         nw = self.num_world_pairs
@@ -1378,7 +1473,7 @@ class RobotCollision:
         skey = (sp + s) * ncol + self._pair_col[sk]
         order = np.argsort(skey, kind="stable")
         sp, sk, skey = sp[order], sk[order], skey[order]
-        self._branch_and_bound(Q, sp + s, sk, skey, np.full(len(sp), -np.inf), best, arg, record)
+        self._branch_and_bound(Q, sp + s, sk, skey, np.full(len(sp), -np.inf), best, arg, record, T)
         # the other pairs below the best of their (point, column)
         bw = best.reshape(-1, ncol)
         ps, ks = [], []
@@ -1406,13 +1501,13 @@ class RobotCollision:
             lb = np.maximum(lb, self._hint_lb(Q, p + s, k, hints, cut, *frames))
             keep = lb < cut
             p, k, key, lb, cut = p[keep], k[keep], key[keep], lb[keep], cut[keep]
-        lb = np.maximum(lb, self._tight_lb(R, t, c, p, k, cut))
+        lb = np.maximum(lb, self._tight_lb(R, t, c, p, k, cut, None if T is None else T[s:]))
         keep = lb < cut
         p, k, key, lb = p[keep], k[keep], key[keep], lb[keep]
         order = np.lexsort((lb, key))
-        self._branch_and_bound(Q, p[order] + s, k[order], key[order], lb[order], best, arg, record)
+        self._branch_and_bound(Q, p[order] + s, k[order], key[order], lb[order], best, arg, record, T)
 
-    def clearances(self, Q) -> np.ndarray:
+    def clearances(self, Q, t=None) -> np.ndarray:
         """Exact minimum signed distance [m] per obstacle at each configuration, (P,
         n_obstacles + 1), the last column over the self pairs (+inf where a column has no
         pairs): the per-obstacle minima of :meth:`distances` (to 1e-12), by branch and
@@ -1420,9 +1515,11 @@ class RobotCollision:
         queried; another pair is queried only if its lower bound is below the best
         distance found for its column. Every 8th configuration goes first, and the normals
         found there bound the same pairs at the configurations between (tight where the
-        robot moves little: trajectories)."""
+        robot moves little: trajectories). ``t`` (P,): the configurations' times, where
+        the moving spheres are (None: t = 0)."""
         Q = self._Qs(Q)
         P, O = len(Q), len(self.obstacles)
+        T = self._times(t, P)
         ncol = O + 1
         best = np.full(P * ncol, np.inf)
         arg = np.full(P * ncol, -1)
@@ -1430,28 +1527,30 @@ class RobotCollision:
             return best.reshape(P, ncol)
         Rg, tg, cg = self._frames(Q)
         for s, e in self._blocks(P):
-            R, t, c = Rg[:, s:e], tg[:, s:e], cg[s:e]
-            lw, ls = self._sphere_bounds(c)
+            R, tb, c = Rg[:, s:e], tg[:, s:e], cg[s:e]
+            lw, ls = self._sphere_bounds(c, T=None if T is None else T[s:e])
             rows = np.arange(e - s)
             first = rows[::8]
             rec = []
-            self._point_minima(Q, s, R, t, c, lw, ls, first, best, arg, None, rec, (Rg, tg))
+            self._point_minima(Q, s, R, tb, c, lw, ls, first, best, arg, None, rec, (Rg, tg), T)
             rest = rows[rows % 8 != 0]
             if rest.size:
                 hints = self._make_hints(rec, Rg, tg)
-                self._point_minima(Q, s, R, t, c, lw, ls, rest, best, arg, hints, None, (Rg, tg))
+                self._point_minima(Q, s, R, tb, c, lw, ls, rest, best, arg, hints, None, (Rg, tg), T)
         return best.reshape(P, ncol)
 
-    def min_clearances(self, Q, pairs: str = "all"):
+    def min_clearances(self, Q, pairs: str = "all", t=None):
         """The smallest exact signed distance [m] per obstacle over all the configurations
         (the last entry over the self pairs; +inf without pairs), and the index of the
         configuration where it occurs (−1 without pairs): ``clearances(Q).min(axis=0)``
         (to 1e-12) by one branch and bound over every (configuration, pair), so that only
         pairs whose lower bound is below the best distance found anywhere are queried.
-        ``pairs``: "all", "world" (the self entry is then +inf) or "self"."""
+        ``pairs``: "all", "world" (the self entry is then +inf) or "self"; ``t`` (P,) the
+        configurations' times (moving spheres; None: t = 0)."""
         world, selfp = self._pair_selection(pairs)
         Q = self._Qs(Q)
         P, O = len(Q), len(self.obstacles)
+        T = self._times(t, P)
         ncol = O + 1
         nw = self.num_world_pairs
         best = np.full(ncol, np.inf)
@@ -1464,7 +1563,8 @@ class RobotCollision:
         items = []
         Rg, tg, cg = self._frames(Q)
         for s, e in self._blocks(P):
-            lw, ls = self._sphere_bounds(cg[s:e], world, selfp)
+            Tb = None if T is None else T[s:e]
+            lw, ls = self._sphere_bounds(cg[s:e], world, selfp, Tb)
             # seeds: per column the (point, pair) of the block with the smallest sphere bound
             sp, sk = [], []
             if world:
@@ -1480,7 +1580,7 @@ class RobotCollision:
             order = np.argsort(sp, kind="stable")
             sp, sk = sp[order] + s, sk[order]
             forced = np.full(len(sp), -np.inf)
-            self._branch_and_bound(Q, sp, sk, self._pair_col[sk], forced, best, arg, rec)
+            self._branch_and_bound(Q, sp, sk, self._pair_col[sk], forced, best, arg, rec, T)
             # the pairs whose sphere bound is below the best so far, then their tight bounds
             ps, ks = [], []
             if world:
@@ -1496,7 +1596,7 @@ class RobotCollision:
             w = np.flatnonzero(k < nw)  # the sphere against the shape itself
             if w.size:
                 gl, o = np.divmod(k[w], O)
-                lb[w] = self._world_lb(Rg[:, s:e], tg[:, s:e], cg[s:e], p[w], gl, o, -np.inf)
+                lb[w] = self._world_lb(Rg[:, s:e], tg[:, s:e], cg[s:e], p[w], gl, o, -np.inf, Tb)
             keep = lb < best[self._pair_col[k]] - self._TAU
             items.append((p[keep] + s, k[keep], lb[keep]))
         p, k, lb = (np.concatenate(x) for x in zip(*items))
@@ -1516,7 +1616,7 @@ class RobotCollision:
                 new = np.r_[True, (ks[1:] != ks[:-1]) | (ws[1:] != ws[:-1])]
                 first = order[np.flatnonzero(new)]
                 so = first[np.lexsort((lb[first], col[first]))]
-                self._branch_and_bound(Q, p[so], k[so], col[so], lb[so], best, arg, rec)
+                self._branch_and_bound(Q, p[so], k[so], col[so], lb[so], best, arg, rec, T)
                 rest = np.ones(len(p), dtype=bool)
                 rest[first] = False
                 rest &= lb < best[col] - self._TAU
@@ -1528,16 +1628,16 @@ class RobotCollision:
                 p, k, col, lb = p[keep], k[keep], col[keep], lb[keep]
             # the support bounds of what remains
             cut = best[col] - self._TAU
-            lb = np.maximum(lb, self._tight_lb(Rg, tg, cg, p, k, cut))
+            lb = np.maximum(lb, self._tight_lb(Rg, tg, cg, p, k, cut, T))
             keep = lb < cut
             p, k, col, lb = p[keep], k[keep], col[keep], lb[keep]
             order = np.lexsort((lb, col))
-            self._branch_and_bound(Q, p[order], k[order], col[order], lb[order], best, arg)
+            self._branch_and_bound(Q, p[order], k[order], col[order], lb[order], best, arg, T=T)
         return best, arg
 
-    def _hits(self, Q, p, k, key, margin: float, first: bool):
+    def _hits(self, Q, p, k, key, margin: float, first: bool, T=None):
         """Keys (sorted items) with some queried d ≤ margin; with ``first`` stop at the
-        first one. Returns the list of keys hit."""
+        first one (T: the points' times). Returns the list of keys hit."""
         A = len(p)
         hits = []
         if not A:
@@ -1554,6 +1654,8 @@ class RobotCollision:
                 if pp != cur:
                     fk(model, data, Q[pp])
                     upd(model, data, gm, gd)
+                    if T is not None:
+                        self._move_spheres(T[pp])
                     cur = pp
                 if comp(gm, gd, kl[a]).min_distance <= thr:
                     hits.append(int(key[s0]))
@@ -1567,7 +1669,7 @@ class RobotCollision:
             raise ProblemError(f"pairs: expected 'all', 'world' or 'self', got {pairs!r}")
         return pairs != "self", pairs != "world"
 
-    def potentials(self, Q, want: bool = True, stop_at_collision: bool = False) -> dict:
+    def potentials(self, Q, want: bool = True, stop_at_collision: bool = False, t=None) -> dict:
         """The barrier potential at P configurations at once (what :meth:`potential` gives
         point by point, to rounding).
 
@@ -1577,6 +1679,8 @@ class RobotCollision:
             stop_at_collision: stop at the first configuration (in order) found in
                 collision; then ``V`` and ``terms`` of the later configurations that had
                 pairs to query are nan.
+            t: the configurations' times (P,) [s since T_0], where the moving spheres are
+                (None: t = 0).
 
         Returns:
             dict: ``feasible`` (every d > 0), ``V`` (P,), ``terms`` (P, n_obstacles + 1):
@@ -1586,6 +1690,7 @@ class RobotCollision:
         """
         Q = self._Qs(Q)
         P, nv, O, D = len(Q), self.model.nv, len(self.obstacles), self.influence
+        T = self._times(t, P)
         ncol = O + 1
         out = {"feasible": True, "V": np.zeros(P), "terms": np.zeros((P, ncol)),
                "colliding": np.zeros(P, dtype=bool)}
@@ -1597,7 +1702,7 @@ class RobotCollision:
         ps, ks = [], []
         R, t, c = self._frames(Q)
         for s, e in self._blocks(P):
-            p, k = self._coherent_items(Q, s, e, R[:, s:e], t[:, s:e], c[s:e], D)
+            p, k = self._coherent_items(Q, s, e, R[:, s:e], t[:, s:e], c[s:e], D, T)
             ps.append(p + s)
             ks.append(k)
         p, k = np.concatenate(ps), np.concatenate(ks)
@@ -1619,6 +1724,8 @@ class RobotCollision:
             q = Q[pl[s0]]
             fk(model, data, q)
             upd(model, data, gm, gd)
+            if T is not None:
+                self._move_spheres(T[pl[s0]])
             mark = len(near)
             hit = False
             for a in range(s0, e0):
@@ -1690,312 +1797,38 @@ class RobotCollision:
             out["H"][pn[st]] = np.add.reduceat(Hn, st, axis=0)
         return out
 
-    def colliding(self, Q, margin: float = 0.0, pairs: str = "all") -> np.ndarray:
+    def colliding(self, Q, margin: float = 0.0, pairs: str = "all", t=None) -> np.ndarray:
         """(P, n_obstacles + 1) bool: some pair of that obstacle (last column: self pair)
         has d ≤ margin at that configuration (exact; only pairs whose lower bound is ≤
-        margin are queried). ``pairs``: "all", "world" or "self"."""
+        margin are queried). ``pairs``: "all", "world" or "self"; ``t`` (P,) the
+        configurations' times (moving spheres; None: t = 0)."""
         world, selfp = self._pair_selection(pairs)
         Q = self._Qs(Q)
         P, O = len(Q), len(self.obstacles)
+        T = self._times(t, P)
         ncol = O + 1
         out = np.zeros(P * ncol, dtype=bool)
         for s, e in self._blocks(P):
-            R, t, c = self._frames(Q[s:e])
-            p, k, lb = self._near_items(R, t, c, float(margin), world, selfp)
+            R, tb, c = self._frames(Q[s:e])
+            p, k, lb = self._near_items(R, tb, c, float(margin), world, selfp, None if T is None else T[s:e])
             key = (p + s) * ncol + self._pair_col[k]
             order = np.lexsort((lb, key))
-            out[self._hits(Q, p[order] + s, k[order], key[order], float(margin), False)] = True
+            out[self._hits(Q, p[order] + s, k[order], key[order], float(margin), False, T)] = True
         return out.reshape(P, ncol)
 
-    def all_clear(self, Q, margin: float = 0.0, pairs: str = "all"):
+    def all_clear(self, Q, margin: float = 0.0, pairs: str = "all", t=None):
         """(True, −1) if every pair has d > margin at every configuration, else (False,
         index of the first configuration with some d ≤ margin). Exact, with an early exit;
-        ``pairs``: "all", "world" or "self"."""
+        ``pairs``: "all", "world" or "self"; ``t`` (P,) the configurations' times."""
         world, selfp = self._pair_selection(pairs)
         Q = self._Qs(Q)
+        T = self._times(t, len(Q))
         for s, e in self._blocks(len(Q)):
-            R, t, c = self._frames(Q[s:e])
-            p, k, lb = self._near_items(R, t, c, float(margin), world, selfp)
+            R, tb, c = self._frames(Q[s:e])
+            p, k, lb = self._near_items(R, tb, c, float(margin), world, selfp, None if T is None else T[s:e])
             order = np.lexsort((lb, p))
-            hit = self._hits(Q, p[order] + s, k[order], p[order] + s, float(margin), True)
+            hit = self._hits(Q, p[order] + s, k[order], p[order] + s, float(margin), True, T)
             if hit:
                 return False, hit[0]
         return True, -1
 
-
-class TimedCollision:
-    """:class:`RobotCollision` with moving spheres: the same queries, each configuration at
-    its own time.
-
-    A moving Sphere (``velocity`` ≠ 0) has its centre c + ċ t at the time t [s since T_0]
-    of each configuration queried. The static obstacles and the self pairs go through a
-    :class:`RobotCollision` of their own (``static``: broad phase, bounds carried between
-    configurations, branch and bound — all of which assume a fixed world); the moving
-    spheres through a second one (``moving``) whose sphere placements are set, per
-    configuration, to the centre at that configuration's time before coal's queries
-    (``GeometryData.oMg``), with a per-configuration broad phase only (the robot's
-    bounding spheres against the sphere: |c_g − c(t)| − r_g − ρ − margin ≤ d, penetration
-    included), and no bounds carried between configurations (their centres differ). The
-    distance, its Jacobian −[n, p₁ × n]ᵀ J and the barrier are those of
-    :class:`RobotCollision` (the centre does not depend on q).
-
-    Results come in the problem's obstacle order (columns ``0..O−1``, then the self pairs);
-    pairs: those of ``static`` (obstacle indices mapped back), then the moving geometries ×
-    the moving spheres, robot-major. Every batched query takes ``t`` (P,) — the
-    configurations' times since T_0 — and :meth:`distances` a scalar ``t``; None means t = 0
-    (the centres as given).
-    """
-
-    def __init__(self, model, collision_model, obstacles: Sequence, self_pairs=(), influence: float = 0.2,
-                 margin: float = 0.0, self_tau: float | None = None):
-        from .obstacles import Sphere
-
-        self._args = (model, collision_model, list(obstacles), [tuple(p) for p in self_pairs])
-        self._self_tau_arg = self_tau
-        self.obstacles = list(obstacles)
-        self.model = model
-        O = len(self.obstacles)
-        self._mov = np.array([j for j, ob in enumerate(self.obstacles) if getattr(ob, "moving", False)], dtype=int)
-        self._sta = np.array([j for j in range(O) if j not in set(self._mov.tolist())], dtype=int)
-        if self_tau is None:  # as RobotCollision would choose it for all the obstacles
-            self_tau = float(np.mean([ob.tau for ob in self.obstacles])) if O else 1.0
-        self.static = RobotCollision(model, collision_model, [self.obstacles[j] for j in self._sta], self_pairs,
-                                     influence, margin, self_tau)
-        spheres = [self.obstacles[j] for j in self._mov]
-        self.moving = RobotCollision(model, collision_model, [Sphere(ob.center, ob.radius, ob.tau) for ob in spheres],
-                                     (), influence, margin, self_tau)
-        self.influence = self.static.influence
-        self.margin = self.static.margin
-        mv = self.moving
-        self._gids = [mv._gmodel.getGeometryId(f"obstacle {i} (sphere)") for i in range(len(spheres))]
-        self._c0 = np.array([ob.center for ob in spheres], dtype=float).reshape(-1, 3)
-        self._cv = np.array([ob.velocity for ob in spheres], dtype=float).reshape(-1, 3)
-        self._rho = np.array([ob.radius for ob in spheres], dtype=float)
-        self._taus = np.array([ob.tau for ob in spheres], dtype=float)
-        self._r_mg = mv._radii[mv._moving]  # bounding radii of the moving robot geometries
-        # pair bookkeeping in the problem's obstacle indices
-        names, pob = [], []
-        for (a, b), j in zip(self.static.pair_names(), self.static.pair_obstacle()):
-            if j >= 0:
-                b = f"obstacle {self._sta[j]} ({self.obstacles[self._sta[j]].kind})"
-            names.append((a, b))
-            pob.append(int(self._sta[j]) if j >= 0 else -1)
-        for (a, _), j in zip(mv.pair_names(), mv.pair_obstacle()):
-            names.append((a, f"obstacle {self._mov[j]} (moving sphere)"))
-            pob.append(int(self._mov[j]))
-        self._names = names
-        self._pair_ob = np.array(pob, dtype=int)
-        self._tau = np.concatenate([self.static.pair_tau(), mv.pair_tau()])
-        self.num_pairs = len(names)
-        self.num_world_pairs = self.static.num_world_pairs + mv.num_world_pairs
-
-    def __reduce__(self):
-        model, cm, obstacles, self_pairs = self._args
-        return (TimedCollision, (model, cm, obstacles, self_pairs, self.influence, self.margin, self._self_tau_arg))
-
-    def __repr__(self):
-        return (f"TimedCollision({len(self._mov)} moving spheres, static part {self.static!r})")
-
-    # ---- bookkeeping ---------------------------------------------------------------------
-    def pair_names(self) -> list[tuple[str, str]]:
-        return list(self._names)
-
-    def pair_obstacle(self) -> np.ndarray:
-        return self._pair_ob.copy()
-
-    def pair_tau(self) -> np.ndarray:
-        return self._tau.copy()
-
-    def centres(self, t) -> np.ndarray:
-        """The moving spheres' centres at time t [s since T_0], (n_moving, 3)."""
-        return self._c0 + (0.0 if t is None else float(t)) * self._cv
-
-    # ---- the moving spheres, one configuration at a time ------------------------------------
-    def _times(self, t, P: int) -> np.ndarray:
-        if t is None:
-            return np.zeros(P)
-        t = np.asarray(t, dtype=float).reshape(-1)
-        if t.size == 1:
-            return np.full(P, float(t[0]))
-        if t.size != P:
-            raise ProblemError(f"t: expected {P} times (one per configuration), got {t.size}")
-        return t
-
-    def _place(self, q, t):
-        """Forward kinematics at q, the geometry placements, each moving sphere at its centre
-        at t; returns the sphere lower bounds (G_moving, S) of every moving pair's distance
-        (the callers add joint Jacobians only where a pair is near)."""
-        mv = self.moving
-        pin.forwardKinematics(mv.model, mv._data, q)
-        pin.updateGeometryPlacements(mv.model, mv._data, mv._gmodel, mv._gdata)
-        c = self.centres(t)
-        oMg = mv._gdata.oMg
-        eye = np.eye(3)
-        for i, gid in enumerate(self._gids):
-            oMg[gid] = pin.SE3(eye, c[i])
-        cw = mv._world_centres()[mv._moving]  # (G, 3)
-        gap = np.linalg.norm(cw[:, None, :] - c[None, :, :], axis=-1)
-        return gap - self._r_mg[:, None] - self._rho[None, :] - mv.margin - RobotCollision._SLACK
-
-    def _moving_distances(self, q, t) -> np.ndarray:
-        mv = self.moving
-        self._place(q, t)
-        return np.array([pin.computeDistance(mv._gmodel, mv._gdata, k).min_distance
-                         for k in range(mv.num_pairs)]) - mv.margin
-
-    def _moving_potentials(self, Q, T, want: bool):
-        """Per configuration: Σ τ b(d) per moving sphere (P, S), colliding (P,), and with
-        ``want`` dV (P, nv), H (P, nv, nv)."""
-        mv = self.moving
-        P, S, nv, D = len(Q), len(self._gids), self.model.nv, self.influence
-        terms = np.zeros((P, S))
-        coll = np.zeros(P, dtype=bool)
-        dV = np.zeros((P, nv)) if want else None
-        H = np.zeros((P, nv, nv)) if want else None
-        if S == 0 or mv.num_pairs == 0:
-            return terms, coll, dV, H
-        gm, gd, comp = mv._gmodel, mv._gdata, pin.computeDistance
-        for p in range(P):
-            lb = self._place(Q[p], T[p])  # forward kinematics only: most points have no near pair
-            gi, si = np.nonzero(lb < D)
-            if gi.size == 0:
-                continue
-            if want:
-                pin.computeJointJacobians(mv.model, mv._data, Q[p])
-            rows = []
-            for g, s in zip(gi.tolist(), si.tolist()):
-                k = g * S + s
-                res = comp(gm, gd, k)
-                d = res.min_distance - mv.margin
-                if d <= 0:
-                    coll[p] = True
-                    terms[p, s] = np.inf
-                    continue
-                if d >= D:
-                    continue
-                b, b1, b2 = _barrier_inside(np.array([d]), D)
-                terms[p, s] += self._taus[s] * b[0]
-                if want:
-                    w = np.empty((1, 6))
-                    w[0, :3] = res.normal
-                    w[0, 3:] = np.cross(res.getNearestPoint1(), res.normal)
-                    row = (w @ mv._data.J)[0] * mv._neg_support_first[k]
-                    rows.append((self._taus[s] * b1[0], self._taus[s] * b2[0], row))
-            if want and not coll[p]:
-                for g1, g2, row in rows:
-                    dV[p] += g1 * row
-                    H[p] += g2 * np.outer(row, row)
-        if want:
-            dV[coll] = 0.0
-            H[coll] = 0.0
-        return terms, coll, dV, H
-
-    def _moving_clearances(self, Q, T) -> np.ndarray:
-        """Exact minimum signed distance per moving sphere at each configuration (P, S), by
-        branch and bound on the sphere lower bounds of each configuration."""
-        mv = self.moving
-        P, S = len(Q), len(self._gids)
-        out = np.full((P, S), np.inf)
-        if S == 0 or mv.num_pairs == 0:
-            return out
-        gm, gd, comp = mv._gmodel, mv._gdata, pin.computeDistance
-        for p in range(P):
-            lb = self._place(Q[p], T[p])
-            for s in range(S):
-                best = np.inf
-                for g in np.argsort(lb[:, s]).tolist():
-                    if lb[g, s] >= best - RobotCollision._TAU:
-                        break
-                    best = min(best, comp(gm, gd, g * S + s).min_distance - mv.margin)
-                out[p, s] = best
-        return out
-
-    def _moving_hits(self, Q, T, margin: float, first: bool) -> np.ndarray:
-        """(P, S) bool: some pair of the moving sphere has d ≤ margin; with ``first`` stop
-        at the first configuration hit."""
-        mv = self.moving
-        P, S = len(Q), len(self._gids)
-        out = np.zeros((P, S), dtype=bool)
-        if S == 0 or mv.num_pairs == 0:
-            return out
-        gm, gd, comp = mv._gmodel, mv._gdata, pin.computeDistance
-        thr = float(margin) + mv.margin
-        for p in range(P):
-            lb = self._place(Q[p], T[p])
-            gi, si = np.nonzero(lb <= margin)
-            for g, s in zip(gi.tolist(), si.tolist()):
-                if not out[p, s] and comp(gm, gd, g * S + s).min_distance <= thr:
-                    out[p, s] = True
-            if first and out[p].any():
-                break
-        return out
-
-    def _merge(self, static_cols: np.ndarray, moving_cols: np.ndarray, fill) -> np.ndarray:
-        """(..., O + 1) in the problem's order from the static part's (..., Os + 1) and the
-        moving spheres' (..., S)."""
-        O = len(self.obstacles)
-        out = np.full(static_cols.shape[:-1] + (O + 1,), fill, dtype=static_cols.dtype)
-        out[..., self._sta] = static_cols[..., :-1]
-        out[..., O] = static_cols[..., -1]
-        out[..., self._mov] = moving_cols
-        return out
-
-    # ---- the queries of RobotCollision, with times -------------------------------------------
-    def distances(self, q, t=None) -> np.ndarray:
-        """Signed distances of every pair at q [m], the moving spheres at time t."""
-        q = self.static._q(q)
-        return np.concatenate([self.static.distances(q), self._moving_distances(q, t)])
-
-    def potentials(self, Q, want: bool = True, stop_at_collision: bool = False, t=None) -> dict:
-        """:meth:`RobotCollision.potentials` with each configuration at its time t (P,)."""
-        Q = self.static._Qs(Q)
-        T = self._times(t, len(Q))
-        out = self.static.potentials(Q, want, stop_at_collision)
-        terms, coll, dV, H = self._moving_potentials(Q, T, want)
-        out["terms"] = self._merge(out["terms"], terms, 0.0)
-        out["V"] = out["V"] + terms.sum(axis=1)
-        out["colliding"] = out["colliding"] | coll
-        out["feasible"] = bool(out["feasible"] and not coll.any())
-        if want:
-            out["dV"] = out["dV"] + dV
-            out["H"] = out["H"] + H
-            out["dV"][out["colliding"]] = 0.0
-            out["H"][out["colliding"]] = 0.0
-        return out
-
-    def clearances(self, Q, t=None) -> np.ndarray:
-        Q = self.static._Qs(Q)
-        T = self._times(t, len(Q))
-        return self._merge(self.static.clearances(Q), self._moving_clearances(Q, T), np.inf)
-
-    def min_clearances(self, Q, pairs: str = "all", t=None):
-        world, _ = self.static._pair_selection(pairs)
-        Q = self.static._Qs(Q)
-        T = self._times(t, len(Q))
-        best_s, arg_s = self.static.min_clearances(Q, pairs)
-        S = len(self._gids)
-        best_m, arg_m = np.full(S, np.inf), np.full(S, -1)
-        if world and len(Q) and self.moving.num_pairs:
-            c = self._moving_clearances(Q, T)
-            arg_m = np.argmin(c, axis=0)
-            best_m = c[arg_m, np.arange(S)]
-        return self._merge(best_s, best_m, np.inf), self._merge(arg_s, arg_m, -1)
-
-    def colliding(self, Q, margin: float = 0.0, pairs: str = "all", t=None) -> np.ndarray:
-        world, _ = self.static._pair_selection(pairs)
-        Q = self.static._Qs(Q)
-        T = self._times(t, len(Q))
-        hm = self._moving_hits(Q, T, margin, False) if world else np.zeros((len(Q), len(self._gids)), dtype=bool)
-        return self._merge(self.static.colliding(Q, margin, pairs), hm, False)
-
-    def all_clear(self, Q, margin: float = 0.0, pairs: str = "all", t=None):
-        world, _ = self.static._pair_selection(pairs)
-        Q = self.static._Qs(Q)
-        T = self._times(t, len(Q))
-        ok, i = self.static.all_clear(Q, margin, pairs)
-        if world:
-            hm = self._moving_hits(Q if ok else Q[:i], T if ok else T[:i], margin, True)
-            rows = np.flatnonzero(hm.any(axis=1))
-            if rows.size:
-                return False, int(rows[0])
-        return ok, i

@@ -5,8 +5,9 @@ methods (certificate, shooting, the paper's method) with time-dependent potentia
   against an independent quadrature of the curve, derivatives against central
   differences), a crossing disk avoided at 1 kHz where the frozen-disk solution collides,
   a waypoint inside the moving disk named with the obstacle, the constrained certificate;
-- JointSpace (UR5): :class:`~planner.robot_collision.TimedCollision` against a
-  RobotCollision with the sphere placed at c(t) configuration by configuration, the
+- JointSpace (UR5): RobotCollision's timed queries (a moving sphere at each
+  configuration's time) against a RobotCollision with the sphere placed at c(t)
+  configuration by configuration, the
   Galerkin gradient against central differences, a sphere crossing the tool's path avoided
   at 1 kHz where the frozen-sphere solution collides (the guess repaired against the moving
   sphere), the waypoint check at the waypoints' times;
@@ -27,7 +28,7 @@ from planner.direct import _clear, _retract
 from planner.discretisation import Mesh, evaluate_curve
 from planner.integrators import vector_field
 from planner.joint_space import JointSpace
-from planner.robot_collision import RobotCollision, TimedCollision
+from planner.robot_collision import RobotCollision
 from planner import kernels
 
 T1K = np.linspace(0.0, 2.0, 2001)
@@ -171,12 +172,13 @@ def _falling_sphere(**kw):
 
 
 def test_timed_collision_is_the_static_one_at_each_time(ur5):
-    """Every batched query of TimedCollision equals RobotCollision's with the sphere placed
-    at c(t) configuration by configuration (a box and self pairs alongside)."""
+    """Every query of RobotCollision with a moving sphere and the configurations' times t
+    equals RobotCollision's with the sphere placed at c(t) configuration by configuration
+    (a box and self pairs alongside)."""
     box = planner.Box(pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.1])), [2.0, 2.0, 0.05], tau=1e-4)
     sph = _falling_sphere()
     pairs = ur5.self_collision_pairs
-    tc = TimedCollision(ur5.model, ur5.collision_model, [box, sph], self_pairs=pairs)
+    tc = RobotCollision(ur5.model, ur5.collision_model, [box, sph], self_pairs=pairs)
     rng = np.random.default_rng(0)
     Q = Q0 + 0.8 * rng.uniform(-1, 1, (20, 6))
     T = rng.uniform(0.0, 2.0, 20)
@@ -201,7 +203,81 @@ def test_timed_collision_is_the_static_one_at_each_time(ur5):
     assert tc.all_clear(Q, 0.01, t=T) == (False, first)
     d = tc.distances(Q[3], T[3])
     assert np.isclose(np.min(d), min(clr[3])) and tc.num_pairs == d.size == len(tc.pair_names())
-    assert "moving sphere" in tc.pair_names()[-1][1]
+    # the same pairs as the static one's, in the same order; the moving sphere's named so
+    assert [(a, b.replace("moving ", "")) for a, b in tc.pair_names()] == refs[0].pair_names()
+    assert sum("moving sphere" in b for _, b in tc.pair_names()) == tc.num_world_pairs // 2
+    for i in range(len(Q)):
+        assert np.allclose(tc.distances(Q[i], T[i]), refs[i].distances(Q[i]), atol=1e-12)
+        d1, J1 = tc.distances_and_jacobians(Q[i], within=0.2, t=T[i])
+        d0, J0 = refs[i].distances_and_jacobians(Q[i], within=0.2)
+        fin = np.isfinite(d0)
+        assert np.array_equal(np.isfinite(d1), fin) and np.allclose(d1[fin], d0[fin], atol=1e-12)
+        assert np.allclose(J1, J0, atol=1e-9)
+        V1, V0 = tc.potential(Q[i], True, t=T[i]), refs[i].potential(Q[i], True)
+        assert V1[0] == pytest.approx(V0[0], rel=1e-10, abs=1e-14)
+        if np.isfinite(V0[0]):
+            assert np.allclose(V1[1], V0[1], rtol=1e-7, atol=1e-9 * (1 + np.max(np.abs(V0[1]))))
+    # without t the sphere is where it is given (t = 0)
+    rc0 = RobotCollision(ur5.model, ur5.collision_model, [box, planner.Sphere(sph.center, 0.08, 1e-3)],
+                         self_pairs=pairs)
+    assert np.allclose(tc.clearances(Q), rc0.clearances(Q), atol=1e-12)
+
+
+def test_timed_lower_bounds_are_bounds(ur5):
+    """The broad phase's bounds of the moving sphere's pairs, at each configuration's time,
+    are ≤ the exact distances there; none is carried from another configuration."""
+    sph = _falling_sphere()
+    box = planner.Box(pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.1])), [2.0, 2.0, 0.05], tau=1e-4)
+    rc = RobotCollision(ur5.model, ur5.collision_model, [sph, box])
+    rng = np.random.default_rng(2)
+    Q = Q0 + 0.8 * rng.uniform(-1, 1, (30, 6))
+    T = rng.uniform(0.0, 2.0, 30)
+    D = np.array([rc.distances(q, t) for q, t in zip(Q, T)])
+    R, tr, c = rc._frames(Q)
+    p, k = np.indices(D.shape).reshape(2, -1)
+    d = D[p, k]
+    lw, ls = rc._sphere_bounds(c, T=T)
+    assert np.all(rc._pair_table(lw, ls)[p, k] <= d + 1e-9)
+    for cut in (np.inf, -1.0):
+        assert np.all(rc._tight_lb(R, tr, c, p, k, np.full(len(p), cut), T) <= d + 1e-9)
+    rec = [(kk, pp, np.array([0.0, 0.0, 1.0]), D[pp, kk]) for pp in range(0, 30, 5) for kk in range(rc.num_pairs)]
+    hb = rc._hint_lb(Q, p, k, rc._make_hints(rec, R, tr), np.full(len(p), np.inf), R, tr)
+    assert np.all(hb[rc._pair_moving[k]] == -np.inf)
+
+
+def test_timed_distance_jacobian_fd(ur5):
+    """∂d/∂q with the moving sphere at time t against central differences at that t."""
+    sph = _falling_sphere()
+    rc = RobotCollision(ur5.model, ur5.collision_model, [sph])
+    rng = np.random.default_rng(5)
+    checked = 0
+    for _ in range(20):
+        q = Q0 + 0.3 * rng.uniform(-1, 1, 6)
+        t = float(rng.uniform(0.0, 2.0))
+        d, J = rc.distances_and_jacobians(q, t=t)
+        for k in np.argsort(d)[:3]:  # the nearest pairs
+            eta = rng.normal(size=6)
+            eps = 1e-6
+            dp = rc.distances(pin.integrate(ur5.model, q, eps * eta), t)[k]
+            dm = rc.distances(pin.integrate(ur5.model, q, -eps * eta), t)[k]
+            assert (dp - dm) / (2 * eps) == pytest.approx(J[k] @ eta, rel=1e-5, abs=1e-8)
+            checked += 1
+    assert checked >= 5
+
+
+def test_static_collision_ignores_t(ur5):
+    """Without a moving sphere the times change nothing, to the bit (two instances with the
+    same call history: coal's warm starts depend on it)."""
+    box = planner.Box(pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.1])), [2.0, 2.0, 0.05], tau=1e-4)
+    rc, rc2 = (RobotCollision(ur5.model, ur5.collision_model,
+                              [box, planner.Sphere([0.36, 0.52, 0.3], 0.08, 1e-3)],
+                              self_pairs=ur5.self_collision_pairs) for _ in range(2))
+    rng = np.random.default_rng(1)
+    Q = Q0 + 0.8 * rng.uniform(-1, 1, (40, 6))
+    T = rng.uniform(0.0, 2.0, 40)
+    assert np.array_equal(rc.clearances(Q, t=T), rc2.clearances(Q))
+    a, b = rc.potentials(Q, t=T), rc2.potentials(Q)
+    assert all(np.array_equal(a[key], b[key]) for key in ("V", "terms", "dV", "H", "colliding"))
 
 
 def test_joint_space_gradient_with_a_moving_sphere_fd(ur5):
