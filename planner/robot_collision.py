@@ -116,7 +116,9 @@ thread). It pickles by its constructor arguments (rebuilt on unpickling).
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import coal
 import numpy as np
@@ -126,7 +128,7 @@ from .errors import ProblemError
 from .obstacles import _positive
 from .shapes import Box, Cylinder, coal_shape
 
-__all__ = ["RobotCollision", "barrier", "convex_hull"]
+__all__ = ["RobotCollision", "barrier", "convex_hull", "hull_of", "mesh_hull"]
 
 
 def _cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -173,11 +175,47 @@ def _barrier_inside(d: np.ndarray, D: float):
     return b, b1, b2
 
 
-def convex_hull(points: np.ndarray) -> coal.Convex:
-    """A coal.Convex of the convex hull of points (N, 3), triangles oriented outwards."""
+class _Hull(NamedTuple):
+    """A convex hull built once (:func:`hull_of`)."""
+
+    convex: coal.Convex  #: the hull for coal, triangles oriented outwards (shared: do not modify)
+    vertices: np.ndarray  #: (n, 3) its vertices (read-only)
+    equations: np.ndarray  #: (m, 4) qhull's facet planes [n, d], n·x + d ≤ 0 inside (read-only)
+
+
+#: hulls by their points' content (robot meshes): a Robot's checks at load
+#: (contained geometries, reference contacts) and every RobotCollision of it share one
+#: build per mesh. Bounded; the oldest entries go first.
+_HULLS: dict[bytes, _Hull] = {}
+#: the vertex clusters of the support bounds, by the same kind of key
+_CLUSTER_CACHE: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+_CACHE_SIZE = 1024
+
+
+def _content_key(pts: np.ndarray, *extra) -> bytes:
+    h = hashlib.blake2b(digest_size=20)
+    h.update(repr((pts.shape,) + extra).encode())
+    h.update(pts.tobytes())
+    return h.digest()
+
+
+def _remember(cache: dict, key: bytes, value):
+    if len(cache) >= _CACHE_SIZE:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
+    return value
+
+
+def hull_of(points: np.ndarray) -> _Hull:
+    """The convex hull of points (N, 3): a coal.Convex, its vertices and facet planes,
+    built once per point set (cached by content; qhull's QhullError for degenerate sets)."""
+    pts = np.ascontiguousarray(points, dtype=float)
+    key = _content_key(pts)
+    hit = _HULLS.get(key)
+    if hit is not None:
+        return hit
     from scipy.spatial import ConvexHull
 
-    pts = np.asarray(points, dtype=float)
     hull = ConvexHull(pts)
     used = np.unique(hull.simplices)
     remap = -np.ones(len(pts), dtype=int)
@@ -194,7 +232,21 @@ def convex_hull(points: np.ndarray) -> coal.Convex:
     tv = coal.StdVec_Triangle()
     for t in tris:
         tv.append(coal.Triangle(int(t[0]), int(t[1]), int(t[2])))
-    return coal.Convex(vec, tv)
+    verts.setflags(write=False)
+    eq = np.array(hull.equations, dtype=float)
+    eq.setflags(write=False)
+    return _remember(_HULLS, key, _Hull(coal.Convex(vec, tv), verts, eq))
+
+
+def convex_hull(points: np.ndarray) -> coal.Convex:
+    """A coal.Convex of the convex hull of points (N, 3), triangles oriented outwards
+    (:func:`hull_of`: built once per point set, the object shared)."""
+    return hull_of(points).convex
+
+
+def mesh_hull(geom) -> _Hull:
+    """:func:`hull_of` a coal mesh's (BVH model's) vertices."""
+    return hull_of(np.asarray(geom.vertices(), dtype=float))
 
 
 def _geometry_points(geom) -> np.ndarray | None:
@@ -216,8 +268,20 @@ _CLUSTERS = 12
 
 def _clusters(points: np.ndarray, k: int = _CLUSTERS):
     """Balls (centres (K, 3), radii (K,)) covering the points (N, 3): k-means from a
-    farthest-point start (deterministic); the points themselves (radius 0) if N ≤ k."""
-    pts = np.asarray(points, dtype=float)
+    farthest-point start (deterministic); the points themselves (radius 0) if N ≤ k.
+    Computed once per point set (cached by content; the arrays read-only)."""
+    pts = np.ascontiguousarray(points, dtype=float)
+    key = _content_key(pts, k)
+    hit = _CLUSTER_CACHE.get(key)
+    if hit is None:
+        C, r = (np.array(x) for x in _k_means_balls(pts, k))  # copies: pts is the caller's
+        C.setflags(write=False)
+        r.setflags(write=False)
+        hit = _remember(_CLUSTER_CACHE, key, (C, r))
+    return hit
+
+
+def _k_means_balls(pts: np.ndarray, k: int):
     if len(pts) <= k:
         return np.ascontiguousarray(pts), np.zeros(len(pts))
     idx = [int(np.argmax(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))]
@@ -532,7 +596,7 @@ class RobotCollision:
         for go in collision_model.geometryObjects:
             g = go.copy()
             if isinstance(g.geometry, coal.BVHModelBase):
-                g.geometry = convex_hull(np.array(g.geometry.vertices(), dtype=float))
+                g.geometry = mesh_hull(g.geometry).convex
             gm.addGeometryObject(g)
             c, r = _bounding_sphere(g.geometry)
             centres.append(g.placement.act(c))

@@ -380,15 +380,18 @@ def _contained_geometries(collision_model: Any) -> set[int]:
     49.8–52.1 mm over the whole joint space), a permanent barrier force on the hull's
     facets. Boxes, convex shapes, meshes (their hulls) and spheres can be contained;
     hulls, boxes and convex shapes can contain. Of two geometries inside each other, the
-    first in the model stays.
+    first in the model stays. The hulls are those RobotCollision uses
+    (:func:`~planner.robot_collision.hull_of`, built once per mesh and shared).
     """
     import coal
-    from scipy.spatial import ConvexHull, QhullError
+    from scipy.spatial import QhullError
 
-    from .robot_collision import _geometry_points
+    from .robot_collision import _geometry_points, hull_of
 
     geoms = collision_model.geometryObjects
     n = len(geoms)
+    if len({int(go.parentJoint) for go in geoms}) == n:  # one geometry per body
+        return set()
 
     def local(go):
         """(points in the joint frame or None, radius about them)."""
@@ -404,19 +407,27 @@ def _contained_geometries(collision_model: Any) -> set[int]:
         R, t = np.array(go.placement.rotation), np.array(go.placement.translation)
         return pts @ R.T + t, r
 
-    if len({int(go.parentJoint) for go in geoms}) == n:  # one geometry per body
-        return set()
     shapes = [local(go) for go in geoms]
     planes: dict[int, np.ndarray | None] = {}
 
     def hull_planes(h):
+        """Facet planes (m, 4) of h's hull in its joint's frame, or None."""
         if h not in planes:
+            go = geoms[h]
             pts, r = shapes[h]
-            ok = pts is not None and r == 0.0 and not isinstance(geoms[h].geometry, coal.Sphere)
-            try:
-                planes[h] = ConvexHull(pts).equations if ok and len(pts) >= 4 else None
-            except QhullError:  # degenerate (flat) point sets contain nothing
-                planes[h] = None
+            ok = pts is not None and r == 0.0 and not isinstance(go.geometry, coal.Sphere) and len(pts) >= 4
+            E = None
+            if ok:
+                try:  # the hull of the geometry's own points, moved to the joint's frame
+                    eq = hull_of(_geometry_points(go.geometry)).equations
+                except QhullError:  # degenerate (flat) point sets contain nothing
+                    eq = None
+                if eq is not None:
+                    R, t = np.array(go.placement.rotation), np.array(go.placement.translation)
+                    E = np.empty_like(eq)
+                    E[:, :3] = eq[:, :3] @ R.T
+                    E[:, 3] = eq[:, 3] - E[:, :3] @ t
+            planes[h] = E
         return planes[h]
 
     def inside(g, h):
@@ -440,10 +451,11 @@ def _contained_geometries(collision_model: Any) -> set[int]:
 
 def _hull_contacts(model: Any, collision_model: Any, pairs: list[tuple[int, int]], q: np.ndarray) -> set[tuple[int, int]]:
     """The pairs whose convex hulls (the planner's collision shapes) touch or overlap at
-    q: signed distance ≤ 0 from coal, meshes replaced by their hulls."""
+    q: signed distance ≤ 0 from coal, meshes replaced by their hulls (RobotCollision's,
+    :func:`~planner.robot_collision.mesh_hull`: built once per mesh)."""
     import coal
 
-    from .robot_collision import convex_hull
+    from .robot_collision import mesh_hull
 
     if not pairs:
         return set()
@@ -453,7 +465,7 @@ def _hull_contacts(model: Any, collision_model: Any, pairs: list[tuple[int, int]
     for g in used:
         go = collision_model.geometryObjects[g].copy()
         if isinstance(go.geometry, coal.BVHModelBase):
-            go.geometry = convex_hull(np.array(go.geometry.vertices(), dtype=float))
+            go.geometry = mesh_hull(go.geometry).convex
         index[g] = gm.addGeometryObject(go)
     for a, b in pairs:
         gm.addCollisionPair(pin.CollisionPair(index[a], index[b]))

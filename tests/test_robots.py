@@ -250,3 +250,41 @@ def test_pickle_round_trip(panda, pendulum_urdf):
     u2 = pickle.loads(pickle.dumps(u))
     assert (u2.nq, u2.nv) == (8, 7) and u2.urdf == u.urdf
     np.testing.assert_array_equal(u2.q_reference, u.q_reference)
+
+
+def test_hulls_are_built_once_per_mesh(monkeypatch):
+    """The robot's checks at load (contained geometries, reference contacts) and every
+    RobotCollision of it share one convex hull per mesh (qhull run once per point set);
+    the shared hull equals a fresh build."""
+    import coal
+    import scipy.spatial
+
+    from planner import robot_collision as rcm
+    from planner.robot_collision import RobotCollision, mesh_hull
+
+    monkeypatch.setattr(rcm, "_HULLS", {})
+    monkeypatch.setattr(rcm, "_CLUSTER_CACHE", {})
+    built = []
+    real = scipy.spatial.ConvexHull
+
+    def counting(points, *a, **k):
+        built.append(len(points))
+        return real(points, *a, **k)
+
+    monkeypatch.setattr(scipy.spatial, "ConvexHull", counting)
+    ur5 = Robot.from_example("ur5")
+    geoms = ur5.collision_model.geometryObjects
+    meshes = {np.asarray(go.geometry.vertices(), float).tobytes() for go in geoms
+              if isinstance(go.geometry, coal.BVHModelBase)}
+    rcs = [RobotCollision(ur5.model, ur5.collision_model, [], ur5.self_collision_pairs) for _ in range(2)]
+    others = sum(not isinstance(go.geometry, coal.BVHModelBase) for go in geoms)
+    assert 0 < len(meshes) <= len(built) <= len(meshes) + others and len(rcm._HULLS) == len(built)
+    g = next(i for i, go in enumerate(geoms) if isinstance(go.geometry, coal.BVHModelBase))
+    shared = rcs[1]._gmodel.geometryObjects[g].geometry
+    assert np.array_equal(np.array(shared.points()), mesh_hull(geoms[g].geometry).vertices)
+    n_before = len(built)
+    monkeypatch.setattr(rcm, "_HULLS", {})
+    fresh = mesh_hull(geoms[g].geometry)
+    assert len(built) == n_before + 1 and np.array_equal(fresh.vertices, np.array(shared.points()))
+    assert rcs[0]._clusters[g][0] is rcs[1]._clusters[g][0]  # the support clusters shared too
+    assert ur5.contained_geometries == [7] and ur5.reference_contacts == []
