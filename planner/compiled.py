@@ -23,7 +23,6 @@ from collections.abc import MutableMapping
 import numpy as np
 
 from . import kernels
-from .evaluation import MATRIX
 from .interpolation import hermite_basis
 
 
@@ -259,11 +258,13 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     h = _arr(mesh.h)
     chart = np.empty((M, 3, n))
     want = bool(gradient or hessian)
-    kind = hessian if isinstance(hessian, str) else MATRIX
+    kind = hessian if isinstance(hessian, str) else "newton"
     # the Newton terms only where a matrix is built (not in the line search's evaluations)
     newton = bool(hessian) and kind == "newton"
     grad = np.empty((M, 6 * n)) if want else np.empty((0, 0))
     hess = scratch("hessian", (M, 6 * n, 6 * n)) if hessian else np.empty((0, 0, 0))
+    # with Newton's matrix, the Gauss–Newton one too (the fallback, no second evaluation)
+    gnh = scratch("gauss-newton", (M, 6 * n, 6 * n)) if hessian and newton else np.empty((0, 0, 0))
     vq = np.empty((M, Q, n))
     w2q = np.empty((M, Q, n))
     nchunk = kernels.chunk_count(M, 4)
@@ -278,7 +279,7 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
         cost_us *= NEWTON_COST_RATIO
     args = (*k.marks, Xf, V, A, h, _unit_basis(tau, 2), _arr(weights), k.gi, k.gv, k.ri, k.rv,
             k.inertia, k.cholT, float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx,
-            ob.Qs, ob.rho2, ob.otaus, ob.oidx, want, bool(hessian), newton, chart, grad, hess, vq, w2q,
+            ob.Qs, ob.rho2, ob.otaus, ob.oidx, want, bool(hessian), newton, chart, grad, hess, gnh, vq, w2q,
             acc_c, vel_c, feas_c, pots_c)
     kernels.run_chunks(kernels.evaluate, nchunk, args, kernels.thread_count(cost_us))
     acc = float(np.sum(acc_c))
@@ -300,6 +301,8 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
         ev.matrix_kind = kind
         if hessian:
             ev.hessian = hess
+            if newton:
+                ev.gauss_newton = lambda: gnh
     return ev
 
 

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 
 from . import compiled, kernels
-from .discretisation import MATRIX, Mesh, _evaluate, evaluate_curve, fine_clearance
+from .discretisation import Mesh, _evaluate, evaluate_curve, fine_clearance
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .progress import report
 from .problem import Problem
@@ -44,9 +44,9 @@ REFINEMENTS = 3
 MU_MIN = 1e-12
 MU_FIRST = 1e-4
 #: step tolerance of the ladder's coarse levels (their solutions only start the next level)
-COARSE_TOL = float(os.environ.get("PLANNER_COARSE_TOL", "1e-3"))
+COARSE_TOL = 1e-3
 #: Gauss–Newton's contraction rate above which a full step leads to Newton
-NEWTON_RATE = float(os.environ.get("PLANNER_NEWTON_RATE", "0.3"))
+NEWTON_RATE = 0.3
 #: below this estimated extra cost [µs] of the matrix, Newton rebuilds it at every step
 NEWTON_REBUILD_US = 50.0
 
@@ -158,17 +158,24 @@ def _first_matrix(problem: Problem, mesh: Mesh):
     (cheaper; the solver moves to Newton where it contracts slowly) on fine ones."""
     if problem.space.transcription is not None:
         return True
-    if MATRIX == "newton" and (_cheap_matrix(mesh) or _strategy() == "lm") and _strategy() != "gn":
+    if (_cheap_matrix(mesh) or _strategy() == "lm") and _strategy() != "gn":
         return "newton"
     return "gauss-newton"
 
 
 def _matrix_evaluation(problem, mesh, X, V, A, ev, kind):
     """``ev`` (the evaluation at X, V, A) with its matrix of ``kind`` ("newton",
-    "gauss-newton"; True: the transcription's own)."""
+    "gauss-newton"; True: the transcription's own): Gauss–Newton's from a Newton
+    evaluation is the one it kept (:attr:`CurveEvaluation.gauss_newton`), else a new
+    evaluation."""
     if kind is True:
         ev.hessian = ev.matrix_builder()
         return ev
+    if kind == "gauss-newton" and ev.hessian is not None and ev.matrix_kind == "newton" and ev.gauss_newton:
+        # the Gauss–Newton matrix the Newton evaluation kept (no second evaluation)
+        ev.hessian, ev.gauss_newton, ev.matrix_kind = ev.gauss_newton(), None, "gauss-newton"
+        return ev
+    ev.hessian = ev.gauss_newton = None
     return _evaluate(problem, mesh, X, V, A, True, kind)
 
 
@@ -183,7 +190,7 @@ def _assemble(ev, layout: _Layout, damping: float, keep: bool = False):
     s = np.empty(layout.N)
     kernels.assemble_banded(np.ascontiguousarray(ev.hessian), layout.free, float(damping), ab, s)
     if not keep:
-        ev.hessian = None  # consumed (its buffer is reused by the next matrix)
+        ev.hessian = ev.gauss_newton = None  # consumed (the buffers are reused by the next matrix)
     return g, ab, s
 
 
@@ -271,7 +278,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     # levels start near their solution), fall back to Gauss–Newton where it fails
     strategy = _strategy()
     builtin = problem.space.transcription is None
-    can_newton = builtin and MATRIX == "newton" and strategy != "gn"
+    can_newton = builtin and strategy != "gn"
     base_kind = "gauss-newton" if builtin else True  # without Newton: the transcription's matrix
     cheap = _cheap_matrix(mesh)
     if can_newton and ev.hessian is not None:
@@ -282,7 +289,6 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     for it in range(1, max_iter + 1):
         if factor is None:
             if ev.hessian is None or (builtin and ev.matrix_kind != mode):
-                ev.hessian = None
                 ev = _matrix_evaluation(problem, mesh, X, V, A, ev, mode if can_newton else base_kind)
             while True:
                 g, ab, sc = _assemble(ev, fixed, damping, keep=True)
@@ -299,7 +305,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                 # banded Cholesky succeeds (Levenberg–Marquardt)
                 damping = max(damping * 10, MU_FIRST)
                 shifts += 1
-            ev.hessian = None  # consumed (its buffer is reused by the next matrix)
+            ev.hessian = ev.gauss_newton = None  # consumed (the buffers are reused by the next matrix)
             if info_ != 0:
                 break
             factor = (cb, sc)

@@ -20,7 +20,7 @@ so the gradient assembled below is the first variation of J at the discrete curv
 against the Hermite space (a Galerkin residual), and its Gauss–Newton matrix uses the
 same linearisation (plus the PSD part of the potentials' Hessians).
 
-The Newton matrix (:func:`newton_point_matrices`, the default :data:`MATRIX`) is the
+The Newton matrix (:func:`newton_point_matrices`, the default matrix) is the
 symmetric part of the residual's derivative when the curve moves by x → x·Exp(εη) with
 the same Hermite field η: exact at each quadrature point (tests/test_newton.py checks it
 against finite differences on every group, with obstacles). The solver's retraction
@@ -38,7 +38,7 @@ import numpy as np
 
 from . import compiled
 from .errors import ProblemError
-from .evaluation import MATRIX, CurveEvaluation
+from .evaluation import CurveEvaluation
 from .interpolation import chart_end_data, chart_velocity_acceleration, hermite_basis
 from .problem import Problem
 
@@ -210,10 +210,13 @@ def evaluate_curve(
     ev = _evaluate(problem, mesh, X, V, A, derivatives, derivatives, tau, weights)
     if ev.hessian is not None:
         ev.hessian = ev.hessian.copy()  # the solver's is a reused buffer
+    if ev.gauss_newton is not None:
+        gn = ev.gauss_newton().copy()
+        ev.gauss_newton = lambda: gn
     return ev
 
 
-def _sphere_terms(space, x, spheres, om, want, t=None, full=False):
+def _sphere_terms(space, x, spheres, om, want, t=None, full=False, with_psd=False):
     """Feasibility, potential energy and (optionally) the summed body differential and PSD
     Hessian of sphere potentials V = τ/(|p − c(t)|² − ρ²), all spheres at once (chunked).
     Same formulas as :class:`~planner.obstacles.Sphere`; ``t`` (M, Q): the points' times
@@ -221,7 +224,8 @@ def _sphere_terms(space, x, spheres, om, want, t=None, full=False):
 
     ``full``: HV is the whole Hessian of ζ ↦ Σ V(x·Exp(ζ)) at ζ = 0 (symmetric; see
     :func:`_position_second_variation`) instead of its PSD part:
-    8 Pᵀ(Σ τ d dᵀ/f³)P − 2 (Σ τ/f²) PᵀP − 2 ∂²p[Σ τ d/f²]."""
+    8 Pᵀ(Σ τ d dᵀ/f³)P − 2 (Σ τ/f²) PᵀP − 2 ∂²p[Σ τ d/f²]. ``with_psd``: the PSD part too,
+    as a fifth element (None where HV is)."""
     p = space.position(x)  # (M, Q, 3)
     centers = np.array([ob.center for ob in spheres])
     velocities = np.array([ob.velocity for ob in spheres])
@@ -261,14 +265,15 @@ def _sphere_terms(space, x, spheres, om, want, t=None, full=False):
             if wsum is not None:
                 wsum += np.sum(wt, axis=-1)
     if not want or not feasible:
-        return feasible, vals, None, None
+        return (feasible, vals, None, None) + ((None,) if with_psd else ())
     P = space.position_jacobian(x)  # (M, Q, pd, n)
     dV = -2.0 * np.einsum("...i,...ij->...j", gsum, P)
     HV = 8.0 * np.swapaxes(P, -1, -2) @ hsum @ P
+    psd = HV.copy() if with_psd else None
     if full:
         HV -= 2.0 * wsum[..., None, None] * (np.swapaxes(P, -1, -2) @ P)
         HV -= 2.0 * _position_second_variation(space, P, gsum)
-    return feasible, vals, dV, HV
+    return (feasible, vals, dV, HV) + ((psd,) if with_psd else ())
 
 
 def _position_second_variation(space, P, g):
@@ -358,11 +363,12 @@ def _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU
     want = gradient or hessian
     feasible = True
     dV = HV = None
+    HVp = None  # with Newton's matrix: the potentials' PSD Hessians (the Gauss–Newton fallback)
     pot = {}
-    kind = hessian if isinstance(hessian, str) else MATRIX
+    kind = hessian if isinstance(hessian, str) else "newton"
     newton = kind == "newton"
     if spheres:
-        feas_s, vals, dV, HV = _sphere_terms(space, x, spheres, om, want, tq, full=newton)
+        feas_s, vals, dV, HV, HVp = _sphere_terms(space, x, spheres, om, want, tq, full=newton, with_psd=True)
         feasible &= feas_s
         it = iter(vals)
         for j, ob in enumerate(problem.obstacles):
@@ -377,12 +383,14 @@ def _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU
         pot[j] = 0.5 * np.sum(om * ob.tau / f)
         if want:
             dVj = ob.differential(space, x, tq)
+            HVpj = ob.gauss_newton_hessian(space, x, tq)
             if newton and isinstance(ob, ForbiddenOrientation):
                 HVj = _orientation_hessian(space, ob, x, f)
             else:  # other obstacle types: the PSD part only (the matrix is then not exact)
-                HVj = ob.gauss_newton_hessian(space, x, tq)
+                HVj = HVpj
             dV = dVj if dV is None else dV + dVj
             HV = HVj if HV is None else HV + HVj
+            HVp = HVpj if HVp is None else HVp + HVpj
     pot_total = 0.0
     for j in range(len(problem.obstacles)):
         terms[f"obstacle {j}"] = pot[j]
@@ -424,6 +432,8 @@ def _evaluate_reference(problem, mesh, X, V, A, gradient, hessian, tau=GAUSS_TAU
         ev.matrix_builder = lambda: _hessian_reference(problem, mesh, A0, Gv, HV, om, tau, weights)
     if hessian:
         ev.hessian = ev.matrix_builder()
+        if newton:  # the fallback: Gauss–Newton's from this evaluation's point data
+            ev.gauss_newton = lambda: _hessian_reference(problem, mesh, A0, Gv, HVp, om, tau, weights)
     return ev
 
 

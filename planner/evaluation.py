@@ -12,12 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: the matrix the solver factors by default: "newton" (the symmetric part of the second
-#: variation, :func:`newton_point_matrices`) or "gauss-newton" (residual Jacobians plus
-#: the potentials' PSD Hessians). ``hessian="gauss-newton"`` asks for the latter per call
-MATRIX = "newton"
-
-
 @dataclass
 class CurveEvaluation:
     """The discrete curve at the quadrature points and its energy (and derivatives)."""
@@ -33,6 +27,13 @@ class CurveEvaluation:
     # builds the Gauss–Newton matrix later (the solver reuses a matrix across iterations)
     matrix_builder: Callable[[], np.ndarray] | None = None
     #: which matrix ``hessian`` / ``matrix_builder`` give: "newton" (the second variation's
-    #: symmetric part) or "gauss-newton"
+    #: symmetric part, :func:`planner.discretisation.newton_point_matrices`; what
+    #: ``hessian=True`` asks the built-in transcriptions for) or "gauss-newton" (residual
+    #: Jacobians plus the potentials' PSD Hessians; ``hessian="gauss-newton"``)
     matrix_kind: str = "gauss-newton"
     chart: tuple | None = None  # far-end chart data (ξ_h, ξ'(h), ξ''(h)) per interval
+    #: with a Newton ``hessian``: the Gauss–Newton matrix at the same point (the Newton
+    #: matrix less its correction, kept by the evaluation: the solver's fallback where the
+    #: Newton matrix is not positive definite costs no second evaluation); valid while
+    #: ``hessian`` is (the next matrix evaluation reuses both buffers)
+    gauss_newton: Callable[[], np.ndarray] | None = None

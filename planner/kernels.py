@@ -977,7 +977,7 @@ def _newton_accumulate(se3, so3, se2, Gv, B, Es, Tq, Hx, first):
 @njit(**_ENTRY)
 def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
              centers, r2, taus, sidx, Qs, rho2, otaus, oidx, want_grad, want_hess, want_newton, chart, grad,
-             hess, vq, w2q, acc_c, vel_c, feas_c, pots_c):
+             hess, gnh, vq, w2q, acc_c, vel_c, feas_c, pots_c):
     """Energy terms of the Hermite curve with nodal data (X, V, A) and chart data
     (:func:`chart_data`), and optionally its per-interval gradient (M, 6n) and Gauss–Newton
     matrix (M, 6n, 6n), written into the output arrays, on the chunks of intervals this
@@ -993,7 +993,11 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
 
     want_newton: the matrix is the symmetric part of the second variation (Newton,
     :func:`planner.discretisation.newton_point_matrices`): the Gauss–Newton matrix plus
-    Σ_q Bᵀ Es_q B, Es_q the rest of sym(K_q) (:func:`_newton_extra`, mostly zero blocks)."""
+    Σ_q Bᵀ Es_q B, Es_q the rest of sym(K_q) (:func:`_newton_extra`, mostly zero blocks);
+    with it, ``gnh`` (M, 6n, 6n) also receives the Gauss–Newton matrix alone (the Newton
+    matrix less its correction, bit for bit what a Gauss–Newton evaluation writes: the
+    solver's fallback where the Newton matrix is not positive definite), unless it is
+    empty (0, 0, 0)."""
     _open_gate(counter, gate)
     M = h.shape[0]
     n = _dim(se3, so3, se2, V)
@@ -1267,6 +1271,8 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
             if want_hess and feasible:
                 np.dot(Wm.T, Wm, hess[m])  # Σ_q W_qᵀ W_q, written in place
                 if want_newton:
+                    if gnh.shape[0] > 0:  # the Gauss–Newton matrix, before the Newton correction
+                        gnh[m, :, :] = hess[m]
                     for r in range(6 * n):
                         for c_ in range(r + 1):
                             hess[m, r, c_] += Hx[r, c_]
@@ -1537,7 +1543,7 @@ SIGNATURES = {
     "chart_data": _COUNT + (_G, _F2, _F2, _F2, _F3),
     "evaluate": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _F1, _I2, _F1, _I2, _F1, _F2, _F2, _f8,
                           _F2, _F1, _F1, _I1, _F2, _F1, _F1, _I1, types.boolean, types.boolean, types.boolean,
-                          _F3, _F2, _F3, _F3, _F3, _F1, _F1, _B1, _F2),
+                          _F3, _F2, _F3, _F3, _F3, _F3, _F1, _F1, _B1, _F2),
     "assemble_gradient": (_F2, _B1, _F1),
     "_assemble_banded_chunks": _COUNT + (_F3, _B1, _f8, types.Array(_f8, 2, "F"), _F1),
     "retract": (_G, _F2, _F2, _F2, _F1, _f8, _F2, _F2, _F2),

@@ -118,6 +118,54 @@ def test_energy_gradient_and_matrix_match_reference(name, dt, kind):
         assert lazy.hessian is None and _rel(lazy.matrix_builder(), ref.hessian) < 1e-11
 
 
+@pytest.mark.parametrize("name", sorted(SPACES))
+def test_newton_evaluation_keeps_the_gauss_newton_matrix(name):
+    """A Newton evaluation keeps the Gauss–Newton matrix at the same point (the solver's
+    fallback): bit for bit what a Gauss–Newton evaluation writes, and the reference's
+    within rounding; the Newton matrix less it is the reference's Newton correction."""
+    problem = _problem(name)
+    mesh = Mesh.build(problem.times, 0.1)
+    X, V, A = _nodal(problem, mesh)
+    new = compiled.evaluate(problem, mesh, X, V, A, True, "newton", GAUSS_TAU, GAUSS_WEIGHTS)
+    H_newton = new.hessian.copy()
+    kept = new.gauss_newton().copy()
+    gn = compiled.evaluate(problem, mesh, X, V, A, True, "gauss-newton", GAUSS_TAU, GAUSS_WEIGHTS)
+    assert gn.gauss_newton is None  # (only a Newton evaluation has one)
+    np.testing.assert_array_equal(kept, gn.hessian)
+    ref_new = _evaluate_reference(problem, mesh, X, V, A, True, "newton")
+    ref_gn = _evaluate_reference(problem, mesh, X, V, A, True, "gauss-newton")
+    assert _rel(ref_new.gauss_newton(), ref_gn.hessian) < 1e-13
+    assert _rel(kept, ref_gn.hessian) < 1e-11
+    scale = np.max(np.abs(ref_new.hessian))
+    corr = ref_new.hessian - ref_gn.hessian
+    assert np.max(np.abs(corr)) > 1e-6 * scale  # (a correction there is)
+    assert np.max(np.abs((H_newton - kept) - corr)) < 1e-11 * scale
+
+
+@pytest.mark.parametrize("name, dt", [("se3_hector", 0.1), ("so3_forbidden", 0.25)])
+def test_gauss_newton_fallback_needs_no_second_evaluation(name, dt, monkeypatch):
+    """Where the solver falls back from a Newton matrix to Gauss–Newton's at the same
+    point (the Cholesky factorisation failed, or the last Newton step was shortened), it
+    takes the matrix the Newton evaluation kept: no evaluation asks for a Gauss–Newton
+    matrix at a point a Newton one was evaluated at (before the buffer split: one such on
+    each of these solves)."""
+    seen = {}
+    repeats = []
+    orig = compiled.evaluate
+
+    def counted(problem, mesh, X, V, A, gradient, hessian, *args):
+        key = np.asarray(X).tobytes() + np.asarray(V).tobytes() + np.asarray(A).tobytes()
+        if hessian == "gauss-newton" and seen.get(key) == "newton":
+            repeats.append(mesh.num_intervals)
+        if hessian:
+            seen[key] = hessian
+        return orig(problem, mesh, X, V, A, gradient, hessian, *args)
+
+    monkeypatch.setattr(compiled, "evaluate", counted)
+    traj = planner.solve(planner.bundled(name).problem, dt=dt)
+    assert traj.info.converged and repeats == []
+
+
 def test_the_kernels_cover_the_obstacle_types():
     assert all(compiled.supports(_problem(name)) for name in SPACES)
     assert any(type(ob).__name__ == "ForbiddenOrientation" for ob in _problem("se3").obstacles)

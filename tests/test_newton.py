@@ -192,3 +192,40 @@ def test_symmetric_part_at_the_solution(kind, monkeypatch):
     # (the rest: the retraction's field is the step's Hermite field to O(h²), the step being
     # zero at the pinned knots is not smooth there)
     assert full < 2e-3 and sym <= 1.01 * full + 1e-9, (sym, full)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_kept_gauss_newton_matrix_is_newton_less_its_correction(kind, monkeypatch):
+    """A Newton evaluation keeps the Gauss–Newton matrix of its point (the solver's
+    fallback, no second evaluation): the same as a Gauss–Newton evaluation's, and the
+    Newton correction (the Newton matrix less it) is what makes the finite differences of
+    the gradient agree (the Gauss–Newton matrix alone misses them off Rⁿ)."""
+    monkeypatch.setenv("PLANNER_KERNELS", "numpy")
+    problem = _problem(kind)
+    mesh = Mesh.build(problem.times, 0.025)
+    X, V, A = direct.geodesic_guess(problem, mesh, direct.internal_waypoints(problem))
+    ev = _evaluate_reference(problem, mesh, X, V, A, True, "newton")
+    gn = _evaluate_reference(problem, mesh, X, V, A, True, "gauss-newton")
+    kept = ev.gauss_newton()
+    np.testing.assert_allclose(kept, gn.hessian, rtol=0, atol=1e-13 * np.max(np.abs(gn.hessian)))
+    n = problem.space.dim
+    rng = np.random.default_rng(0)
+    t = mesh.knots[:, None]
+    f, p = rng.normal(size=(2, n))
+    c = np.stack([np.sin(f * t + p), f * np.cos(f * t + p), -f * f * np.sin(f * t + p)], axis=1).reshape(-1)
+    e = 1e-4
+    fd = (_gradient(problem, mesh, *direct._retract_reference(problem.space, X, V, A, c, e))
+          - _gradient(problem, mesh, *direct._retract_reference(problem.space, X, V, A, c, -e))) / (2 * e)
+
+    def err(H):
+        return float(np.max(np.abs(fd - _assembled(problem, mesh, H) @ c)) / np.max(np.abs(fd)))
+
+    # the whole second variation (what the finite differences measure) is the kept matrix
+    # plus the correction and the antisymmetric part
+    whole = ev.matrix_builder(symmetric=False)
+    newton, gauss = err(whole), err(kept)
+    assert newton < 3e-5 and gauss > 30 * newton, (gauss, newton)
+    corr = ev.hessian - kept  # the Newton correction: symmetric, and not small
+    np.testing.assert_allclose(corr, np.swapaxes(corr, -1, -2), rtol=0, atol=1e-12 * np.max(np.abs(ev.hessian)))
+    # (on Rⁿ only the spheres' terms beyond their PSD part)
+    assert np.max(np.abs(corr)) > (1e-9 if kind == "rn" else 1e-3) * np.max(np.abs(ev.hessian))
