@@ -16,6 +16,7 @@ from its size and the idle cores (:func:`planner.kernels.thread_count`).
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 from collections.abc import MutableMapping
@@ -240,6 +241,26 @@ def _announce_compilation() -> None:
             _PENDING.discard(gid)
 
 
+def _evaluate_constants(problem, mesh, k: SpaceConstants, tau, weights) -> tuple:
+    """The arguments of :func:`planner.kernels.evaluate` that do not change between the
+    solver's evaluations on ``mesh`` (interval lengths, basis, weights, the space's and
+    the obstacles' arrays, σ), kept with the mesh (one entry per problem and quadrature;
+    rebuilt if the problem's space, obstacles or σ were replaced, as Problem.derived)."""
+    cache = mesh.__dict__.setdefault("_kernel_constants", {})
+    key = (id(problem), tau.tobytes(), weights.tobytes())
+    hit = cache.get(key)
+    state = (problem, problem.space, problem.obstacles, float(problem.sigma), k)
+    if hit is not None and all(a is b for a, b in zip(hit[0][:3], state[:3])) and hit[0][3:] == state[3:]:
+        return hit[1]
+    if len(cache) > 8:
+        cache.clear()
+    ob = obstacle_arrays(problem)
+    const = (_arr(mesh.h), _unit_basis(tau, 2), _arr(weights), k.gi, k.gv, k.ri, k.rv, k.inertia, k.cholT,
+             float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx, ob.Qs, ob.rho2, ob.otaus, ob.oidx)
+    cache[key] = (state, const)
+    return const
+
+
 def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights):
     """The compiled :func:`planner.discretisation._evaluate` (same CurveEvaluation)."""
     from .evaluation import CurveEvaluation
@@ -251,20 +272,19 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     M = mesh.num_intervals
     Q = tau.size
     O = len(problem.obstacles)
-    ob = obstacle_arrays(problem)
+    const = _evaluate_constants(problem, mesh, k, tau, weights)
     Xf = flat_points(X)
     V = _arr(V)
     A = _arr(A)
-    h = _arr(mesh.h)
     chart = np.empty((M, 3, n))
     want = bool(gradient or hessian)
     kind = hessian if isinstance(hessian, str) else "newton"
     # the Newton terms only where a matrix is built (not in the line search's evaluations)
     newton = bool(hessian) and kind == "newton"
-    grad = np.empty((M, 6 * n)) if want else np.empty((0, 0))
-    hess = scratch("hessian", (M, 6 * n, 6 * n)) if hessian else np.empty((0, 0, 0))
+    grad = np.empty((M, 6 * n)) if want else _EMPTY2
+    hess = scratch("hessian", (M, 6 * n, 6 * n)) if hessian else _EMPTY3
     # with Newton's matrix, the Gauss–Newton one too (the fallback, no second evaluation)
-    gnh = scratch("gauss-newton", (M, 6 * n, 6 * n)) if hessian and newton else np.empty((0, 0, 0))
+    gnh = scratch("gauss-newton", (M, 6 * n, 6 * n)) if hessian and newton else _EMPTY3
     vq = np.empty((M, Q, n))
     w2q = np.empty((M, Q, n))
     nchunk = kernels.chunk_count(M, 4)
@@ -277,21 +297,20 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     cost_us = M * kernels.COST_US["hessian" if hessian else ("gradient" if want else "energy")]
     if hessian and newton:
         cost_us *= NEWTON_COST_RATIO
-    args = (*k.marks, Xf, V, A, h, _unit_basis(tau, 2), _arr(weights), k.gi, k.gv, k.ri, k.rv,
-            k.inertia, k.cholT, float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx,
-            ob.Qs, ob.rho2, ob.otaus, ob.oidx, want, bool(hessian), newton, chart, grad, hess, gnh, vq, w2q,
+    args = (*k.marks, Xf, V, A, *const, want, bool(hessian), newton, chart, grad, hess, gnh, vq, w2q,
             acc_c, vel_c, feas_c, pots_c)
     kernels.run_chunks(kernels.evaluate, nchunk, args, kernels.thread_count(cost_us))
-    acc = float(np.sum(acc_c))
-    vel = float(np.sum(vel_c))
-    feasible = bool(np.all(feas_c))
-    pots = np.sum(pots_c, axis=0)
+    # (the methods: the same reductions as np.sum / np.all, without their dispatch)
+    acc = float(acc_c.sum())
+    vel = float(vel_c.sum())
+    feasible = bool(feas_c.all())
+    pots = pots_c.sum(axis=0).tolist()
     terms = {"acceleration": acc, "velocity": vel}
     pot_total = 0.0
     for j in range(O):
-        terms[f"obstacle {j}"] = float(pots[j])
-        if np.isfinite(pots[j]):
-            pot_total += float(pots[j])
+        terms[f"obstacle {j}"] = pots[j]
+        if math.isfinite(pots[j]):
+            pot_total += pots[j]
     cost = acc + vel + pot_total if feasible else np.inf
     chart_t = (chart[:, 0], chart[:, 1], chart[:, 2])
     ev = CurveEvaluation(cost, terms, feasible, None, vq, w2q, chart=chart_t)
@@ -304,6 +323,10 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
             if newton:
                 ev.gauss_newton = lambda: gnh
     return ev
+
+
+_EMPTY2 = np.empty((0, 0))
+_EMPTY3 = np.empty((0, 0, 0))
 
 
 def clearance(problem, mesh, X, V, A, samples_per_interval: int, chart) -> np.ndarray:

@@ -313,7 +313,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         else:
             g = _assemble_gradient(ev, fixed)
             fresh = False
-        gnorm = float(np.max(np.abs(g)))
+        gnorm = float(np.abs(g).max())
         trace.append(gnorm)
         cb, sc = factor
         c = sc * dpbtrs(cb, -sc * g, lower=1)[0]
@@ -325,7 +325,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         accepted = False
         # a full step contracting slower than 0.3 will rebuild the matrix at its end point:
         # evaluate it there with the matrix at once (not twice, see below)
-        rebuild = (mode == "newton" and cheap) or (np.isfinite(prev_step) and float(np.max(np.abs(c))) > 0.3 * prev_step)
+        rebuild = (mode == "newton" and cheap) or (np.isfinite(prev_step) and float(np.abs(c).max()) > 0.3 * prev_step)
         # (the matrix built at once is Newton's where a full step leads to Newton, see below)
         kind = "newton" if can_newton and (mode == "newton" or strategy == "hybrid") else base_kind
         while alpha > 1e-10:
@@ -336,7 +336,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                     accepted = True
                 else:
                     gn = _assemble_gradient(evn, fixed)
-                    if np.max(np.abs(gn)) < (1 - 1e-4 * alpha) * gnorm and evn.cost <= ev.cost * (1 + 1e-9) + 1e-12:
+                    if np.abs(gn).max() < (1 - 1e-4 * alpha) * gnorm and evn.cost <= ev.cost * (1 + 1e-9) + 1e-12:
                         accepted = True
             if accepted:
                 break
@@ -348,7 +348,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                 factor = None
                 continue
             break
-        step_norm = float(np.max(np.abs(alpha * c)))
+        step_norm = float(np.abs(alpha * c).max())
         X, V, A, ev = Xn, Vn, An, evn
         if fresh:  # the shift follows how far the (shifted) model's step could go
             damping = max(damping * 0.1, MU_MIN) if alpha == 1.0 else max(damping * 10, MU_FIRST)
@@ -358,7 +358,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         first = not np.isfinite(prev_step)
         rate = 1.0 if first else step_norm / prev_step
         prev_step = step_norm
-        stop = tol * (1 + float(np.max(np.abs(V))))
+        stop = tol * (1 + float(np.abs(V).max()))
         if alpha == 1.0 and (step_norm < stop or (rate < 0.5 and rate / (1 - rate) * step_norm < 0.1 * stop)):
             # converged: this step is below the tolerance, or the distance to the fixed point
             # that the observed contraction rate θ predicts, θ/(1 − θ)·|step| (Hairer &
@@ -398,13 +398,13 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         if alpha < 1.0 or (not first and rate > 0.3):
             factor = None
     g = _assemble_gradient(ev, fixed)
-    gnorm = float(np.max(np.abs(g)))
+    gnorm = float(np.abs(g).max())
     trace.append(gnorm)
     if shifts:
         notes["shifts"] = shifts
     if switches:
         notes["switches"] = switches
-    converged = met or step_norm < 1e-6 * (1 + float(np.max(np.abs(V)))) or gnorm < 1e-8 * (1 + ev.cost)
+    converged = met or step_norm < 1e-6 * (1 + float(np.abs(V).max())) or gnorm < 1e-8 * (1 + ev.cost)
     info = SolverInfo(method=label, iterations=it, residual=gnorm, cost_history=history, converged=converged, notes=notes)
     return X, V, A, info, ev
 
