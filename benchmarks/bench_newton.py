@@ -25,22 +25,38 @@ def examples() -> dict:
 
 
 def levels(problem, dt: float) -> list[dict]:
-    """One row per Gauss–Newton / Newton call of a solve: label, intervals, iterations, |g| history."""
+    """One row per Gauss–Newton / Newton call of a solve: label, intervals, iterations, |g|
+    history, and the curve evaluations it made ("newton" / "gauss-newton": with that
+    matrix, "gradient", "energy"; the level's first evaluation, made before the call by
+    the ladder's transfer, is counted with it)."""
     rows = []
     orig = direct._gauss_newton
+    orig_eval = direct._evaluate
+    counts: dict = {}
+
+    def counted(pb, mesh, X, V, A, gradient, hessian, *a, **k):
+        kind = (hessian if isinstance(hessian, str) else "newton") if hessian else ("gradient" if gradient else "energy")
+        key = (mesh.num_intervals, kind)
+        counts[key] = counts.get(key, 0) + 1
+        return orig_eval(pb, mesh, X, V, A, gradient, hessian, *a, **k)
 
     def rec(pb, mesh, *a, **k):
         out = orig(pb, mesh, *a, **k)
         info = out[3]
-        rows.append({"label": info.method, "intervals": int(mesh.num_intervals), "iterations": int(info.iterations),
-                     "gnorms": [float(g) for g in info.notes.get("gnorms", [])], "converged": bool(info.converged)})
+        m = int(mesh.num_intervals)
+        evals = {kind: counts.pop((mm, kind)) for mm, kind in list(counts) if mm == m}
+        rows.append({"label": info.method, "intervals": m, "iterations": int(info.iterations),
+                     "gnorms": [float(g) for g in info.notes.get("gnorms", [])], "converged": bool(info.converged),
+                     "evaluations": evals})
         return out
 
     direct._gauss_newton = rec
+    direct._evaluate = counted
     try:
         planner.solve(problem, method="direct", dt=dt)
     finally:
         direct._gauss_newton = orig
+        direct._evaluate = orig_eval
     return rows
 
 
@@ -55,7 +71,8 @@ def main(argv=None) -> int:
         out[name] = rows
         for r in rows:
             g = " ".join(f"{x:.1e}" for x in r["gnorms"])
-            print(f"{name:26s} {r['label']:14s} M={r['intervals']:5d} its={r['iterations']:3d}  |g|: {g}")
+            ev = " ".join(f"{k}:{v}" for k, v in sorted(r["evaluations"].items()))
+            print(f"{name:26s} {r['label']:14s} M={r['intervals']:5d} its={r['iterations']:3d}  evals [{ev}]  |g|: {g}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=2))
     return 0
