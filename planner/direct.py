@@ -18,7 +18,9 @@ benchmarks/bench_newton.py): Newton where its matrix is positive definite and it
 step is taken; where the Cholesky factorisation fails or the line search shortens a
 Newton step, Gauss–Newton, and back to Newton after a full Gauss–Newton step (on a fine
 mesh, where Newton's matrix costs more, only once Gauss–Newton contracts slowly); a
-Levenberg–Marquardt shift H + μ|diag H| if even that matrix is not positive definite.
+Levenberg–Marquardt shift H + μ|diag H| if even that matrix is not positive definite, or
+after a shortened step; it is dropped after a full step whose decrease the model predicted
+(the ratio of actual to predicted decrease near 1), else it decays by ×10 per full step.
 """
 
 from __future__ import annotations
@@ -43,6 +45,10 @@ REFINEMENTS = 3
 #: its first value when the banded Cholesky fails or a step is shortened
 MU_MIN = 1e-12
 MU_FIRST = 1e-4
+#: after a full step whose decrease was within this factor of the model's prediction (ratio
+#: ρ in (RHO_GOOD, 1/RHO_GOOD)), the shift drops to MU_MIN; otherwise it falls ×10 per full
+#: step and rises ×10 per shortened one
+RHO_GOOD = 0.5
 #: step tolerance of the ladder's coarse levels (their solutions only start the next level)
 COARSE_TOL = 1e-3
 #: Gauss–Newton's contraction rate above which a full step leads to Newton
@@ -350,8 +356,13 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             break
         step_norm = float(np.abs(alpha * c).max())
         X, V, A, ev = Xn, Vn, An, evn
-        if fresh:  # the shift follows how far the (shifted) model's step could go
-            damping = max(damping * 0.1, MU_MIN) if alpha == 1.0 else max(damping * 10, MU_FIRST)
+        if fresh:  # the shift follows how well the (shifted) model predicted the step
+            # ρ: the actual decrease over the model's, −½gᵀc for the full step of a new factor
+            rho = (history[-1] - ev.cost) / (-0.5 * slope) if slope < 0 else 0.0
+            if alpha == 1.0 and RHO_GOOD < rho < 1.0 / RHO_GOOD:
+                damping = MU_MIN  # the model held over the whole step: no shift from here
+            else:
+                damping = max(damping * 0.1, MU_MIN) if alpha == 1.0 else max(damping * 10, MU_FIRST)
         history.append(ev.cost)
         report(label, it, f"[{label}] it {it:3d}  J = {ev.cost:.10g}  |g| = {gnorm:.2e}  step = {step_norm:.2e}  "
                f"alpha = {alpha:g}", cost=ev.cost, residual=gnorm, step=step_norm, alpha=alpha, verbose=verbose)

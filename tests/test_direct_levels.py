@@ -104,3 +104,33 @@ def test_derived_arrays_follow_the_problem():
     assert compiled.obstacle_arrays(free).count == 0 and compiled.obstacle_arrays(p).count == 2
     p.obstacles = p.obstacles[:1]
     assert compiled.obstacle_arrays(p).count == 1
+
+
+def test_levenberg_marquardt_shift_dropped_when_the_model_holds(monkeypatch):
+    """The shift μ raised by shortened steps in the global phase is dropped after a full
+    step whose decrease the model predicted (ratio near 1), so the local phase takes
+    unshifted Newton / Gauss–Newton steps: on the SO(3) example's coarse level (30
+    intervals) the last factorisations have μ = MU_MIN and the level takes 11 iterations
+    (with μ decaying ×10 per full step: 12, the tail's factorisations at μ = 1e-3 … 1e-6)."""
+    from planner import direct
+
+    shifts, its = [], {}
+    orig_asm, orig_gn = direct._assemble, direct._gauss_newton
+
+    def asm(ev, layout, damping, keep=False):
+        shifts.append((layout.M, damping))
+        return orig_asm(ev, layout, damping, keep)
+
+    def gn(*a, **k):
+        out = orig_gn(*a, **k)
+        its[out[3].method] = out[3].iterations
+        return out
+
+    monkeypatch.setattr(direct, "_assemble", asm)
+    monkeypatch.setattr(direct, "_gauss_newton", gn)
+    traj = planner.solve(planner.bundled("so3_forbidden").problem, dt=0.01)
+    assert traj.info.converged and abs(traj.cost - 23.339578292) < 1e-8
+    assert its["direct/coarse"] <= 11, its
+    coarse = [d for m, d in shifts if m == 30]
+    assert max(coarse) >= direct.MU_FIRST  # (the global phase did shift)
+    assert coarse[-3:] == [direct.MU_MIN] * 3, coarse
