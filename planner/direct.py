@@ -18,7 +18,9 @@ benchmarks/bench_newton.py): Newton where its matrix is positive definite and it
 step is taken; where the Cholesky factorisation fails or the line search shortens a
 Newton step, Gauss–Newton, and back to Newton after a full Gauss–Newton step (on a fine
 mesh, where Newton's matrix costs more, only once Gauss–Newton contracts slowly); a
-Levenberg–Marquardt shift H + μ|diag H| if even that matrix is not positive definite.
+Levenberg–Marquardt shift H + μ|diag H| if even that matrix is not positive definite, or
+after a shortened step; it is dropped after a full step whose decrease the model predicted
+(the ratio of actual to predicted decrease near 1), else it decays by ×10 per full step.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 
 from . import compiled, kernels
-from .discretisation import MATRIX, Mesh, _evaluate, evaluate_curve, fine_clearance
+from .discretisation import Mesh, _evaluate, evaluate_curve, fine_clearance
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .progress import report
 from .problem import Problem
@@ -43,10 +45,14 @@ REFINEMENTS = 3
 #: its first value when the banded Cholesky fails or a step is shortened
 MU_MIN = 1e-12
 MU_FIRST = 1e-4
+#: after a full step whose decrease was within this factor of the model's prediction (ratio
+#: ρ in (RHO_GOOD, 1/RHO_GOOD)), the shift drops to MU_MIN; otherwise it falls ×10 per full
+#: step and rises ×10 per shortened one
+RHO_GOOD = 0.5
 #: step tolerance of the ladder's coarse levels (their solutions only start the next level)
-COARSE_TOL = float(os.environ.get("PLANNER_COARSE_TOL", "1e-3"))
+COARSE_TOL = 1e-3
 #: Gauss–Newton's contraction rate above which a full step leads to Newton
-NEWTON_RATE = float(os.environ.get("PLANNER_NEWTON_RATE", "0.3"))
+NEWTON_RATE = 0.3
 #: below this estimated extra cost [µs] of the matrix, Newton rebuilds it at every step
 NEWTON_REBUILD_US = 50.0
 
@@ -158,17 +164,24 @@ def _first_matrix(problem: Problem, mesh: Mesh):
     (cheaper; the solver moves to Newton where it contracts slowly) on fine ones."""
     if problem.space.transcription is not None:
         return True
-    if MATRIX == "newton" and (_cheap_matrix(mesh) or _strategy() == "lm") and _strategy() != "gn":
+    if (_cheap_matrix(mesh) or _strategy() == "lm") and _strategy() != "gn":
         return "newton"
     return "gauss-newton"
 
 
 def _matrix_evaluation(problem, mesh, X, V, A, ev, kind):
     """``ev`` (the evaluation at X, V, A) with its matrix of ``kind`` ("newton",
-    "gauss-newton"; True: the transcription's own)."""
+    "gauss-newton"; True: the transcription's own): Gauss–Newton's from a Newton
+    evaluation is the one it kept (:attr:`CurveEvaluation.gauss_newton`), else a new
+    evaluation."""
     if kind is True:
         ev.hessian = ev.matrix_builder()
         return ev
+    if kind == "gauss-newton" and ev.hessian is not None and ev.matrix_kind == "newton" and ev.gauss_newton:
+        # the Gauss–Newton matrix the Newton evaluation kept (no second evaluation)
+        ev.hessian, ev.gauss_newton, ev.matrix_kind = ev.gauss_newton(), None, "gauss-newton"
+        return ev
+    ev.hessian = ev.gauss_newton = None
     return _evaluate(problem, mesh, X, V, A, True, kind)
 
 
@@ -183,7 +196,7 @@ def _assemble(ev, layout: _Layout, damping: float, keep: bool = False):
     s = np.empty(layout.N)
     compiled.assemble_banded(np.ascontiguousarray(ev.hessian), layout.free, float(damping), ab, s)
     if not keep:
-        ev.hessian = None  # consumed (its buffer is reused by the next matrix)
+        ev.hessian = ev.gauss_newton = None  # consumed (the buffers are reused by the next matrix)
     return g, ab, s
 
 
@@ -271,7 +284,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     # levels start near their solution), fall back to Gauss–Newton where it fails
     strategy = _strategy()
     builtin = problem.space.transcription is None
-    can_newton = builtin and MATRIX == "newton" and strategy != "gn"
+    can_newton = builtin and strategy != "gn"
     base_kind = "gauss-newton" if builtin else True  # without Newton: the transcription's matrix
     cheap = _cheap_matrix(mesh)
     if can_newton and ev.hessian is not None:
@@ -282,7 +295,6 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     for it in range(1, max_iter + 1):
         if factor is None:
             if ev.hessian is None or (builtin and ev.matrix_kind != mode):
-                ev.hessian = None
                 ev = _matrix_evaluation(problem, mesh, X, V, A, ev, mode if can_newton else base_kind)
             while True:
                 g, ab, sc = _assemble(ev, fixed, damping, keep=True)
@@ -299,7 +311,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                 # banded Cholesky succeeds (Levenberg–Marquardt)
                 damping = max(damping * 10, MU_FIRST)
                 shifts += 1
-            ev.hessian = None  # consumed (its buffer is reused by the next matrix)
+            ev.hessian = ev.gauss_newton = None  # consumed (the buffers are reused by the next matrix)
             if info_ != 0:
                 break
             factor = (cb, sc)
@@ -307,7 +319,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         else:
             g = _assemble_gradient(ev, fixed)
             fresh = False
-        gnorm = float(np.max(np.abs(g)))
+        gnorm = float(np.abs(g).max())
         trace.append(gnorm)
         cb, sc = factor
         c = sc * dpbtrs(cb, -sc * g, lower=1)[0]
@@ -319,7 +331,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         accepted = False
         # a full step contracting slower than 0.3 will rebuild the matrix at its end point:
         # evaluate it there with the matrix at once (not twice, see below)
-        rebuild = (mode == "newton" and cheap) or (np.isfinite(prev_step) and float(np.max(np.abs(c))) > 0.3 * prev_step)
+        rebuild = (mode == "newton" and cheap) or (np.isfinite(prev_step) and float(np.abs(c).max()) > 0.3 * prev_step)
         # (the matrix built at once is Newton's where a full step leads to Newton, see below)
         kind = "newton" if can_newton and (mode == "newton" or strategy == "hybrid") else base_kind
         while alpha > 1e-10:
@@ -330,7 +342,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                     accepted = True
                 else:
                     gn = _assemble_gradient(evn, fixed)
-                    if np.max(np.abs(gn)) < (1 - 1e-4 * alpha) * gnorm and evn.cost <= ev.cost * (1 + 1e-9) + 1e-12:
+                    if np.abs(gn).max() < (1 - 1e-4 * alpha) * gnorm and evn.cost <= ev.cost * (1 + 1e-9) + 1e-12:
                         accepted = True
             if accepted:
                 break
@@ -342,17 +354,22 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                 factor = None
                 continue
             break
-        step_norm = float(np.max(np.abs(alpha * c)))
+        step_norm = float(np.abs(alpha * c).max())
         X, V, A, ev = Xn, Vn, An, evn
-        if fresh:  # the shift follows how far the (shifted) model's step could go
-            damping = max(damping * 0.1, MU_MIN) if alpha == 1.0 else max(damping * 10, MU_FIRST)
+        if fresh:  # the shift follows how well the (shifted) model predicted the step
+            # ρ: the actual decrease over the model's, −½gᵀc for the full step of a new factor
+            rho = (history[-1] - ev.cost) / (-0.5 * slope) if slope < 0 else 0.0
+            if alpha == 1.0 and RHO_GOOD < rho < 1.0 / RHO_GOOD:
+                damping = MU_MIN  # the model held over the whole step: no shift from here
+            else:
+                damping = max(damping * 0.1, MU_MIN) if alpha == 1.0 else max(damping * 10, MU_FIRST)
         history.append(ev.cost)
         report(label, it, f"[{label}] it {it:3d}  J = {ev.cost:.10g}  |g| = {gnorm:.2e}  step = {step_norm:.2e}  "
                f"alpha = {alpha:g}", cost=ev.cost, residual=gnorm, step=step_norm, alpha=alpha, verbose=verbose)
         first = not np.isfinite(prev_step)
         rate = 1.0 if first else step_norm / prev_step
         prev_step = step_norm
-        stop = tol * (1 + float(np.max(np.abs(V))))
+        stop = tol * (1 + float(np.abs(V).max()))
         if alpha == 1.0 and (step_norm < stop or (rate < 0.5 and rate / (1 - rate) * step_norm < 0.1 * stop)):
             # converged: this step is below the tolerance, or the distance to the fixed point
             # that the observed contraction rate θ predicts, θ/(1 − θ)·|step| (Hairer &
@@ -392,13 +409,13 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         if alpha < 1.0 or (not first and rate > 0.3):
             factor = None
     g = _assemble_gradient(ev, fixed)
-    gnorm = float(np.max(np.abs(g)))
+    gnorm = float(np.abs(g).max())
     trace.append(gnorm)
     if shifts:
         notes["shifts"] = shifts
     if switches:
         notes["switches"] = switches
-    converged = met or step_norm < 1e-6 * (1 + float(np.max(np.abs(V)))) or gnorm < 1e-8 * (1 + ev.cost)
+    converged = met or step_norm < 1e-6 * (1 + float(np.abs(V).max())) or gnorm < 1e-8 * (1 + ev.cost)
     info = SolverInfo(method=label, iterations=it, residual=gnorm, cost_history=history, converged=converged, notes=notes)
     return X, V, A, info, ev
 
