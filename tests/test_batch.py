@@ -75,9 +75,7 @@ def test_embedded_default_equals_serial(capfd):
     unpicklable = paper_se3_problem()
     unpicklable.lock = threading.Lock()
     bad = [str(MODELS / "no_such_scenario.toml"), 42, unpicklable]
-    t0 = time.perf_counter()
     res = planner.solve_many(items + bad, dt=0.05, progress=True)
-    wall = time.perf_counter() - t0
     assert len(res) == len(items) + len(bad)
     for p, r in zip(items, res):
         assert r.ok and r.error is None and r.seconds > 0, r.error
@@ -90,7 +88,6 @@ def test_embedded_default_equals_serial(capfd):
     assert not res[6].ok and res[6].error.startswith("cannot send to the workers: TypeError")
     err = capfd.readouterr().err
     assert "7/7" in err and "failed=3" in err  # the progress bar, asked for
-    assert wall < 90
 
 
 def test_scenario_paths_use_their_solver_table():

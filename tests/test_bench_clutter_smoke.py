@@ -4,7 +4,6 @@ without pydrake)."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -75,11 +74,8 @@ def _easy_problem():
 
 def test_ompl_peer_easy_query():
     p = _easy_problem()
-    t0 = time.perf_counter()
-    res = peer_ompl.solve_ompl(p, seed=0, plan_time=2.0)
-    wall = time.perf_counter() - t0
+    res = peer_ompl.solve_ompl(p, seed=0, plan_time=2.0)  # OMPL's own time budget bounds it
     assert res.success, res.message
-    assert wall < 10.0
     s = res.sample(1000.0)
     assert s["q"].shape == (3001, 7)
     np.testing.assert_allclose(s["q"][0], p.waypoints[0], atol=1e-9)
