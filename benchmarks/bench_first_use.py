@@ -60,13 +60,12 @@ def _run(name: str, dt: float, repeat: int, cache: str, mode: str | None) -> dic
 
 
 def _build_end(cache: str, timeout: float = 1800.0) -> float:
-    """Wait until no process named in a lock file of ``cache`` runs; the time it ended."""
-    from planner.kernels import _alive, _lock_pids
+    """Wait until no build holds a lock in ``cache``; the time it ended."""
+    from planner.kernels import lock_held
 
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < timeout:
-        pids = [p for f in Path(cache).rglob("planner-build-*.pids") for p in _lock_pids(f)]
-        if not any(_alive(p) for p in pids):
+        if not any(lock_held(str(f)) for f in Path(cache).rglob("planner-build-*.lock")):
             return time.perf_counter()
         time.sleep(0.2)
     raise RuntimeError("the background build did not end")

@@ -1,7 +1,8 @@
 """The direct method's global gradient and banded matrix from its per-interval blocks: the
 numpy reference of :func:`planner.kernels.assemble_gradient` and
 :func:`planner.kernels.assemble_banded` (the same sums in the same order, so the same
-numbers bit for bit; used while a background build compiles the kernels, and with
+numbers bit for bit, but for the sign of a zero or the NaN of a singular matrix's
+diagonal; used while a background build compiles the kernels, and with
 ``PLANNER_KERNELS=numpy``).
 
 Interval m couples the unknowns m·b … m·b + 2b − 1 (b = 3n: η, η', η'' at its two knots);

@@ -21,6 +21,7 @@ picks its threads from its size and the idle cores (:func:`planner.kernels.threa
 from __future__ import annotations
 
 import math
+import contextlib
 import os
 import threading
 import time
@@ -62,59 +63,97 @@ def building(space) -> bool:
     return gid is not None and not kernels_available(gid)
 
 
-_AVAILABLE: dict = {}  # group id -> whether its kernels are used (False: being built)
-_LOOKED: dict = {}  # group id -> when _AVAILABLE was last looked at (time.monotonic)
+_AVAILABLE: dict = {}  # (group id, part) or "shared" -> whether its kernels are used (False: being built)
+_LOOKED: dict = {}  # the same keys -> when _AVAILABLE was last looked at (time.monotonic)
+_FIXED = threading.local()
 
 
-def kernels_available(gid: int) -> bool:
-    """Whether group ``gid``'s compiled kernels (the direct method's and the shooting
-    method's) are to be used now. True once they are compiled in this process or in
-    numba's disk cache, and whenever this process is to compile them itself
-    (``PLANNER_COMPILE=wait``, no disk cache, or a background build that failed). On a
-    first use (a kernel missing from the cache) this starts a background build
-    (:func:`planner.kernels.start_build`) and answers False until it has filled the
-    cache, looked at again every :data:`planner.kernels.BUILD_POLL_S` seconds: the solves
-    meanwhile use the numpy reference, which computes the same (to rounding)."""
-    state = _AVAILABLE.get(gid)
+@contextlib.contextmanager
+def fixed_dispatch():
+    """Within the block (a solve) this thread's dispatch does not look at a running build
+    again: the whole solve takes one path (the numpy reference if it started on it), so
+    its iterations do not depend on when the build ends."""
+    old = getattr(_FIXED, "on", False)
+    _FIXED.on = True
+    try:
+        yield
+    finally:
+        _FIXED.on = old
+
+
+def _available(key, look) -> bool:
+    """The cached answer for ``key``, looked at again (``look()``) while False, at most every
+    :data:`planner.kernels.BUILD_POLL_S` s and not within :func:`fixed_dispatch`."""
+    state = _AVAILABLE.get(key)
     if state:
         return True
     now = time.monotonic()
-    if state is False and now - _LOOKED[gid] < kernels.BUILD_POLL_S:
+    if state is False and (getattr(_FIXED, "on", False) or now - _LOOKED[key] < kernels.BUILD_POLL_S):
         return False
-    _LOOKED[gid] = now
-    state = _AVAILABLE[gid] = _look(gid)
+    _LOOKED[key] = now
+    state = _AVAILABLE[key] = look()
     return state
 
 
-#: the kernels that do not depend on the group (the global system's assembly)
-_SHARED = tuple(f"{kernels.__name__}:{k}@{kernels.EUCLIDEAN}" for k in ("assemble_gradient", "_assemble_banded_chunks"))
+def kernels_available(gid: int, part: str = "direct") -> bool:
+    """Whether group ``gid``'s compiled kernels of ``part`` ("direct": the direct method's,
+    :data:`planner.kernels.DIRECT_KERNELS`; "flow": the shooting method's,
+    :data:`planner.kernels.FLOW_KERNELS`) are to be used now. True once they are compiled
+    in this process or in numba's disk cache, and whenever this process is to compile
+    them itself (``PLANNER_COMPILE=wait``, no disk cache, or a background build that
+    failed). On a first use (a kernel missing from the cache) this starts a background
+    build of both parts (:func:`planner.kernels.start_build`) and answers False until
+    the cache holds this part's, looked at again every
+    :data:`planner.kernels.BUILD_POLL_S` seconds between solves: the solves meanwhile
+    use the numpy reference, which computes the same (to rounding)."""
+    return _available((gid, part), lambda: _look(gid, part))
 
 
-#: the build id of the assembly kernels built alone (by a space without group kernels)
+_PARTS = {"direct": kernels.DIRECT_KERNELS, "flow": kernels.FLOW_KERNELS}
+
+
+def _look(gid: int, part: str) -> bool:
+    if (part == "direct" and gid in _READY) or kernels.compile_mode() == "wait":
+        return True
+    cached = kernels.cached_state([f"{q}@{gid}" for q in _PARTS[part]])
+    if cached is None:  # no disk cache: a background build could not hand them over
+        return True
+    if cached:
+        if part == "direct":
+            kernels.build_finished(gid)
+        return True
+    if kernels.build_running(gid):
+        return False
+    if gid in kernels._BUILDS:  # this process's build ended without them: compile here
+        return True
+    both = {**kernels.DIRECT_KERNELS, **kernels.FLOW_KERNELS}
+    return not kernels.start_build(both, gid, f"the kernels for {_GROUP_NAMES[gid]}")
+
+
+#: the kernels that do not depend on the group (the global system's assembly, the
+#: helpers' waits)
+_SHARED = tuple(f"{kernels.__name__}:{k}@{kernels.EUCLIDEAN}"
+                for k in ("assemble_gradient", "_assemble_banded_chunks", "_await_chunks", "_await_job"))
+#: the build id of the shared kernels built alone (by a space without group kernels)
 _SHARED_BUILD = -1
 
 
 def _shared_available() -> bool:
-    """:func:`kernels_available` for the assembly kernels, which every group's build
+    """:func:`kernels_available` for the shared kernels, which every group's build
     compiles: False only while a background build runs and they are not in the cache
-    (one is started for them alone if none runs)."""
-    state = _AVAILABLE.get("shared")
-    if state:
-        return True
-    now = time.monotonic()
-    if state is False and now - _LOOKED["shared"] < kernels.BUILD_POLL_S:
-        return False
-    _LOOKED["shared"] = now
+    (a build of them alone is started if none runs)."""
+    return _available("shared", _look_shared)
+
+
+def _look_shared() -> bool:
     if kernels.compile_mode() == "wait" or kernels.cached_state(_SHARED) is not False:
-        state = True
-    elif any(kernels.build_running(g) for g in (*_GROUP_NAMES, _SHARED_BUILD)):
-        state = False
-    else:  # a space without group kernels (a robot's joint space): build these alone
-        costs = {k.split("@")[0]: kernels.DIRECT_KERNELS[k.split("@")[0]] for k in _SHARED}
-        state = _SHARED_BUILD in kernels._BUILDS or not kernels.start_build(
-            costs, _SHARED_BUILD, "the direct method's assembly kernels")
-    _AVAILABLE["shared"] = state
-    return state
+        return True
+    if any(kernels.build_running(g) for g in (*_GROUP_NAMES, _SHARED_BUILD)):
+        return False
+    if _SHARED_BUILD in kernels._BUILDS:
+        return True
+    costs = {k.split("@")[0]: kernels.DIRECT_KERNELS[k.split("@")[0]] for k in _SHARED}
+    return not kernels.start_build(costs, _SHARED_BUILD, "the direct method's assembly kernels")
 
 
 def assemble_gradient(grad: np.ndarray, free: np.ndarray, out: np.ndarray) -> None:
@@ -133,29 +172,6 @@ def assemble_banded(hess: np.ndarray, free: np.ndarray, damping: float, ab: np.n
         kernels.assemble_banded(hess, free, damping, ab, s)
     else:
         banded.assemble_banded(hess, free, damping, ab, s)
-
-
-def _all_kernels() -> dict:
-    """The kernels a group's background build compiles: the direct method's and the
-    shooting method's."""
-    return {**kernels.DIRECT_KERNELS, **kernels.FLOW_KERNELS}
-
-
-def _look(gid: int) -> bool:
-    if gid in _READY or kernels.compile_mode() == "wait":
-        return True
-    group = _all_kernels()
-    cached = kernels.cached_state([f"{q}@{gid}" for q in group])
-    if cached is None:  # no disk cache: a background build could not hand them over
-        return True
-    if cached:
-        kernels.build_finished(gid)
-        return True
-    if kernels.build_running(gid):
-        return False
-    if gid in kernels._BUILDS:  # this process's build ended without them: compile here
-        return True
-    return not kernels.start_build(group, gid, f"the kernels for {_GROUP_NAMES[gid]}")
 
 
 def supports(problem) -> bool:

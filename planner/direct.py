@@ -579,12 +579,14 @@ def solve_direct(
         return problem.space.transcription.solve(problem, dt, guess, tol, max_iter, verbose, windings,
                                                  log_segments, sides)
     first = not compiled.COMPILING
-    reference = compiled.building(problem.space)  # a first use: the kernels compile in the background
-    try:
-        repair_args = {"sides": sides, "seed": seed, "plan_time": plan_time}
-        traj = _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, repair_args, steps)
-    finally:
-        compiled.trim_scratch()
+    with compiled.fixed_dispatch():  # one path for the whole solve
+        reference = compiled.building(problem.space)  # a first use: the kernels compile in the background
+        try:
+            repair_args = {"sides": sides, "seed": seed, "plan_time": plan_time}
+            traj = _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, repair_args,
+                                 steps)
+        finally:
+            compiled.trim_scratch()
     if first and compiled.COMPILING:  # this solve compiled the kernels (first use)
         traj.info.notes["includes_compilation"] = True
     if reference:

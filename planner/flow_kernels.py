@@ -333,10 +333,11 @@ def supports(problem) -> bool:
     stage). Other moving obstacles keep the numpy flow."""
     from . import compiled
 
+    if not (compiled.supports_space(problem.space)
+            and compiled.kernels_available(compiled.kernel_id(problem.space), "flow")):
+        return False  # no kernels for the group, or a background build compiles them
     if not problem.obstacles or not any(ob.moving for ob in problem.obstacles):
         return compiled.supports(problem)
-    if not compiled.supports_space(problem.space):
-        return False
     rot = compiled.kernel_id(problem.space) in (kernels.SO3, kernels.SE3)
     for ob in problem.obstacles:
         kind = getattr(ob, "kernel_kind", None)

@@ -55,6 +55,11 @@ import sys
 import threading
 import time
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no background builds
+    fcntl = None
+
 import numba
 import numpy as np
 from numba import njit, types
@@ -1641,67 +1646,75 @@ def prepare(kernels: dict, gid: int, what: str) -> bool:
     installing or upgrading, or of another group). Compiling is announced on stderr (one
     line) and logged on the ``planner.kernels`` logger (INFO, a line per kernel); on a
     machine with two cores a helper process compiles a share of them into the disk cache
-    meanwhile (the shares balanced by the costs) and this process then loads them.
+    meanwhile (the shares balanced by the costs) and this process then loads them. It
+    holds the group's build lock while it compiles (no background build starts on them);
+    if a background build holds it, it waits for that (one line on stderr) and loads.
     Returns True if anything compiled."""
     with _PREPARE_LOCK:
         todo = [f"{q}@{gid}" for q in kernels if f"{q}@{gid}" not in _PREPARED]
         if not todo or numba.config.DISABLE_JIT:
             return False
         pending = [k for k in todo if not _is_compiled(*_kernel(k))]
-        if pending:
-            _await_build(gid)  # a background build compiles them: load them when it is done
-        status = {k: _in_cache(*_kernel(k)) for k in pending}
-        missing = [k for k in pending if status[k] is not True]
-        if not missing:
-            for k in pending:
-                _compile(k)
-            _PREPARED.update(todo)
-            return False
-        t0 = time.perf_counter()
-        # one line on stderr, finished when done unless log records (INFO) go out meanwhile
-        inline = not logger.isEnabledFor(logging.INFO)
-        print(f"planner: compiling {what} (first use only, cached afterwards) ...", file=sys.stderr,
-              end="" if inline else "\n", flush=True)
-        logger.info("compiling %d kernels of %s (first use; numba caches them)", len(missing), what)
-        costs = {f"{q}@{gid}": c for q, c in kernels.items()}
-        own, theirs = list(missing), []
-        child = None
-        if all(status[k] is False for k in missing) and len(missing) > 1 and _NCPU >= 2:
-            own, theirs = _split(missing, costs)
-            child = _start_child(theirs)
-            if child is None:
-                own, theirs = list(missing), []
-        done = 0
+        if pending and any(_in_cache(*_kernel(k)) is not True for k in pending):
+            with _group_lock(gid):
+                return _compile_pending(todo, pending, kernels, gid, what)
+        return _compile_pending(todo, pending, kernels, gid, what)
 
-        def progress(k, t, verb):
-            nonlocal done
-            done += 1
-            logger.info("%s %s (%d/%d) in %.1f s", verb, k.split(":")[1], done, len(missing),
-                        time.perf_counter() - t)
 
-        for k in own:
-            t = time.perf_counter()
-            _compile(k)
-            progress(k, t, "compiled")
-        if child is not None:
-            t = time.perf_counter()
-            try:
-                child.wait(timeout=600)
-            except subprocess.TimeoutExpired:  # pragma: no cover
-                child.kill()
-            logger.info("the helper process compiled %d kernels (waited %.1f s for it)", len(theirs),
-                        time.perf_counter() - t)
-            for k in theirs:
-                t = time.perf_counter()
-                progress(k, t, "compiled here (the helper process failed)" if _compile(k) else "loaded")
+def _compile_pending(todo, pending, kernels, gid, what) -> bool:
+    """:func:`prepare`'s work once ``pending`` (not compiled in this process) is known."""
+    status = {k: _in_cache(*_kernel(k)) for k in pending}
+    missing = [k for k in pending if status[k] is not True]
+    if not missing:
         for k in pending:
-            _compile(k)  # those that were in the disk cache already
+            _compile(k)
         _PREPARED.update(todo)
-        dt = time.perf_counter() - t0
-        if inline:
-            print(f" done in {dt:.1f} s", file=sys.stderr, flush=True)
-        logger.info("compiled %s in %.1f s", what, dt)
-        return True
+        return False
+    t0 = time.perf_counter()
+    # one line on stderr, finished when done unless log records (INFO) go out meanwhile
+    inline = not logger.isEnabledFor(logging.INFO)
+    print(f"planner: compiling {what} (first use only, cached afterwards) ...", file=sys.stderr,
+          end="" if inline else "\n", flush=True)
+    logger.info("compiling %d kernels of %s (first use; numba caches them)", len(missing), what)
+    costs = {f"{q}@{gid}": c for q, c in kernels.items()}
+    own, theirs = list(missing), []
+    child = None
+    if all(status[k] is False for k in missing) and len(missing) > 1 and _NCPU >= 2:
+        own, theirs = _split(missing, costs)
+        child = _start_child(theirs)
+        if child is None:
+            own, theirs = list(missing), []
+    done = 0
+
+    def progress(k, t, verb):
+        nonlocal done
+        done += 1
+        logger.info("%s %s (%d/%d) in %.1f s", verb, k.split(":")[1], done, len(missing),
+                    time.perf_counter() - t)
+
+    for k in own:
+        t = time.perf_counter()
+        _compile(k)
+        progress(k, t, "compiled")
+    if child is not None:
+        t = time.perf_counter()
+        try:
+            child.wait(timeout=600)
+        except subprocess.TimeoutExpired:  # pragma: no cover
+            child.kill()
+        logger.info("the helper process compiled %d kernels (waited %.1f s for it)", len(theirs),
+                    time.perf_counter() - t)
+        for k in theirs:
+            t = time.perf_counter()
+            progress(k, t, "compiled here (the helper process failed)" if _compile(k) else "loaded")
+    for k in pending:
+        _compile(k)  # those that were in the disk cache already
+    _PREPARED.update(todo)
+    dt = time.perf_counter() - t0
+    if inline:
+        print(f" done in {dt:.1f} s", file=sys.stderr, flush=True)
+    logger.info("compiled %s in %.1f s", what, dt)
+    return True
 
 
 def _split(missing, costs):
@@ -1719,27 +1732,35 @@ def _split(missing, costs):
     return own, theirs
 
 
-def _start_child(keys, detached: bool = False):
+def _start_child(keys, detached: bool = False, lock_fd=None, log=None):
     """A helper process compiling ``keys`` into the disk cache, or None. It imports this
     module without the package's ``__init__`` (numba and the few modules the kernels
     need, not the whole planner). ``detached``: in a session of its own, so that it
-    finishes filling the cache after this process exits (a background build)."""
+    finishes filling the cache after this process exits (a background build);
+    ``lock_fd``: a descriptor it inherits (the build's lock: held while it runs); ``log``:
+    a file for its output (else discarded)."""
     if not keys:
         return None
     package = __name__.rpartition(".")[0]
     code = ("import os, sys, types\n"
-            + ("os.nice(10)\n" if detached else "")  # a background build yields to the solves
+            + ("os.nice(10)\n" if detached and hasattr(os, "nice") else "")  # a build yields to the solves
             + f"pkg = types.ModuleType({package!r})\n"
             "pkg.__path__ = [sys.argv[1]]\n"
             f"sys.modules[{package!r}] = pkg\n"
             f"from {package} import kernels\n"
             "kernels._compile_in_child(sys.argv[2:])\n")
+    out = subprocess.DEVNULL
     try:
+        if log is not None:
+            out = open(log, "ab")
         return subprocess.Popen([sys.executable, "-c", code, os.path.dirname(os.path.abspath(__file__)), *keys],
-                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                start_new_session=detached)
+                                stdin=subprocess.DEVNULL, stdout=out, stderr=out, start_new_session=detached,
+                                pass_fds=() if lock_fd is None else (lock_fd,))
     except OSError:  # pragma: no cover
         return None
+    finally:
+        if out is not subprocess.DEVNULL:
+            out.close()
 
 
 # ---------------------------------------------------------------------------------------
@@ -1775,109 +1796,102 @@ def cached_state(keys) -> bool | None:
 
 
 def _lock_path(gid) -> str | None:
-    """The file naming the processes of group ``gid``'s background build (in numba's
-    cache directory of this module, so every process using this installation sees it),
-    or None without a disk cache."""
+    """The lock file of group ``gid``'s kernels (in numba's cache directory of this
+    module, so every process using this installation sees it), or None without a disk
+    cache or without ``fcntl.flock`` (then no background build: the kernels compile in
+    the process that needs them)."""
+    if fcntl is None:  # pragma: no cover - not POSIX
+        return None
     try:
-        return os.path.join(evaluate._cache._cache_path, f"planner-build-{gid}.pids")
+        return os.path.join(evaluate._cache._cache_path, f"planner-build-{gid}.lock")
     except Exception:  # pragma: no cover - caching off, or numba's private API changed
         return None
 
 
-def _alive(pid: int) -> bool:
-    """Whether process ``pid`` runs (a zombie does not: Linux's /proc tells)."""
+def _try_lock(path, exclusive: bool):
+    """An open descriptor of ``path`` holding its ``flock`` (exclusive or shared), or None
+    if another open file holds a conflicting one (or the file cannot be opened)."""
     try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            return f.read().rsplit(b")", 1)[1].split()[0] != b"Z"
-    except FileNotFoundError:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, (fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH) | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def lock_held(path) -> bool:
+    """Whether a process holds the build lock ``path`` (a build, or a :func:`prepare`,
+    compiles those kernels now). The lock is an ``flock`` on the file, held by the build
+    processes (they inherit it) and released by the system when the last one ends:
+    nothing stale is left behind, whatever ends them."""
+    if not os.path.exists(path):
         return False
-    except (OSError, IndexError):  # pragma: no cover - no /proc
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return False
-        except PermissionError:
-            return True
+    fd = _try_lock(path, exclusive=False)
+    if fd is None:
         return True
-
-
-def _lock_pids(path) -> list:
-    try:
-        with open(path) as f:
-            return [int(w) for w in f.read().split()]
-    except (OSError, ValueError):
-        return []
+    os.close(fd)
+    return False
 
 
 def build_running(gid) -> bool:
-    """Whether a background build of group ``gid``'s kernels runs: one this process
-    started, or one another process did (a process named in the lock file is alive)."""
+    """Whether group ``gid``'s kernels are being compiled: by a background build this
+    process started, or by any process of this installation holding the group's lock."""
     mine = _BUILDS.get(gid)
     if mine is not None and any(c.poll() is None for c in mine["children"]):
         return True
     path = _lock_path(gid)
-    return path is not None and any(_alive(p) for p in _lock_pids(path))
+    return path is not None and lock_held(path)
 
 
-def start_build(kernels: dict, gid: int, what: str) -> bool:
+def start_build(kernels: dict, gid, what: str) -> bool:
     """Start a background build of the kernels ``{"module:name": cost}`` for group
     ``gid`` unless one runs: detached processes (two on two cores, their shares balanced
-    by the costs) compile the missing kernels into numba's disk cache, and finish even if
-    this process exits first, so the next process finds them there. The processes are
-    named in a lock file in the cache directory, which other processes read
-    (:func:`build_running`); a lock whose processes are gone is replaced. Announced with
-    one line on stderr and on the ``planner.kernels`` logger. Returns True if a build
-    runs (this one or another process's), False if none could start (no disk cache,
-    nothing missing, no process): the caller then compiles in process."""
+    by the costs; niced) compile the missing kernels into numba's disk cache, and finish
+    even if this process exits first, so the next process finds them there. They hold
+    the group's lock (:func:`lock_held`; this process takes it, then hands it to them);
+    their output goes to ``planner-build-<gid>.log`` beside it. Announced with one line
+    on stderr and on the ``planner.kernels`` logger. Returns True if a build runs (this
+    one or another process's), False if none could start (no disk cache, nothing
+    missing, no process): the caller then compiles in process."""
     with _PREPARE_LOCK:
         if build_running(gid):
             return True
         keys = [f"{q}@{gid}" for q in kernels]
         missing = [k for k in keys if not _is_compiled(*_kernel(k)) and _in_cache(*_kernel(k)) is False]
-        if _lock_path(gid) is None or not missing:
+        path = _lock_path(gid)
+        if path is None or not missing:
             return False
-        costs = {f"{q}@{gid}": c for q, c in kernels.items()}
-        shares = _split(missing, costs) if len(missing) > 1 and _NCPU >= 2 else (missing, [])
-        children = [c for c in (_start_child(s, detached=True) for s in shares if s) if c is not None]
-        return _hold(gid, children, what, f"{len(missing)} kernels of {what}", "the numpy reference")
-
-
-def _hold(build_id, children, what: str, desc: str, meanwhile: str) -> bool:
-    """Name the build processes ``children`` in ``build_id``'s lock file (atomically; a
-    stale lock is replaced, a live one wins and these are killed), then announce them."""
-    if not children:
-        return False
-    path = _lock_path(build_id)
-    tmp = f"{path}.{os.getpid()}"
-
-    def kill():
-        for c in children:
-            c.kill()
-            c.wait()
-
-    try:
-        with open(tmp, "w") as f:
-            f.write(" ".join(str(c.pid) for c in children))
+        fd = _try_lock(path, exclusive=True)
+        if fd is None:
+            return True  # another process took it first: its build runs
         try:
-            os.link(tmp, path)  # atomic: fails if another process holds the lock
-        except FileExistsError:
-            if any(_alive(p) for p in _lock_pids(path)):  # another process's build runs
-                kill()
-                return True
-            os.replace(tmp, path)  # a stale lock (its processes are gone)
-    except OSError:
-        kill()
-        return False
-    finally:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-    for c in children:  # reap them when they end (no zombie left for the others to see)
-        threading.Thread(target=c.wait, daemon=True, name="planner-build-reaper").start()
-    _BUILDS[build_id] = {"children": children, "t0": time.perf_counter(), "what": what}
-    print(f"planner: compiling {what} in the background (first use after installing; cached "
-          f"afterwards); until then the solves use {meanwhile}", file=sys.stderr, flush=True)
-    logger.info("background build of %s started (processes %s)", desc, " ".join(str(c.pid) for c in children))
-    return True
+            costs = {f"{q}@{gid}": c for q, c in kernels.items()}
+            shares = _split(missing, costs) if len(missing) > 1 and _NCPU >= 2 else (missing, [])
+            log = path[: -len(".lock")] + ".log"
+            children = [c for c in (_start_child(sh, detached=True, lock_fd=fd, log=log) for sh in shares if sh)
+                        if c is not None]
+        finally:
+            os.close(fd)  # the children hold the lock now (or nobody, if none started)
+        if not children:
+            return False
+        for c in children:  # reap them when they end, and say if one failed
+            threading.Thread(target=_reap, args=(c, what, log), daemon=True, name="planner-build-reaper").start()
+        _BUILDS[gid] = {"children": children, "t0": time.perf_counter(), "what": what}
+        print(f"planner: compiling {what} in the background (first use after installing; cached "
+              "afterwards); until then the solves use the numpy reference", file=sys.stderr, flush=True)
+        logger.info("background build of %d kernels of %s started (processes %s)", len(missing), what,
+                    " ".join(str(c.pid) for c in children))
+        return True
+
+
+def _reap(child, what: str, log: str) -> None:
+    code = child.wait()
+    if code != 0:
+        logger.warning("a background build process of %s ended with code %s (its output: %s)", what, code, log)
 
 
 def build_finished(gid) -> None:
@@ -1898,12 +1912,12 @@ def uncompiled(dispatchers) -> bool:
     with the types of that call) has neither an overload in this process nor an entry in
     numba's disk cache: its first call will compile it."""
     for d in dispatchers:
-        if d.overloads:
-            continue
         try:
+            if d.overloads:
+                continue
             if not d._cache._cache_file._load_index():
                 return True
-        except Exception:  # pragma: no cover - caching off, or numba's private API changed
+        except Exception:  # NUMBA_DISABLE_JIT (plain functions), caching off, numba's private API changed
             return False
     return False
 
@@ -1915,14 +1929,29 @@ def announce(what: str) -> None:
     logger.info("compiling %s in this process (first use)", what)
 
 
-def _await_build(gid, timeout: float = 900.0) -> None:
-    """Block until no background build of ``gid`` runs (at most ``timeout`` s)."""
-    if not build_running(gid):
+@contextlib.contextmanager
+def _group_lock(gid):
+    """Hold group ``gid``'s build lock while this process compiles its kernels (so that no
+    background build starts on them meanwhile); if a build holds it, say so on stderr and
+    wait until it ends (its kernels are then in the cache)."""
+    path = _lock_path(gid)
+    if path is None:
+        yield
         return
-    t0 = time.perf_counter()
-    logger.info("waiting for the background build of group %d's kernels", gid)
-    while build_running(gid) and time.perf_counter() - t0 < timeout:
-        time.sleep(0.1)
+    fd = _try_lock(path, exclusive=True)
+    if fd is None:
+        print(f"planner: waiting for the background build of group {gid}'s kernels ...", file=sys.stderr, flush=True)
+        logger.info("waiting for the background build of group %s's kernels", gid)
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            fcntl.flock(fd, fcntl.LOCK_EX)  # blocks until the build's processes have ended
+        except OSError:  # pragma: no cover
+            fd = None
+    try:
+        yield
+    finally:
+        if fd is not None:
+            os.close(fd)
 
 
 # ---------------------------------------------------------------------------------------
@@ -2103,7 +2132,7 @@ class _Helpers:
 
 _HELPERS = _Helpers()
 if hasattr(os, "register_at_fork"):  # a forked child has none of the parent's threads
-    os.register_at_fork(after_in_child=lambda: _HELPERS.__init__())
+    os.register_at_fork(after_in_child=lambda: (_HELPERS.__init__(), _BUILDS.clear()))
 
 
 def run_chunks(kernel, nchunk: int, args: tuple, threads: int) -> None:

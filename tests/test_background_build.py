@@ -1,7 +1,7 @@
 """The first use of the compiled kernels: a background build (planner.kernels.start_build)
 compiles them in detached processes while the solves use the numpy reference, then the
 solves use them; the global system's numpy assembly (planner.banded) is the kernels' to
-the bit; the build's lock file is shared between processes and a stale one replaced."""
+the bit; the build's lock is shared between processes and released when they end."""
 
 import json
 import os
@@ -44,6 +44,8 @@ def _run(env, wait_s):
     return json.loads(r.stdout.strip().splitlines()[-1]), r.stderr
 
 
+@pytest.mark.skipif(not compiled.enabled() or os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"),
+                    reason="the kernels are switched off")
 def test_first_use_builds_in_the_background(tmp_path):
     """In an empty disk cache the first solve uses the numpy reference (and says so) while
     detached processes compile the kernels; once they are done the same process uses them
@@ -64,11 +66,12 @@ def test_first_use_builds_in_the_background(tmp_path):
 
 
 class _Sleeper:
-    """Stands in for a build process."""
+    """Stands in for a build process (inherits the lock like one)."""
 
-    def __init__(self, keys, detached=False):
+    def __init__(self, keys, detached=False, lock_fd=None, log=None):
         self.keys = keys
-        self.proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+        self.proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
+                                     pass_fds=() if lock_fd is None else (lock_fd,))
         self.pid = self.proc.pid
 
     def poll(self):
@@ -83,12 +86,12 @@ class _Sleeper:
 
 @pytest.fixture
 def fake_build(tmp_path, monkeypatch):
-    """start_build with a lock file in tmp_path, every kernel missing, sleepers as builds."""
-    lock = tmp_path / "planner-build-0.pids"
+    """start_build with its lock in tmp_path, every kernel missing, sleepers as builds."""
+    lock = tmp_path / "planner-build-0.lock"
     started = []
 
-    def child(keys, detached=False):
-        started.append(_Sleeper(keys, detached))
+    def child(keys, detached=False, lock_fd=None, log=None):
+        started.append(_Sleeper(keys, detached, lock_fd, log))
         return started[-1]
 
     monkeypatch.setattr(kernels, "_lock_path", lambda gid: str(lock))
@@ -102,34 +105,40 @@ def fake_build(tmp_path, monkeypatch):
         s.wait()
 
 
+COSTS = {"planner.kernels:evaluate": 8.0, "planner.kernels:retract": 0.8, "planner.kernels:chart_data": 3.5}
+
+
 def test_one_build_at_a_time(fake_build, capsys):
-    """A build names its processes in the lock file; while they run, another start (in this
-    or another process) starts none; the costs split the kernels between two processes."""
+    """The build's processes hold its lock; while they run, another start (in this or
+    another process) starts none, and a prepare() would wait; the costs split the
+    kernels between two processes; the lock is free again once they end."""
     lock, started = fake_build
-    costs = {"planner.kernels:evaluate": 8.0, "planner.kernels:retract": 0.8,
-             "planner.kernels:chart_data": 3.5}
-    assert kernels.start_build(costs, 0, "the test kernels") is True
+    assert kernels.start_build(COSTS, 0, "the test kernels") is True
     assert "compiling the test kernels in the background" in capsys.readouterr().err
-    pids = sorted(int(w) for w in lock.read_text().split())
-    assert pids == sorted(s.pid for s in started) and len(started) == (2 if kernels._NCPU >= 2 else 1)
-    assert sorted(k for s in started for k in s.keys) == sorted(f"{q}@0" for q in costs)
+    assert len(started) == (2 if kernels._NCPU >= 2 else 1)
+    assert sorted(k for s in started for k in s.keys) == sorted(f"{q}@0" for q in COSTS)
+    assert kernels.build_running(0) and kernels.lock_held(str(lock))
+    kernels._BUILDS.clear()  # as another process sees it: only the lock
     assert kernels.build_running(0)
-    kernels._BUILDS.clear()  # as another process sees it: only the lock file
-    assert kernels.build_running(0)
-    assert kernels.start_build(costs, 0, "the test kernels") is True
-    assert len(started) == len(pids)  # none started
+    assert kernels.start_build(COSTS, 0, "the test kernels") is True
+    assert len(started) == (2 if kernels._NCPU >= 2 else 1)  # none started
+    started[0].kill()
+    started[0].wait()
+    assert kernels.build_running(0) == (len(started) == 2)  # the other one still holds it
+    for s in started:
+        s.kill()
+        s.wait()
+    assert not kernels.build_running(0) and not kernels.lock_held(str(lock))
 
 
-def test_stale_lock_is_replaced(fake_build):
-    """A lock whose processes have ended does not count as a build, and the next start
-    replaces it."""
+def test_a_lock_nobody_holds_is_no_build(fake_build):
+    """A lock file left by a build that ended (or was killed) does not count: the next
+    start takes it."""
     lock, started = fake_build
-    dead = subprocess.Popen([sys.executable, "-c", "pass"])
-    dead.wait()
-    lock.write_text(str(dead.pid))
+    lock.write_text("")
     assert not kernels.build_running(0)
     assert kernels.start_build({"planner.kernels:retract": 0.8}, 0, "the test kernels") is True
-    assert [int(w) for w in lock.read_text().split()] == [started[0].pid]
+    assert len(started) == 1 and kernels.lock_held(str(lock))
 
 
 def test_no_build_without_a_disk_cache(monkeypatch):
@@ -141,12 +150,76 @@ def test_no_build_without_a_disk_cache(monkeypatch):
     assert kernels.start_build({"planner.kernels:retract": 0.8}, 0, "x") is False
 
 
-def test_wait_mode_uses_the_kernels(monkeypatch):
-    """PLANNER_COMPILE=wait (the suite's setting): the kernels are used from the first call."""
-    monkeypatch.setenv("PLANNER_COMPILE", "wait")
+@pytest.fixture
+def dispatch(monkeypatch):
+    """compiled's dispatch state emptied, in background mode, with the cache and the
+    builds as the test sets them."""
+    monkeypatch.setenv("PLANNER_COMPILE", "background")
     monkeypatch.setattr(compiled, "_AVAILABLE", {})
-    assert compiled.kernels_available(kernels.SE3)
-    assert not compiled.building(__import__("planner").SE3())
+    monkeypatch.setattr(compiled, "_LOOKED", {})
+    monkeypatch.setattr(compiled, "_READY", set())
+    monkeypatch.setattr(kernels, "_BUILDS", {})
+    world = {"cached": False, "running": False, "started": []}
+    monkeypatch.setattr(kernels, "cached_state", lambda keys: world["cached"])
+    monkeypatch.setattr(kernels, "build_running", lambda gid: world["running"])
+    monkeypatch.setattr(kernels, "build_finished", lambda gid: None)
+
+    def start(costs, gid, what):
+        world["started"].append((gid, sorted(costs)))
+        world["running"] = True
+        kernels._BUILDS[gid] = {}
+        return True
+
+    monkeypatch.setattr(kernels, "start_build", start)
+    monkeypatch.setattr(kernels, "BUILD_POLL_S", 0.0)
+    return world
+
+
+def test_dispatch_follows_the_build(dispatch):
+    """A first use starts one build (of the direct and the shooting kernels) and takes the
+    numpy path; it looks again between solves, not within one (fixed_dispatch); once the
+    cache holds them it uses them and stays there."""
+    w = dispatch
+    gid = kernels.SE3
+    assert not compiled.kernels_available(gid) and not compiled.kernels_available(gid, "flow")
+    assert len(w["started"]) == 1 and w["started"][0][0] == gid
+    assert set(w["started"][0][1]) == set(kernels.DIRECT_KERNELS) | set(kernels.FLOW_KERNELS)
+    w["cached"], w["running"] = True, False
+    with compiled.fixed_dispatch():
+        assert not compiled.kernels_available(gid)  # not within a solve
+    assert compiled.kernels_available(gid)
+    w["cached"] = False
+    assert compiled.kernels_available(gid)  # never back
+
+
+def test_a_failed_build_compiles_here(dispatch):
+    """A build this process started that ended without the kernels: compile in process."""
+    w = dispatch
+    assert not compiled.kernels_available(kernels.SO3)
+    w["running"] = False  # ended, cache still empty
+    assert compiled.kernels_available(kernels.SO3)
+    assert len(w["started"]) == 1
+
+
+def test_shared_kernels_build_alone(dispatch):
+    """The assembly kernels (a robot's solve needs no group kernels): numpy while a build
+    of any group runs, a build of them alone if none does."""
+    w = dispatch
+    w["running"] = True
+    assert not compiled._shared_available() and not w["started"]
+    w["running"] = False
+    compiled._AVAILABLE.clear()
+    assert not compiled._shared_available()
+    assert w["started"] and w["started"][0][0] == compiled._SHARED_BUILD
+    w["cached"] = True
+    assert compiled._shared_available()
+
+
+def test_wait_mode_uses_the_kernels(dispatch, monkeypatch):
+    """PLANNER_COMPILE=wait (the suite's setting): the kernels from the first call, no build."""
+    monkeypatch.setenv("PLANNER_COMPILE", "wait")
+    assert compiled.kernels_available(kernels.SE3) and compiled._shared_available()
+    assert not compiled.building(__import__("planner").SE3()) and not dispatch["started"]
 
 
 @pytest.mark.parametrize("n, M", [(1, 2), (3, 7), (6, 30)])
