@@ -259,8 +259,11 @@ def kernel_groups(items) -> tuple[int, ...]:
 
 
 def warm_up(groups=(3,)) -> float:
-    """Load (or, on a cold cache, compile) the direct method's kernels of ``groups`` (see
-    :func:`kernel_groups`) in this process with a tiny solve each; returns the time [s]."""
+    """Load the direct method's kernels of ``groups`` (see :func:`kernel_groups`) in this
+    process with a tiny solve each; returns the time [s]. On a cold cache the solve starts
+    the background build instead (:mod:`planner.compiled`: one per installation, so
+    workers sharing it start one between them) and the worker solves with the numpy
+    reference until it is done (``PLANNER_COMPILE=wait``: compile here first)."""
     from .solve import solve
 
     t0 = time.perf_counter()
