@@ -36,3 +36,22 @@ def space(request):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def pytest_collection_finish(session):
+    """The background-build test (tests/test_background_build.py) runs last, its first
+    process started now: its build compiles beside the other tests."""
+    e2e = [it for it in session.items if it.name == "test_first_use_builds_in_the_background"]
+    if e2e and e2e[0].module.first_use_possible():
+        session.items[:] = [it for it in session.items if it not in e2e] + e2e
+        e2e[0].module.FirstUse.start()
+
+
+def pytest_unconfigure(config):
+    import sys
+
+    mod = sys.modules.get("test_background_build")
+    proc = getattr(getattr(mod, "FirstUse", None), "proc", None)
+    if proc is not None and proc.poll() is None:  # the session stopped before the test
+        proc.kill()
+        proc.wait()

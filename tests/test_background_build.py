@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import textwrap
 
 import numpy as np
@@ -37,6 +38,12 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
+def _env(cache: str) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != "PLANNER_COMPILE"}
+    env["NUMBA_CACHE_DIR"] = cache
+    return env
+
+
 def _run(env, wait_s):
     r = subprocess.run([sys.executable, "-c", SCRIPT, str(wait_s)], env=env, capture_output=True, text=True,
                        timeout=wait_s + 300)
@@ -44,22 +51,43 @@ def _run(env, wait_s):
     return json.loads(r.stdout.strip().splitlines()[-1]), r.stderr
 
 
-@pytest.mark.skipif(not compiled.enabled() or os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"),
-                    reason="the kernels are switched off")
-def test_first_use_builds_in_the_background(tmp_path):
+def first_use_possible() -> bool:
+    return compiled.enabled() and os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0")
+
+
+class FirstUse:
+    """The end-to-end test's first process, in an empty cache of its own. tests/conftest.py
+    starts it once the session's tests are collected and runs the test last, so that its
+    background build (niced) compiles beside the rest of the suite instead of before it."""
+
+    proc = None
+    cache = None
+
+    @classmethod
+    def start(cls):
+        if cls.proc is None:
+            cls.cache = tempfile.mkdtemp(prefix="planner-first-use-")
+            cls.proc = subprocess.Popen([sys.executable, "-c", SCRIPT, "900"], env=_env(cls.cache),
+                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        return cls.proc
+
+
+@pytest.mark.skipif(not first_use_possible(), reason="the kernels are switched off")
+def test_first_use_builds_in_the_background():
     """In an empty disk cache the first solve uses the numpy reference (and says so) while
     detached processes compile the kernels; once they are done the same process uses them
     (the same J), and a new process finds them in the cache and compiles nothing."""
-    env = {k: v for k, v in os.environ.items() if k != "PLANNER_COMPILE"}
-    env["NUMBA_CACHE_DIR"] = str(tmp_path)
-    runs, err = _run(env, 600.0)
+    proc = FirstUse.start()
+    out, err = proc.communicate(timeout=1200)
+    assert proc.returncode == 0, err
+    runs = json.loads(out.strip().splitlines()[-1])
     assert runs[0]["building"] and "numpy reference" in runs[0]["summary"]
     assert "compiling the kernels for Rn in the background" in err
-    assert not runs[-1]["building"], "the background build did not finish in 600 s"
+    assert not runs[-1]["building"], "the background build did not finish in 900 s"
     assert "compiled in the background in" in err
     assert not any(r["compiled"] for r in runs)  # this process never compiled them itself
     assert abs(runs[-1]["J"] - runs[0]["J"]) <= 1e-9 * abs(runs[0]["J"])
-    again, err2 = _run(env, 60.0)
+    again, err2 = _run(_env(FirstUse.cache), 60.0)
     assert len(again) == 1 and not again[0]["building"] and not again[0]["compiled"]
     assert "compiling" not in err2
     assert abs(again[0]["J"] - runs[0]["J"]) <= 1e-9 * abs(runs[0]["J"])
