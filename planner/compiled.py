@@ -126,7 +126,7 @@ def _look(gid: int, part: str) -> bool:
         return False
     if gid in kernels._BUILDS:  # this process's build ended without them: compile here
         return True
-    both = {**kernels.DIRECT_KERNELS, **kernels.FLOW_KERNELS}
+    both = {k: c for part in _PARTS.values() for k, c in part.items()}  # the build makes both parts
     return not kernels.start_build(both, gid, f"the kernels for {_GROUP_NAMES[gid]}")
 
 

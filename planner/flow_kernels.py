@@ -307,10 +307,8 @@ SIGNATURES = {
     "flow": _COUNT + (_G, _F2, _F2, _F1, _F1, _i8) + _TENSORS + _OBS + (_F2, _F2),
     "fd_jacobian": _COUNT + (_G, _F2, _F2, _F1, _F1, _i8, _F2) + _TENSORS + _OBS + (_F3,),
 }
-#: the shooting method's kernels with the CPU seconds compiling each takes (declared in
-#: planner.kernels, which builds them in the background with the direct method's)
-FLOW_KERNELS = kernels.FLOW_KERNELS
-assert all(k.split(":")[0] in (__name__, kernels.__name__) for k in FLOW_KERNELS)
+# the kernels' compile costs are planner.kernels.FLOW_KERNELS (declared there: a background
+# build compiles them with the direct method's)
 #: estimated serial time [µs] of one RKMK4 step of one state (the thread choice)
 COST_STEP_US = 0.5
 
@@ -397,7 +395,7 @@ def flow_constants(problem) -> FlowConstants:
         from . import compiled
 
         name = f"the shooting method's kernels for {compiled._GROUP_NAMES[c.gid]}"
-        if kernels.prepare(FLOW_KERNELS, c.gid, name):
+        if kernels.prepare(kernels.FLOW_KERNELS, c.gid, name):
             compiled.COMPILING = True
         _READY.add(c.gid)
     return c
