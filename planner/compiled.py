@@ -156,6 +156,51 @@ def _look_shared() -> bool:
     return not kernels.start_build(costs, _SHARED_BUILD, "the direct method's assembly kernels")
 
 
+#: the constrained transcription's kernels (:mod:`planner.constraint`: the unicycle's
+#: direct method, its SQP and its shooting method), with the CPU seconds compiling each
+#: takes on a quiet 2.6 GHz core (a callee compiled by an earlier kernel costs less):
+#: built as one group of their own, build id :data:`CONSTRAINED_BUILD`. Each has a numpy
+#: twin (``transcription_reference``, ``sqp_reference``, ``shooting_reference``) that
+#: the solves use while they are being built.
+CONSTRAINED_KERNELS = {f"{__name__.rpartition('.')[0]}.constraint.{k}": c for k, c in (
+    ("transcription:evaluate_kernel", 13.0), ("shooting:flows", 7.0), ("transcription:curve_kernel", 4.5),
+    ("shooting:dense", 2.3), ("sqp:assemble_kkt", 1.6), ("sqp:kkt_scaling", 1.1), ("shooting:_rk4", 1.0),
+    ("sqp:lagrangian_gradient", 0.4), ("sqp:local_forms", 0.3))}
+#: the build id (lock, log, ``"module:name@id"`` keys) of :data:`CONSTRAINED_KERNELS`
+CONSTRAINED_BUILD = -2
+#: True once this process compiled the constrained kernels (``PLANNER_COMPILE=wait``)
+COMPILED_CONSTRAINED = False
+
+
+def constrained_available() -> bool:
+    """Whether the constrained kernels (:data:`CONSTRAINED_KERNELS`) are to be used now,
+    as :func:`kernels_available` for a group: False with ``PLANNER_KERNELS=numpy``, and
+    while a background build compiles them (a first use starts it); with
+    ``PLANNER_COMPILE=wait`` this process compiles them on the first look
+    (:func:`planner.kernels.prepare`: two processes on two cores, a line on stderr)."""
+    return enabled() and _available("constrained", _look_constrained)
+
+
+def _look_constrained() -> bool:
+    global COMPILED_CONSTRAINED
+    what = "the unicycle's kernels"
+    if kernels.compile_mode() == "wait":
+        if kernels.prepare(CONSTRAINED_KERNELS, CONSTRAINED_BUILD, what):
+            COMPILED_CONSTRAINED = True
+        return True
+    cached = kernels.cached_state([f"{q}@{CONSTRAINED_BUILD}" for q in CONSTRAINED_KERNELS])
+    if cached is None:
+        return True
+    if cached:
+        kernels.build_finished(CONSTRAINED_BUILD)
+        return True
+    if kernels.build_running(CONSTRAINED_BUILD):
+        return False
+    if CONSTRAINED_BUILD in kernels._BUILDS:  # this process's build ended without them: compile here
+        return True
+    return not kernels.start_build(CONSTRAINED_KERNELS, CONSTRAINED_BUILD, what)
+
+
 def assemble_gradient(grad: np.ndarray, free: np.ndarray, out: np.ndarray) -> None:
     """:func:`planner.kernels.assemble_gradient` (compiled) or its numpy reference
     :func:`planner.banded.assemble_gradient`."""
@@ -178,8 +223,12 @@ def supports(problem) -> bool:
     """True if the problem's space and obstacles have compiled kernels: static obstacles
     that declare ``kernel_kind`` "sphere" (on a space with a position), or "orientation"
     on a space with rotations (SO(3), SE(3))."""
-    if not supports_space(problem.space):
-        return False
+    return supports_space(problem.space) and supports_obstacles(problem)
+
+
+def supports_obstacles(problem) -> bool:
+    """True if the kernels cover the problem's obstacles (static, of a declared
+    ``kernel_kind`` the space's kernels handle; see :func:`supports`)."""
     rot = kernel_id(problem.space) in (kernels.SO3, kernels.SE3)
     for ob in problem.obstacles:
         kind = getattr(ob, "kernel_kind", None)

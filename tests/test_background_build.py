@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from planner import banded, compiled, kernels
+from planner.constraint import sqp, sqp_reference
 
 #: an R² problem (the group that compiles fastest) solved until its kernels are ready
 SCRIPT = textwrap.dedent("""
@@ -218,6 +219,20 @@ def test_dispatch_follows_the_build(dispatch):
     assert compiled.kernels_available(gid)
     w["cached"] = False
     assert compiled.kernels_available(gid)  # never back
+
+
+def test_constrained_dispatch_follows_the_build(dispatch, monkeypatch):
+    """The unicycle's kernels: a first use starts one build of them alone (their own build
+    id) and the solves take the numpy twins until the cache holds them; off with
+    PLANNER_KERNELS=numpy."""
+    w = dispatch
+    assert not compiled.constrained_available()
+    assert w["started"] == [(compiled.CONSTRAINED_BUILD, sorted(compiled.CONSTRAINED_KERNELS))]
+    assert sqp.kernels_now() is sqp_reference
+    w["cached"], w["running"] = True, False
+    assert compiled.constrained_available() and sqp.kernels_now() is sqp
+    monkeypatch.setenv("PLANNER_KERNELS", "numpy")
+    assert not compiled.constrained_available()
 
 
 def test_a_failed_build_compiles_here(dispatch):

@@ -28,6 +28,7 @@ node on the left (its J, clearance and certificate are those of that curve).
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numba
@@ -35,17 +36,26 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
+from .. import compiled
 from ..discretisation import Mesh
 from ..errors import SolverDiagnostics, SolverError
 from ..progress import report
 from ..problem import Problem
 from ..trajectory import SolverInfo, Trajectory
+from . import shooting_reference
 from .conditions import curve_energy
-from .solve import check_problem, solve_constrained
+from .kernel_types import F1, F2, F3, b1, f8, i8
+from .solve import check_problem, solve_constrained, with_constrained_kernels
 from .transcription import knot_before
 
 NSTATE = 10
 _JIT = dict(cache=True, nogil=True)
+#: the one signature each kernel called from Python is compiled for (:mod:`.kernel_types`)
+SIGNATURES = {
+    "flows": (F2, F1, F1, i8, f8, f8, f8, F2, F2, F1, F1, b1, f8, F2, F3),
+    "dense": (F3, F1, F1, F1, f8, f8, f8, f8, F2, F2, F1, F1, F2, F2),
+    "_rk4": (F1, f8, f8, i8, f8, f8, f8, F2, F2, F1, F1, F2),
+}
 
 
 @numba.njit(**_JIT)
@@ -165,6 +175,13 @@ def dense(grid, knots, h, t, t_ref, m, Jz, sig, cen, vel, r2, taus, out, dout):
         _rhs_t(y, t[n] - t_ref, m, Jz, sig, cen, vel, r2, taus, dout[n])
 
 
+def kernels_now():
+    """The implementation of this module's kernels to use now: this module (compiled), or
+    :mod:`planner.constraint.shooting_reference` (numpy, the same to rounding) while they
+    are being built (:func:`planner.compiled.constrained_available`)."""
+    return sys.modules[__name__] if compiled.constrained_available() else shooting_reference
+
+
 class _Layout:
     """Shooting nodes, their waypoint flags and the square defect system."""
 
@@ -252,8 +269,12 @@ class ShootingTrajectory(Trajectory):
         J = layout.J
         self.grid = np.empty((J, steps + 1, NSTATE))
         self.h = layout.durations / steps
-        for j in range(J):
-            _rk4(self.Y[j].copy(), layout.t[j] - problem.times[0], self.h[j], steps, *self._args, self.grid[j])
+        starts = layout.t[:-1] - problem.times[0]
+        if compiled.constrained_available():
+            for j in range(J):
+                _rk4(self.Y[j].copy(), starts[j], self.h[j], steps, *self._args, self.grid[j])
+        else:  # all intervals in one vectorised call
+            shooting_reference.grids(self.Y, starts, self.h, steps, *self._args, self.grid)
         wk = np.nonzero(layout.is_wp)[0]
         self.mesh = Mesh(layout.t.copy(), np.diff(layout.t), wk, np.repeat(np.arange(wk.size - 1), np.diff(wk)))
         self.X = self.Y[:, :3].copy()
@@ -267,7 +288,7 @@ class ShootingTrajectory(Trajectory):
         tf = np.ascontiguousarray(t.reshape(-1))
         out = np.empty((tf.size, NSTATE))
         dout = np.empty((tf.size, NSTATE))
-        dense(self.grid, self.layout.t, self.h, tf, float(self.problem.times[0]), *self._args, out, dout)
+        kernels_now().dense(self.grid, self.layout.t, self.h, tf, float(self.problem.times[0]), *self._args, out, dout)
         return out.reshape(t.shape + (NSTATE,)), dout.reshape(t.shape + (NSTATE,))
 
     def state(self, t):
@@ -340,6 +361,10 @@ def solve_constrained_shooting(problem: Problem, dt: float = 0.02, guess=None, s
     Raises:
         SolverError: abnormal or degenerate multiplier problem, Newton failure.
     """
+    return with_constrained_kernels(problem, _solve, problem, dt, guess, shoot_dt, step, tol, max_iter, verbose)
+
+
+def _solve(problem, dt, guess, shoot_dt, step, tol, max_iter, verbose) -> ShootingTrajectory:
     t0 = time.perf_counter()
     check_problem(problem)
     if guess is None:
@@ -386,7 +411,7 @@ def solve_constrained_shooting(problem: Problem, dt: float = 0.02, guess=None, s
     dPhi = np.empty((lay.J, NSTATE, NSTATE))
 
     def evaluate(Yc, jac):
-        flows(np.ascontiguousarray(Yc[:-1]), starts, lay.durations, steps, *args, jac, 1e-6, Phi, dPhi)
+        kernels_now().flows(np.ascontiguousarray(Yc[:-1]), starts, lay.durations, steps, *args, jac, 1e-6, Phi, dPhi)
         F = lay.residual(Yc, Phi)
         if not jac:
             return F, None

@@ -32,7 +32,7 @@ import time
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .. import kernels
+from .. import compiled
 from ..direct import _coarse_meshes, _wrap, gauss_newton, internal_waypoints, solve_direct
 from ..discretisation import Mesh
 from ..errors import ProblemError, SolverDiagnostics, SolverError
@@ -41,12 +41,28 @@ from ..obstacles import Sphere
 from ..problem import Problem
 from ..trajectory import Trajectory
 from .planar_seed import planar_seed
-from .sqp import assemble_kkt, kkt_scaling, lagrangian_gradient, local_forms, sqp
+from .sqp import sqp
 from .trajectory import ConstrainedTrajectory
-from .transcription import Layout, curve, curve_kernel, evaluate, evaluate_kernel, second_derivatives_from
+from .transcription import Layout, curve, evaluate, second_derivatives_from
 
-#: the transcription's compiled kernels (numba compiles them on their first call)
-_KERNELS = (evaluate_kernel, curve_kernel, assemble_kkt, kkt_scaling, lagrangian_gradient, local_forms)
+
+def with_constrained_kernels(problem: Problem, solve, *args):
+    """``solve(*args)`` (a constrained solve of ``problem``) on one path for the whole solve
+    (:func:`planner.compiled.fixed_dispatch`): the compiled constrained kernels, or their
+    numpy twins while a background build compiles them (a first use starts it). Notes in
+    the trajectory's ``info.notes`` "kernels_building" (the numpy twins ran, or the relaxed
+    start's group kernels were being built) or "includes_compilation" (this process
+    compiled the kernels in this solve, ``PLANNER_COMPILE=wait``)."""
+    was = compiled.COMPILED_CONSTRAINED
+    with compiled.fixed_dispatch():
+        building = not compiled.constrained_available() and compiled.enabled()
+        building = building or (compiled.supports_obstacles(problem) and compiled.building(problem.space))
+        traj = solve(*args)
+    if compiled.COMPILED_CONSTRAINED and not was:
+        traj.info.notes["includes_compilation"] = True
+    if building:
+        traj.info.notes["kernels_building"] = True
+    return traj
 
 
 def relaxed_problem(problem: Problem) -> Problem:
@@ -429,10 +445,5 @@ class ConstrainedHermite:
 
     def solve(self, problem, dt=0.01, guess=None, tol=1e-9, max_iter=100, verbose=False, windings=None,
               log_segments=None, sides=None):
-        first = kernels.uncompiled(_KERNELS)
-        if first:  # no numpy twin: the first use waits for the compiler
-            kernels.announce("the unicycle's kernels")
-        traj = solve_constrained(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, sides)
-        if first:
-            traj.info.notes["includes_compilation"] = True
-        return traj
+        return with_constrained_kernels(problem, solve_constrained, problem, dt, guess, tol, max_iter, verbose,
+                                        windings, log_segments, sides)

@@ -35,16 +35,29 @@ merit function (the cost alone cannot rank points that violate the defects).
 
 from __future__ import annotations
 
+import sys
+
 import numba
 import numpy as np
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
+from .. import compiled
+
 from ..errors import SolverDiagnostics, SolverError
 from ..progress import report
 from ..trajectory import SolverInfo
+from . import sqp_reference
+from .kernel_types import B1, F1, F2, F3, FF2, I2, f8, i8
 from .transcription import NL, Layout, evaluate
 
 _JIT = dict(cache=True, nogil=True)
+#: the one signature each kernel is compiled for (:mod:`.kernel_types`)
+SIGNATURES = {
+    "kkt_scaling": (I2, I2, B1, F3, F3, F1, F1),
+    "assemble_kkt": (I2, I2, B1, F3, F3, F2, F2, F2, F2, F1, F1, f8, f8, i8, i8, FF2, F1),
+    "lagrangian_gradient": (I2, F3, F3, F2, F2, F2, F1),
+    "local_forms": (F2, F3, F2),
+}
 
 
 @numba.njit(**_JIT)
@@ -156,6 +169,13 @@ def local_forms(grad, H, dl):
     return lin, quad
 
 
+def kernels_now():
+    """The implementation of this module's kernels to use now: this module (compiled), or
+    :mod:`planner.constraint.sqp_reference` (numpy, the same to rounding) while they are
+    being built (:func:`planner.compiled.constrained_available`)."""
+    return sys.modules[__name__] if compiled.constrained_available() else sqp_reference
+
+
 class KKT:
     """Work arrays and the last factorisation of the banded KKT matrix of one layout."""
 
@@ -176,8 +196,9 @@ class KKT:
         """(d over z — zero on pinned unknowns —, Δμ (M, 3)), or None if the matrix is
         singular."""
         lay = self.lay
-        kkt_scaling(lay.cidx, lay.midx, self.kkt_pose, ev.hessian, ev.jacobian, self.s, self.r)
-        assemble_kkt(lay.cidx, lay.midx, self.mult_row, ev.hessian, ev.jacobian, ev.gradient, ev.defects, mu, delta_local,
+        k = kernels_now()
+        k.kkt_scaling(lay.cidx, lay.midx, self.kkt_pose, ev.hessian, ev.jacobian, self.s, self.r)
+        k.assemble_kkt(lay.cidx, lay.midx, self.mult_row, ev.hessian, ev.jacobian, ev.gradient, ev.defects, mu, delta_local,
                      self.s, self.r, float(damping), 1e-14, lay.kl, lay.ku, self.ab, self.rhs)
         lu, piv, info = dgbtrf(self.ab, lay.kl, lay.ku, overwrite_ab=1)
         if info != 0:
@@ -258,7 +279,7 @@ def _sqp_step(st: _State, kkt: KKT, notes: dict):
         out = kkt.solve(ev, mu, lay.zero_local, damping)
         if out is not None:
             d, dmu = out
-            if local_forms(ev.gradient, ev.hessian, d[lay.idx])[1] > 0:
+            if kernels_now().local_forms(ev.gradient, ev.hessian, d[lay.idx])[1] > 0:
                 exact = True
                 break
     if not exact:  # Gauss–Newton model (positive semidefinite), damped
@@ -276,7 +297,7 @@ def _sqp_step(st: _State, kkt: KKT, notes: dict):
     rho, slack = st.rho, st.slack
     viol = float(np.sum(np.abs(ev.defects)))
     phi = ev.cost + rho * viol
-    dphi = local_forms(ev.gradient, ev.hessian, d[lay.idx])[0] - rho * viol
+    dphi = kernels_now().local_forms(ev.gradient, ev.hessian, d[lay.idx])[0] - rho * viol
     bound = lambda a: phi + 1e-4 * a * min(dphi, 0.0) + slack * abs(phi)  # noqa: E731
     alpha = 1.0
     while alpha > 1e-10:
@@ -399,7 +420,7 @@ def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = 
         ev = evaluate(lay, z, 2, mu)
     cmax = float(np.max(np.abs(ev.defects)))
     kres = np.zeros(lay.nz)
-    lagrangian_gradient(lay.idx, ev.hessian, ev.jacobian, ev.gradient, mu, lay.zero_local, kres)
+    kernels_now().lagrangian_gradient(lay.idx, ev.hessian, ev.jacobian, ev.gradient, mu, lay.zero_local, kres)
     res = float(np.max(np.abs(kres[lay.free]), initial=0.0))
     if not converged and not pending and st.step < 1e-7 and cmax < 10 * ctol:
         converged = True

@@ -43,9 +43,12 @@ from functools import lru_cache
 import numba
 import numpy as np
 
+from .. import compiled
 from ..discretisation import Mesh
 from ..evaluation import CurveEvaluation
 from ..interpolation import _hermite_monomial_coeffs, hermite_basis
+from . import transcription_reference
+from .kernel_types import F1, F2, F3, F4, f8, i8
 
 GAUSS_NODES = 8
 _GX, _GW = np.polynomial.legendre.leggauss(GAUSS_NODES)
@@ -202,6 +205,11 @@ class Layout:
 
 # ---- compiled kernels ------------------------------------------------------------------------
 _JIT = dict(cache=True, nogil=True, fastmath=False)
+#: the one signature each kernel called from Python is compiled for (:mod:`.kernel_types`)
+SIGNATURES = {
+    "evaluate_kernel": (F2, F1, F3, F3, F3, F2, F2, F1, f8, f8, f8, F4, F1, F1, i8, F2, F2, F2, F2, F3, F3),
+    "curve_kernel": (F1, F1, F2, F2, F2, F2, F2, F1, F3, F2, F1, F1, i8, F2, F3),
+}
 
 
 @numba.njit(**_JIT)
@@ -552,7 +560,8 @@ def evaluate(layout: Layout, z: np.ndarray, level: int = 0, mu: np.ndarray | Non
     H = np.empty((n, NL, NL))
     Gj = np.empty((n, 3, NL))
     mu_ = lay.zero_mu if mu is None else np.ascontiguousarray(np.asarray(mu, float).reshape(M, 3))
-    feasible = evaluate_kernel(L, lay.h, lay.B0, lay.B1, lay.IB, lay.IB1, lay.Aint, GW, lay.mass, lay.inertia,
+    kernel = evaluate_kernel if compiled.constrained_available() else transcription_reference.evaluate_kernel
+    feasible = kernel(L, lay.h, lay.B0, lay.B1, lay.IB, lay.IB1, lay.Aint, GW, lay.mass, lay.inertia,
                                lay.sigma, lay.node_centers, lay.r2, lay.taus, int(level), mu_,
                                terms, cons, grad, H, Gj)
     tot = terms.sum(axis=0)
@@ -677,7 +686,8 @@ def curve(mesh: Mesh, X, V, A, S_left, S_right, t, derivatives: int = 1):
     xo = np.empty((tf.size, 3))
     do = np.empty((tf.size, derivatives + 1, 3))
     c = np.ascontiguousarray
-    curve_kernel(mesh.knots, mesh.h, c(X, dtype=float), c(V, dtype=float), c(A, dtype=float), c(S_left, dtype=float),
+    kernel = curve_kernel if compiled.constrained_available() else transcription_reference.curve_kernel
+    kernel(mesh.knots, mesh.h, c(X, dtype=float), c(V, dtype=float), c(A, dtype=float), c(S_left, dtype=float),
                  c(S_right, dtype=float), tf, Cd, CI, GTAU, GW, int(derivatives), xo, do)
     return (xo.reshape(shape + (3,)),) + tuple(do[:, d].reshape(shape + (3,)) for d in range(derivatives + 1))
 
