@@ -580,7 +580,8 @@ def solve_direct(
                                                  log_segments, sides)
     first = not compiled.COMPILING
     with compiled.fixed_dispatch():  # one path for the whole solve
-        reference = compiled.building(problem.space)  # a first use: the kernels compile in the background
+        # a first use: the kernels compile in the background (moving obstacles: numpy anyway)
+        reference = compiled.supports_obstacles(problem) and compiled.building(problem.space)
         try:
             repair_args = {"sides": sides, "seed": seed, "plan_time": plan_time}
             traj = _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, repair_args,

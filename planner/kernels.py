@@ -1656,7 +1656,7 @@ def prepare(kernels: dict, gid: int, what: str) -> bool:
             return False
         pending = [k for k in todo if not _is_compiled(*_kernel(k))]
         if pending and any(_in_cache(*_kernel(k)) is not True for k in pending):
-            with _group_lock(gid):
+            with _group_lock(gid, what):
                 return _compile_pending(todo, pending, kernels, gid, what)
         return _compile_pending(todo, pending, kernels, gid, what)
 
@@ -1907,46 +1907,30 @@ def build_finished(gid) -> None:
     logger.info("background build of %s finished in %.1f s", b["what"], dt)
 
 
-def uncompiled(dispatchers) -> bool:
-    """Whether one of these ``njit(cache=True)`` dispatchers (compiled on their first call,
-    with the types of that call) has neither an overload in this process nor an entry in
-    numba's disk cache: its first call will compile it."""
-    for d in dispatchers:
-        try:
-            if d.overloads:
-                continue
-            if not d._cache._cache_file._load_index():
-                return True
-        except Exception:  # NUMBA_DISABLE_JIT (plain functions), caching off, numba's private API changed
-            return False
-    return False
-
-
-def announce(what: str) -> None:
-    """One line on stderr and on the logger: ``what`` compiles in this solve."""
-    print(f"planner: compiling {what} (first use after installing; cached afterwards); this solve includes it",
-          file=sys.stderr, flush=True)
-    logger.info("compiling %s in this process (first use)", what)
-
-
 @contextlib.contextmanager
-def _group_lock(gid):
-    """Hold group ``gid``'s build lock while this process compiles its kernels (so that no
-    background build starts on them meanwhile); if a build holds it, say so on stderr and
-    wait until it ends (its kernels are then in the cache)."""
+def _group_lock(gid, what: str):
+    """Hold group ``gid``'s build lock while this process compiles its kernels ``what`` (so
+    that no background build starts on them meanwhile); if a build holds it, say so on
+    stderr and wait until it ends (its kernels are then in the cache)."""
     path = _lock_path(gid)
     if path is None:
         yield
         return
-    fd = _try_lock(path, exclusive=True)
-    if fd is None:
-        print(f"planner: waiting for the background build of group {gid}'s kernels ...", file=sys.stderr, flush=True)
-        logger.info("waiting for the background build of group %s's kernels", gid)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError:  # pragma: no cover
+        fd = None
+    if fd is not None:
         try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-            fcntl.flock(fd, fcntl.LOCK_EX)  # blocks until the build's processes have ended
-        except OSError:  # pragma: no cover
-            fd = None
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            print(f"planner: waiting for the background build of {what} ...", file=sys.stderr, flush=True)
+            logger.info("waiting for the background build of %s", what)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX)  # blocks until the build's processes have ended
+            except OSError:  # pragma: no cover
+                os.close(fd)
+                fd = None
     try:
         yield
     finally:

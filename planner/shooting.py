@@ -33,7 +33,7 @@ from scipy.sparse.linalg import splu
 
 from .direct import internal_waypoints, solve_direct
 from .discretisation import Mesh, evaluate_curve
-from . import flow_kernels
+from . import compiled, flow_kernels
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .flow_kernels import shooting_jacobian_blocks
 from .integrators import body_acceleration, flow
@@ -293,6 +293,11 @@ def solve_shooting(
     Raises:
         SolverError: Newton fails to drive the defects to zero.
     """
+    with compiled.fixed_dispatch():  # one path (compiled or numpy flows) for the whole solve
+        return _solve_shooting(problem, dt, guess, tol, max_iter, verbose, substeps, fd_step)
+
+
+def _solve_shooting(problem, dt, guess, tol, max_iter, verbose, substeps, fd_step) -> ShootingTrajectory:
     t_start = time.perf_counter()
     if not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise ProblemError(f"substeps: expected a positive integer, got {substeps!r}")
