@@ -287,3 +287,21 @@ def test_numpy_assembly_is_the_kernels(n, M):
     banded.assemble_banded(H, free, 0.3, ab[1], s[1])
     np.testing.assert_array_equal(ab[0], ab[1])
     np.testing.assert_array_equal(s[0], s[1])
+
+
+def test_a_build_process_compiles_a_constrained_kernel(tmp_path):
+    """A build process (the package imported without its __init__, as start_build runs it)
+    imports planner.constraint and compiles one of its kernels into an empty cache for
+    its declared signature, which the solving process then finds there."""
+    key = f"{compiled.__name__.rpartition('.')[0]}.constraint.sqp:local_forms@{compiled.CONSTRAINED_BUILD}"
+    code = textwrap.dedent(f"""
+        from planner import kernels
+        log = {str(tmp_path / 'build.log')!r}
+        child = kernels._start_child([{key!r}], log=log)
+        code = child.wait(timeout=600)
+        print(code, kernels.cached_state([{key!r}]))
+    """)
+    env = _env(str(tmp_path / "cache"))
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["0", "True"], (r.stdout, (tmp_path / "build.log").read_text())
