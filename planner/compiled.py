@@ -6,7 +6,10 @@ groups Rⁿ, SO(3), SE(2), SE(3) with any inertia, and their subclasses such as 
 Unicycle) and the obstacles that declare a ``kernel_kind`` ("sphere", and "orientation"
 on a space with rotations), static ones only; the rest uses the numpy reference of
 :mod:`planner.discretisation` (the tests run both and compare). Setting the environment
-variable ``PLANNER_KERNELS=numpy`` forces the reference everywhere.
+variable ``PLANNER_KERNELS=numpy`` forces the reference everywhere. The unicycle's
+constrained transcription (:mod:`planner.constraint`) has kernels of its own
+(:data:`CONSTRAINED_KERNELS`, with numpy twins), dispatched by
+:func:`constrained_available` the same way.
 
 The kernels are compiled once per installation, one signature each, into numba's disk
 cache (later processes load them in a fraction of a second). On a first use
