@@ -118,19 +118,27 @@ _PARTS = {"direct": kernels.DIRECT_KERNELS, "flow": kernels.FLOW_KERNELS}
 def _look(gid: int, part: str) -> bool:
     if (part == "direct" and gid in _READY) or kernels.compile_mode() == "wait":
         return True
-    cached = kernels.cached_state([f"{q}@{gid}" for q in _PARTS[part]])
+    both = {k: c for part in _PARTS.values() for k, c in part.items()}  # the build makes both parts
+    return _look_build(_PARTS[part], gid, both, f"the kernels for {_GROUP_NAMES[gid]}", report=part == "direct")
+
+
+def _look_build(needed: dict, build_id: int, builds: dict, what: str, report: bool = True) -> bool:
+    """Whether the kernels ``needed`` (``{"module:name": cost}``) of build ``build_id`` are
+    usable now: in the cache (said once if ``report``), or to be compiled in this process
+    (no disk cache; this process's build ended without them); False while a build runs,
+    or once this starts one (of ``builds``, announced as ``what``)."""
+    cached = kernels.cached_state([f"{q}@{build_id}" for q in needed])
     if cached is None:  # no disk cache: a background build could not hand them over
         return True
     if cached:
-        if part == "direct":
-            kernels.build_finished(gid)
+        if report:
+            kernels.build_finished(build_id)
         return True
-    if kernels.build_running(gid):
+    if kernels.build_running(build_id):
         return False
-    if gid in kernels._BUILDS:  # this process's build ended without them: compile here
+    if build_id in kernels._BUILDS:  # this process's build ended without them: compile here
         return True
-    both = {k: c for part in _PARTS.values() for k, c in part.items()}  # the build makes both parts
-    return not kernels.start_build(both, gid, f"the kernels for {_GROUP_NAMES[gid]}")
+    return not kernels.start_build(builds, build_id, what)
 
 
 #: the kernels that do not depend on the group (the global system's assembly, the
@@ -191,17 +199,7 @@ def _look_constrained() -> bool:
         if kernels.prepare(CONSTRAINED_KERNELS, CONSTRAINED_BUILD, what):
             COMPILED_CONSTRAINED = True
         return True
-    cached = kernels.cached_state([f"{q}@{CONSTRAINED_BUILD}" for q in CONSTRAINED_KERNELS])
-    if cached is None:
-        return True
-    if cached:
-        kernels.build_finished(CONSTRAINED_BUILD)
-        return True
-    if kernels.build_running(CONSTRAINED_BUILD):
-        return False
-    if CONSTRAINED_BUILD in kernels._BUILDS:  # this process's build ended without them: compile here
-        return True
-    return not kernels.start_build(CONSTRAINED_KERNELS, CONSTRAINED_BUILD, what)
+    return _look_build(CONSTRAINED_KERNELS, CONSTRAINED_BUILD, CONSTRAINED_KERNELS, what)
 
 
 def assemble_gradient(grad: np.ndarray, free: np.ndarray, out: np.ndarray) -> None:

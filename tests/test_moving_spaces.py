@@ -23,13 +23,14 @@ import pinocchio as pin
 import pytest
 
 import planner
-from planner.constraint.transcription import GTAU, GW, Layout, curve, evaluate
+from planner.constraint.transcription import GTAU, GW, curve, evaluate
 from planner.direct import _clear, _retract
 from planner.discretisation import Mesh, evaluate_curve
 from planner.integrators import vector_field
 from planner.joint_space import JointSpace
 from planner.robot_collision import RobotCollision
 from planner import kernels
+from twins.unicycle_problems import small_layout
 
 T1K = np.linspace(0.0, 2.0, 2001)
 
@@ -45,20 +46,8 @@ def _unicycle_crossing(velocity=(0.0, 2.0)):
 
 @pytest.fixture(scope="module")
 def uni_small():
-    sp = planner.Unicycle(1.3, 0.7)
-    obs = [planner.Sphere([1.0, -0.6], 0.3, 0.4, velocity=[0.2, 0.5]), planner.Sphere([0.3, 0.6], 0.2, 0.2)]
-    pr = planner.Problem(sp, [0.0, 0.6, 1.2], [np.array([0.0, 0.0, 0.2]), np.array([1.0, 0.3, 0.5]),
-                                               np.array([2.0, 1.0, 0.9])],
-                         [1.5, 0, 0.3], [1.2, 0, -0.4], sigma=0.7, obstacles=obs)
-    lay = Layout(pr, Mesh.build(pr.times, 0.2))
-    rng = np.random.default_rng(0)
-    K = lay.K
-    X = np.linspace(pr.waypoints[0], pr.waypoints[-1], K) + 0.05 * rng.normal(size=(K, 3))
-    V = np.array([1.5, 0.1, 0.3]) + 0.2 * rng.normal(size=(K, 3))
-    A, S = 0.3 * rng.normal(size=(K, 3)), 0.3 * rng.normal(size=(K, 3))
-    z = lay.pack(X, V, A, S, S + 0.1)
-    mu = rng.normal(size=(lay.M, 3))
-    return pr, lay, z, mu
+    return small_layout([planner.Sphere([1.0, -0.6], 0.3, 0.4, velocity=[0.2, 0.5]),
+                         planner.Sphere([0.3, 0.6], 0.2, 0.2)])
 
 
 def test_unicycle_moving_disk_cost_is_the_quadrature_at_the_moving_centre(uni_small):

@@ -6,25 +6,14 @@ import pytest
 
 import planner
 from planner.constraint import sqp, sqp_reference
-from planner.constraint.transcription import Layout, evaluate
-from planner.discretisation import Mesh
-from planner.problem import Problem
-from planner.unicycle import Unicycle
+from planner.constraint.transcription import evaluate
+from twins.unicycle_problems import small_layout
 
 
 def _case(seed: int, level: int, dt: float = 0.1):
-    sp = Unicycle(1.3, 0.7)
-    pr = Problem(sp, [0.0, 0.6, 1.2], [np.array([0.0, 0.0, 0.2]), np.array([1.0, 0.3, 0.5]), np.array([2.0, 1.0, 0.9])],
-                 [1.5, 0, 0.3], [1.2, 0, -0.4], sigma=0.7,
-                 obstacles=[planner.Sphere([1.0, -0.2], 0.3, 0.4), planner.Sphere([0.3, 0.6], 0.2, 0.2)])
-    lay = Layout(pr, Mesh.build(pr.times, dt))
-    rng = np.random.default_rng(seed)
-    K = lay.K
-    X = np.linspace(pr.waypoints[0], pr.waypoints[-1], K) + 0.05 * rng.normal(size=(K, 3))
-    V = np.array([1.5, 0.1, 0.3]) + 0.2 * rng.normal(size=(K, 3))
-    A, S = 0.3 * rng.normal(size=(K, 3)), 0.3 * rng.normal(size=(K, 3))
-    z = lay.pack(X, V, A, S, S + 0.1)
-    mu = rng.normal(size=(lay.M, 3))
+    _, lay, z, mu = small_layout([planner.Sphere([1.0, -0.2], 0.3, 0.4), planner.Sphere([0.3, 0.6], 0.2, 0.2)],
+                                 dt, seed)
+    rng = np.random.default_rng(seed + 1000)
     ev = evaluate(lay, z, level, mu)
     assert ev.feasible
     return lay, ev, mu, rng

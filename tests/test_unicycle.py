@@ -9,8 +9,7 @@ import planner
 from planner.constraint import shooting as cshoot
 from planner.constraint.conditions import body_residual, residual_data
 from planner.constraint.solve import relaxed_problem
-from planner.constraint.transcription import Layout, evaluate
-from planner.discretisation import Mesh
+from planner.constraint.transcription import evaluate
 from planner.errors import ProblemError, SolverError
 from paper_data import (
     build_printed_problem,
@@ -22,6 +21,7 @@ from paper_data import (
 from planner.problem import Problem
 from planner.unicycle import Unicycle, UnicycleTrajectory, unicycle_residual
 from twins import unicycle_dense, unicycle_numpy
+from twins.unicycle_problems import small_layout
 
 
 @pytest.fixture(scope="module")
@@ -163,19 +163,7 @@ def test_guess_accepts_se2_unicycle_trajectories_and_arrays(paper):
 # ---- the constrained transcription ---------------------------------------------------------
 @pytest.fixture(scope="module")
 def small():
-    sp = Unicycle(1.3, 0.7)
-    pr = Problem(sp, [0.0, 0.6, 1.2], [np.array([0.0, 0.0, 0.2]), np.array([1.0, 0.3, 0.5]), np.array([2.0, 1.0, 0.9])],
-                 [1.5, 0, 0.3], [1.2, 0, -0.4], sigma=0.7,
-                 obstacles=[planner.Sphere([1.0, -0.2], 0.3, 0.4), planner.Sphere([0.3, 0.6], 0.2, 0.2)])
-    lay = Layout(pr, Mesh.build(pr.times, 0.2))
-    rng = np.random.default_rng(0)
-    K = lay.K
-    X = np.linspace(pr.waypoints[0], pr.waypoints[-1], K) + 0.05 * rng.normal(size=(K, 3))
-    V = np.array([1.5, 0.1, 0.3]) + 0.2 * rng.normal(size=(K, 3))
-    A, S = 0.3 * rng.normal(size=(K, 3)), 0.3 * rng.normal(size=(K, 3))
-    z = lay.pack(X, V, A, S, S + 0.1)
-    mu = rng.normal(size=(lay.M, 3))
-    return pr, lay, z, mu
+    return small_layout([planner.Sphere([1.0, -0.2], 0.3, 0.4), planner.Sphere([0.3, 0.6], 0.2, 0.2)])
 
 
 def test_kernel_derivatives_fd(small):

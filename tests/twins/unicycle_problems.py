@@ -70,3 +70,26 @@ def random_problem(seed: int, min_clear: float = 0.3) -> planner.Problem:
 
 def random_problems(seeds) -> list[tuple[int, planner.Problem]]:
     return [(int(s), random_problem(int(s))) for s in seeds]
+
+
+def small_layout(obstacles, dt: float = 0.2, seed: int = 0):
+    """A small unicycle problem (three waypoints over 1.2 s, m = 1.3, J = 0.7, σ = 0.7,
+    the given disks) with its constrained transcription's layout on a mesh of step ``dt``
+    and seeded random nodal unknowns near the straight path (vy ≠ 0: a relaxed curve of
+    the continuation) and defect multipliers: (problem, layout, z, mu)."""
+    from planner.constraint.transcription import Layout
+    from planner.discretisation import Mesh
+
+    sp = planner.Unicycle(1.3, 0.7)
+    pr = planner.Problem(sp, [0.0, 0.6, 1.2], [np.array([0.0, 0.0, 0.2]), np.array([1.0, 0.3, 0.5]),
+                                               np.array([2.0, 1.0, 0.9])],
+                         [1.5, 0, 0.3], [1.2, 0, -0.4], sigma=0.7, obstacles=obstacles)
+    lay = Layout(pr, Mesh.build(pr.times, dt))
+    rng = np.random.default_rng(seed)
+    K = lay.K
+    X = np.linspace(pr.waypoints[0], pr.waypoints[-1], K) + 0.05 * rng.normal(size=(K, 3))
+    V = np.array([1.5, 0.1, 0.3]) + 0.2 * rng.normal(size=(K, 3))
+    A, S = 0.3 * rng.normal(size=(K, 3)), 0.3 * rng.normal(size=(K, 3))
+    z = lay.pack(X, V, A, S, S + 0.1)
+    mu = rng.normal(size=(lay.M, 3))
+    return pr, lay, z, mu
