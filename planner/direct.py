@@ -51,6 +51,9 @@ MU_FIRST = 1e-4
 RHO_GOOD = 0.5
 #: step tolerance of the ladder's coarse levels (their solutions only start the next level)
 COARSE_TOL = 1e-3
+#: step tolerance of the obstacle-free level: like a coarse level's, its solution only
+#: starts the level with the obstacles (after the repair where it crosses one)
+FREE_TOL = COARSE_TOL
 #: Gauss–Newton's contraction rate above which a full step leads to Newton
 NEWTON_RATE = 0.3
 #: below this estimated extra cost [µs] of the matrix, Newton rebuilds it at every step
@@ -694,7 +697,7 @@ def _initial_data_evaluated(problem: Problem, mesh: Mesh, W, log_segments, max_i
     if not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
         ev = None
         free = problem.without_obstacles()
-        X, V, A, _ = gauss_newton(free, mesh, X, V, A, tol=1e-7, max_iter=max_iter, label="direct/free")
+        X, V, A, _ = gauss_newton(free, mesh, X, V, A, tol=FREE_TOL, max_iter=max_iter, label="direct/free")
         if not _clear(problem, mesh, X, V, A):
             X, V, A = _repair(problem, mesh, X, V, A, repair_args)
     return X, V, A, ev

@@ -229,3 +229,34 @@ def test_kept_gauss_newton_matrix_is_newton_less_its_correction(kind, monkeypatc
     np.testing.assert_allclose(corr, np.swapaxes(corr, -1, -2), rtol=0, atol=1e-12 * np.max(np.abs(ev.hessian)))
     # (on Rⁿ only the spheres' terms beyond their PSD part)
     assert np.max(np.abs(corr)) > (1e-9 if kind == "rn" else 1e-3) * np.max(np.abs(ev.hessian))
+
+
+def _levels(problem, dt):
+    """(label, iterations, |g| history) of each level of a direct solve."""
+    rows = []
+    orig = direct._gauss_newton
+
+    def rec(*a, **k):
+        out = orig(*a, **k)
+        rows.append((out[3].method, out[3].iterations, out[3].notes["gnorms"]))
+        return out
+
+    direct._gauss_newton = rec
+    try:
+        planner.solve(problem, method="direct", dt=dt)
+    finally:
+        direct._gauss_newton = orig
+    return rows
+
+
+@pytest.mark.parametrize("name", ["se3_two_spheres", "planar_body", "so3_forbidden"])
+def test_paper_examples_levels_iterations(name):
+    """Issue 17's target, default settings, dt = 0.01: ≤ 5 iterations on every level of the
+    paper SE(3) example and the planar body; on the SO(3) example on its free and fine
+    levels (its coarse level takes 11, not met). The obstacle-free levels stop at the
+    coarse levels' tolerance (before: 8 iterations on the SO(3) and planar free levels)."""
+    rows = _levels(planner.bundled(name).problem, 0.01)
+    for label, its, _ in rows:
+        if not (name == "so3_forbidden" and label == "direct/coarse"):
+            assert its <= 5, rows
+    assert any(label == "direct/free" for label, _, _ in rows) == (name != "se3_two_spheres")
