@@ -1,7 +1,9 @@
 """Iterations of the direct solver per ladder level on the paper's examples, with |g|
 per iteration (the convergence order near the minimum).
 
-    python benchmarks/bench_newton.py [--dt 0.01] [--json out.json]
+    python benchmarks/bench_newton.py [--dt 0.01] [--json out.json] [--correct]
+
+``--correct``: with the Newton steps' defect correction (planner.direct.CORRECT_NEWTON_STEPS).
 """
 
 from __future__ import annotations
@@ -64,7 +66,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dt", type=float, default=0.01)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--correct", action="store_true", help="the Newton steps' defect correction")
     args = ap.parse_args(argv)
+    direct.CORRECT_NEWTON_STEPS = args.correct
     out = {}
     for name, pb in examples().items():
         rows = levels(pb, args.dt)

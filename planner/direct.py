@@ -21,6 +21,12 @@ mesh, where Newton's matrix costs more, only once Gauss–Newton contracts slowl
 Levenberg–Marquardt shift H + μ|diag H| if even that matrix is not positive definite, or
 after a shortened step; it is dropped after a full step whose decrease the model predicted
 (the ratio of actual to predicted decrease near 1), else it decays by ×10 per full step.
+With :data:`CORRECT_NEWTON_STEPS` (off by default), Newton steps get one defect correction
+with the gradient's directional derivative along the step in the solver's retraction (one
+more gradient evaluation, :func:`_corrected_step`): the second variation is the Jacobian of
+that system only up to the interpolation error, which makes the coarse levels' Newton tails
+linear (×0.05–0.07 per step at h ≈ 0.1); corrected, they are quadratic, but each correction
+costs about what the iteration it saves does (benchmarks/results/newton.md, 2026-12-24).
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from scipy.linalg.lapack import dpbtrf, dpbtrs
 
 from . import compiled, kernels
 from .discretisation import Mesh, _evaluate, evaluate_curve, fine_clearance
+from .groups import Euclidean
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .progress import report
 from .problem import Problem
@@ -54,6 +61,13 @@ COARSE_TOL = 1e-3
 #: step tolerance of the obstacle-free level: like a coarse level's, its solution only
 #: starts the level with the obstacles (after the repair where it crosses one)
 FREE_TOL = COARSE_TOL
+#: the Newton steps' defect correction (:func:`_corrected_step`; off by default: on the
+#: paper's examples it saves at most the iterations it costs, see benchmarks/results/newton.md),
+#: the size max|εc| of its finite-difference step along c, and the relative correction below
+#: which a level stops correcting (its matrix is then as good as the Jacobian)
+CORRECT_NEWTON_STEPS = False
+CORRECTION_FD = 1e-6
+CORRECTION_MIN = 1e-2
 #: Gauss–Newton's contraction rate above which a full step leads to Newton
 NEWTON_RATE = 0.3
 #: below this estimated extra cost [µs] of the matrix, Newton rebuilds it at every step
@@ -223,6 +237,36 @@ def _retract_reference(space, X, V, A, c: np.ndarray, alpha: float):
     return Xn, Vn, An
 
 
+def _corrected_step(problem, mesh, fixed, X, V, A, g, c, cb, sc):
+    """One defect correction of the Newton step c = −H⁻¹g: c + H⁻¹(−g − J c), J c the
+    directional derivative of the gradient in the solver's retraction (one gradient
+    evaluation at x·Exp(εc), forward difference). Returns (step, relative correction
+    max|δc|/max|c|, or None where the point off the curve was not evaluated).
+
+    H, the second variation along the Hermite field of the step, is not that Jacobian:
+    the retraction moves the curve by a field equal to the Hermite field only up to the
+    interpolation error (O(h²) for smooth steps, O(1) next to the pinned knots; see
+    tests/test_newton.py), so the plain Newton iteration converges linearly at that rate
+    (≈ 0.05–0.07 per step on the ladder's coarse levels, h ≈ 0.1), on top of its quadratic
+    term. With J c exact the corrected step is the Newton step of the retracted system up to
+    (‖I − H⁻¹J‖)², which restores the quadratic convergence."""
+    cn = float(np.abs(c).max())
+    if not cn > 0:
+        return c, None
+    eps = CORRECTION_FD / cn
+    Xe, Ve, Ae = _retract(problem.space, X, V, A, c, eps)
+    eve = _evaluate(problem, mesh, Xe, Ve, Ae, True, False)
+    if not eve.feasible:
+        return c, None
+    r = -g - (_assemble_gradient(eve, fixed) - g) / eps
+    dc = sc * dpbtrs(cb, sc * r, lower=1)[0]
+    q = float(np.abs(dc).max()) / cn
+    cc = c + dc
+    if q > 0.5 or not float(g @ cc) < 0:  # not a small correction, or no descent: the plain step
+        return c, q
+    return cc, q
+
+
 def gauss_newton(
     problem: Problem,
     mesh: Mesh,
@@ -295,6 +339,11 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     else:
         mode = "newton" if can_newton and (cheap or strategy == "lm") else "gauss-newton"
     switches = 0
+    # Newton steps get the defect correction until it proves negligible (not on Rⁿ, where the
+    # curve is linear in the nodal data and the matrix is the Jacobian)
+    correct = CORRECT_NEWTON_STEPS and can_newton and not isinstance(space, Euclidean)
+    corrections = 0
+    factor_mu = MU_MIN
     for it in range(1, max_iter + 1):
         if factor is None:
             if ev.hessian is None or (builtin and ev.matrix_kind != mode):
@@ -318,6 +367,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             if info_ != 0:
                 break
             factor = (cb, sc)
+            factor_mu = damping  # (the correction needs an unshifted matrix)
             fresh = True
         else:
             g = _assemble_gradient(ev, fixed)
@@ -326,6 +376,11 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         trace.append(gnorm)
         cb, sc = factor
         c = sc * dpbtrs(cb, -sc * g, lower=1)[0]
+        if correct and mode == "newton" and factor_mu <= MU_MIN:
+            c, q = _corrected_step(problem, mesh, fixed, X, V, A, g, c, cb, sc)
+            corrections += 1
+            if q is not None and q < CORRECTION_MIN:
+                correct = False
         slope = float(g @ c)
         if slope >= 0 and not fresh:  # the old matrix gives no descent: rebuild it
             factor = None
@@ -418,6 +473,8 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         notes["shifts"] = shifts
     if switches:
         notes["switches"] = switches
+    if corrections:
+        notes["corrections"] = corrections
     converged = met or step_norm < 1e-6 * (1 + float(np.abs(V).max())) or gnorm < 1e-8 * (1 + ev.cost)
     info = SolverInfo(method=label, iterations=it, residual=gnorm, cost_history=history, converged=converged, notes=notes)
     return X, V, A, info, ev

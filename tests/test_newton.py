@@ -231,6 +231,44 @@ def test_kept_gauss_newton_matrix_is_newton_less_its_correction(kind, monkeypatc
     assert np.max(np.abs(corr)) > (1e-9 if kind == "rn" else 1e-3) * np.max(np.abs(ev.hessian))
 
 
+@pytest.mark.parametrize("kind", KINDS)
+def test_corrected_step_solves_the_retracted_newton_system(kind, monkeypatch):
+    """The defect correction (:func:`planner.direct._corrected_step`) makes the step solve
+    the linearised system of the retraction, g + J c = 0 (J c: central differences of the
+    gradient along c), to the square of the plain step's defect: the plain step −H⁻¹g is
+    off by the matrix's O(h²) interpolation error (off Rⁿ), the corrected one by its square."""
+    from scipy.linalg.lapack import dpbtrf, dpbtrs
+
+    monkeypatch.setenv("PLANNER_KERNELS", "numpy")
+    problem = _problem(kind)
+    mesh = Mesh.build(problem.times, 0.1)
+    X, V, A = direct.geodesic_guess(problem, mesh, direct.internal_waypoints(problem))
+    X, V, A, _ = direct.gauss_newton(problem, mesh, X, V, A, max_iter=2)
+    lay = direct._Layout(problem, mesh)
+    ev = _evaluate_reference(problem, mesh, X, V, A, True, "newton")
+    g, ab, sc = direct._assemble(ev, lay, 0.0)
+    cb, info = dpbtrf(ab, lower=1)
+    assert info == 0
+    c = sc * dpbtrs(cb, -sc * g, lower=1)[0]
+    cc, q = direct._corrected_step(problem, mesh, lay, X, V, A, g, c, cb, sc)
+
+    def defect(s):
+        e = 1e-5 / np.max(np.abs(s))
+        gp = _gradient(problem, mesh, *direct._retract_reference(problem.space, X, V, A, s, e))
+        gm = _gradient(problem, mesh, *direct._retract_reference(problem.space, X, V, A, s, -e))
+        return float(np.max(np.abs((g + (gp - gm) / (2 * e))[lay.free])) / np.max(np.abs(g[lay.free])))
+
+    plain, corrected = defect(c), defect(cc)
+    if kind == "rn":  # the curve is linear in the nodal data: H is the Jacobian
+        # (the correction is the forward difference's error: harmless)
+        assert plain < 1e-6 and corrected < 1e-4 and q < 1e-6, (plain, corrected, q)
+    else:
+        # measured (h = 0.1): plain 1.2e-4 (SO(3)), 9.8e-4 (SE(2)), 2.0e-4 (SE(3)); corrected
+        # 3.7e-7, 6.2e-6, 4.0e-6 (the forward difference's rounding is most of it on SE(3))
+        assert plain > 5e-5 and corrected < 0.05 * plain, (plain, corrected)
+        assert q == pytest.approx(np.max(np.abs(cc - c)) / np.max(np.abs(c)))
+
+
 def _levels(problem, dt):
     """(label, iterations, |g| history) of each level of a direct solve."""
     rows = []
@@ -260,3 +298,20 @@ def test_paper_examples_levels_iterations(name):
         if not (name == "so3_forbidden" and label == "direct/coarse"):
             assert its <= 5, rows
     assert any(label == "direct/free" for label, _, _ in rows) == (name != "se3_two_spheres")
+
+
+@pytest.mark.parametrize("name", ["se3_two_spheres", "se3_hector", "planar_body"])
+def test_corrected_newton_levels_converge_in_five_iterations(name, monkeypatch):
+    """With the defect correction (:data:`planner.direct.CORRECT_NEWTON_STEPS`): ≤ 5
+    iterations on every level at dt = 0.01, hector's coarse level included, and on the SE(3)
+    coarse levels, which end with Newton steps, a last |g| contraction below 1e-2 (without
+    it the Newton tails contract linearly, ×0.05–0.07 per step: hector's coarse level
+    0.22 → 1.2e-2 → 8.6e-4 in 6 iterations; corrected 12 → 0.22 → 1.1e-4 in 5)."""
+    monkeypatch.setattr(direct, "CORRECT_NEWTON_STEPS", True)
+    rows = _levels(planner.bundled(name).problem, 0.01)
+    assert all(its <= 5 for _, its, _ in rows), rows
+    for label, its, gn in rows:
+        if label.endswith("coarse") and name.startswith("se3"):
+            # (uncorrected: paper 0.90 → 1.6e-2, hector 1.2e-2 → 8.6e-4; corrected 1.8e-3 →
+            # 4.5e-6, 0.22 → 1.1e-4)
+            assert gn[-1] < 1e-2 * gn[-2] and gn[-1] < 1e-3, (label, gn)
