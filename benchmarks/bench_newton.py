@@ -3,13 +3,14 @@ per iteration (the convergence order near the minimum).
 
     python benchmarks/bench_newton.py [--dt 0.01] [--json out.json] [--correct]
 
-``--correct``: with the Newton steps' defect correction (planner.direct.CORRECT_NEWTON_STEPS).
+``--correct``: with the Newton steps' defect correction (``PLANNER_NEWTON=corrected``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 
@@ -68,7 +69,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--correct", action="store_true", help="the Newton steps' defect correction")
     args = ap.parse_args(argv)
-    direct.CORRECT_NEWTON_STEPS = args.correct
+    if args.correct:
+        os.environ["PLANNER_NEWTON"] = "corrected"
     out = {}
     for name, pb in examples().items():
         rows = levels(pb, args.dt)

@@ -30,6 +30,7 @@ import threading
 import time
 from collections.abc import MutableMapping
 
+import numba
 import numpy as np
 
 from . import banded, kernels
@@ -76,25 +77,31 @@ def fixed_dispatch():
     """Within the block (a solve) this thread's dispatch does not look at a running build
     again: the whole solve takes one path (the numpy reference if it started on it), so
     its iterations do not depend on when the build ends."""
-    old = getattr(_FIXED, "on", False)
-    _FIXED.on = True
+    outer = getattr(_FIXED, "answers", None)
+    if outer is None:
+        _FIXED.answers = {}
     try:
         yield
     finally:
-        _FIXED.on = old
+        if outer is None:
+            _FIXED.answers = None
 
 
 def _available(key, look) -> bool:
     """The cached answer for ``key``, looked at again (``look()``) while False, at most every
-    :data:`planner.kernels.BUILD_POLL_S` s and not within :func:`fixed_dispatch`."""
+    :data:`planner.kernels.BUILD_POLL_S` s; within :func:`fixed_dispatch` the block's first
+    answer for ``key`` (even if another thread sees the build end meanwhile)."""
+    fixed = getattr(_FIXED, "answers", None)
+    if fixed is not None and key in fixed:
+        return fixed[key]
     state = _AVAILABLE.get(key)
-    if state:
-        return True
-    now = time.monotonic()
-    if state is False and (getattr(_FIXED, "on", False) or now - _LOOKED[key] < kernels.BUILD_POLL_S):
-        return False
-    _LOOKED[key] = now
-    state = _AVAILABLE[key] = look()
+    if not state:
+        now = time.monotonic()
+        if state is None or now - _LOOKED[key] >= kernels.BUILD_POLL_S:
+            _LOOKED[key] = now
+            state = _AVAILABLE[key] = look()
+    if fixed is not None:
+        fixed[key] = state
     return state
 
 
@@ -178,7 +185,7 @@ CONSTRAINED_KERNELS = {f"{__name__.rpartition('.')[0]}.constraint.{k}": c for k,
     ("shooting:dense", 2.3), ("sqp:assemble_kkt", 1.6), ("sqp:kkt_scaling", 1.1), ("shooting:_rk4", 1.0),
     ("sqp:lagrangian_gradient", 0.4), ("sqp:local_forms", 0.3))}
 #: the build id (lock, log, ``"module:name@id"`` keys) of :data:`CONSTRAINED_KERNELS`
-CONSTRAINED_BUILD = -2
+CONSTRAINED_BUILD = "constrained"
 #: True once this process compiled the constrained kernels (``PLANNER_COMPILE=wait``)
 COMPILED_CONSTRAINED = False
 
@@ -189,17 +196,28 @@ def constrained_available() -> bool:
     while a background build compiles them (a first use starts it); with
     ``PLANNER_COMPILE=wait`` this process compiles them on the first look
     (:func:`planner.kernels.prepare`: two processes on two cores, a line on stderr)."""
-    return enabled() and _available("constrained", _look_constrained)
+    return enabled() and not numba.config.DISABLE_JIT and _available("constrained", _look_constrained)
+
+
+def constrained(compiled_impl, twin):
+    """``compiled_impl`` (a module or function of compiled constrained kernels) if
+    :func:`constrained_available`, else its numpy ``twin``."""
+    return compiled_impl if constrained_available() else twin
 
 
 def _look_constrained() -> bool:
     global COMPILED_CONSTRAINED
     what = "the unicycle's kernels"
-    if kernels.compile_mode() == "wait":
-        if kernels.prepare(CONSTRAINED_KERNELS, CONSTRAINED_BUILD, what):
-            COMPILED_CONSTRAINED = True
-        return True
-    return _look_build(CONSTRAINED_KERNELS, CONSTRAINED_BUILD, CONSTRAINED_KERNELS, what)
+    if kernels.compile_mode() != "wait":
+        use = _look_build(CONSTRAINED_KERNELS, CONSTRAINED_BUILD, CONSTRAINED_KERNELS, what)
+        keys = [f"{q}@{CONSTRAINED_BUILD}" for q in CONSTRAINED_KERNELS]
+        if not use or kernels.cached_state(keys) is True:
+            return use
+    # compiled in this process (wait mode, no disk cache, or a build that ended without
+    # them): announced, two processes on two cores
+    if kernels.prepare(CONSTRAINED_KERNELS, CONSTRAINED_BUILD, what):
+        COMPILED_CONSTRAINED = True
+    return True
 
 
 def assemble_gradient(grad: np.ndarray, free: np.ndarray, out: np.ndarray) -> None:
@@ -224,12 +242,8 @@ def supports(problem) -> bool:
     """True if the problem's space and obstacles have compiled kernels: static obstacles
     that declare ``kernel_kind`` "sphere" (on a space with a position), or "orientation"
     on a space with rotations (SO(3), SE(3))."""
-    return supports_space(problem.space) and supports_obstacles(problem)
-
-
-def supports_obstacles(problem) -> bool:
-    """True if the kernels cover the problem's obstacles (static, of a declared
-    ``kernel_kind`` the space's kernels handle; see :func:`supports`)."""
+    if not supports_space(problem.space):
+        return False
     rot = kernel_id(problem.space) in (kernels.SO3, kernels.SE3)
     for ob in problem.obstacles:
         kind = getattr(ob, "kernel_kind", None)
@@ -244,11 +258,14 @@ def _coo(T: np.ndarray, tol: float = 0.0):
     return np.ascontiguousarray(idx.astype(np.int64)), np.ascontiguousarray(T[tuple(idx.T)])
 
 
-def _arr(a, dtype=float) -> np.ndarray:
+def kernel_array(a, dtype=float) -> np.ndarray:
     """``a`` as the kernels take it: C-contiguous, of ``dtype``, writeable (a copy only if
     needed), so every call matches the kernel's one compiled signature."""
     a = np.ascontiguousarray(a, dtype=dtype)
     return a if a.flags.writeable else a.copy()
+
+
+_arr = kernel_array
 
 
 class SpaceConstants:

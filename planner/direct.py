@@ -21,7 +21,7 @@ mesh, where Newton's matrix costs more, only once Gauss–Newton contracts slowl
 Levenberg–Marquardt shift H + μ|diag H| if even that matrix is not positive definite, or
 after a shortened step; it is dropped after a full step whose decrease the model predicted
 (the ratio of actual to predicted decrease near 1), else it decays by ×10 per full step.
-With :data:`CORRECT_NEWTON_STEPS` (off by default), Newton steps get one defect correction
+With ``PLANNER_NEWTON=corrected`` (off by default), Newton steps get one defect correction
 with the gradient's directional derivative along the step in the solver's retraction (one
 more gradient evaluation, :func:`_corrected_step`): the second variation is the Jacobian of
 that system only up to the interpolation error, which makes the coarse levels' Newton tails
@@ -39,8 +39,8 @@ from scipy.linalg.lapack import dpbtrf, dpbtrs
 
 from . import compiled, kernels
 from .discretisation import Mesh, _evaluate, evaluate_curve, fine_clearance
-from .groups import Euclidean
 from .errors import ProblemError, SolverDiagnostics, SolverError
+from .groups import Euclidean
 from .progress import report
 from .problem import Problem
 from .trajectory import SolverInfo, Trajectory
@@ -61,11 +61,11 @@ COARSE_TOL = 1e-3
 #: step tolerance of the obstacle-free level: like a coarse level's, its solution only
 #: starts the level with the obstacles (after the repair where it crosses one)
 FREE_TOL = COARSE_TOL
-#: the Newton steps' defect correction (:func:`_corrected_step`; off by default: on the
-#: paper's examples it saves at most the iterations it costs, see benchmarks/results/newton.md),
-#: the size max|εc| of its finite-difference step along c, and the relative correction below
-#: which a level stops correcting (its matrix is then as good as the Jacobian)
-CORRECT_NEWTON_STEPS = False
+#: the Newton steps' defect correction (:func:`_corrected_step`, ``PLANNER_NEWTON=corrected``;
+#: off by default: on the paper's examples it saves at most the iterations it costs, see
+#: benchmarks/results/newton.md): the size max|εc| of its finite-difference step along c,
+#: and the relative correction below which a level stops correcting (its matrix is then as
+#: good as the Jacobian)
 CORRECTION_FD = 1e-6
 CORRECTION_MIN = 1e-2
 #: Gauss–Newton's contraction rate above which a full step leads to Newton
@@ -165,9 +165,17 @@ def _assemble_gradient(ev, layout: _Layout):
 
 def _strategy() -> str:
     """The matrix strategy, PLANNER_NEWTON (for the measurements, benchmarks/bench_newton.py):
-    "hybrid" (default; Newton with a Gauss–Newton fallback), "lm" (Newton with a
-    Levenberg–Marquardt shift only), "gn" (Gauss–Newton only, the solver before Newton)."""
-    return os.environ.get("PLANNER_NEWTON", "hybrid")
+    "hybrid" (default; Newton with a Gauss–Newton fallback), "corrected" (hybrid, with the
+    Newton steps' defect correction, :func:`_corrected_step`), "lm" (Newton with a
+    Levenberg–Marquardt shift only), "gn" (Gauss–Newton only, the solver before Newton).
+    Returns the matrix strategy ("corrected" is "hybrid"'s)."""
+    s = os.environ.get("PLANNER_NEWTON", "hybrid")
+    return "hybrid" if s == "corrected" else s
+
+
+def _corrects_steps() -> bool:
+    """Whether Newton steps get the defect correction (``PLANNER_NEWTON=corrected``)."""
+    return os.environ.get("PLANNER_NEWTON", "") == "corrected"
 
 
 def _cheap_matrix(mesh: Mesh) -> bool:
@@ -341,7 +349,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     switches = 0
     # Newton steps get the defect correction until it proves negligible (not on Rⁿ, where the
     # curve is linear in the nodal data and the matrix is the Jacobian)
-    correct = CORRECT_NEWTON_STEPS and can_newton and not isinstance(space, Euclidean)
+    correct = _corrects_steps() and can_newton and not isinstance(space, Euclidean)
     corrections = 0
     factor_mu = MU_MIN
     for it in range(1, max_iter + 1):
@@ -377,8 +385,9 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         cb, sc = factor
         c = sc * dpbtrs(cb, -sc * g, lower=1)[0]
         if correct and mode == "newton" and factor_mu <= MU_MIN:
-            c, q = _corrected_step(problem, mesh, fixed, X, V, A, g, c, cb, sc)
-            corrections += 1
+            cc, q = _corrected_step(problem, mesh, fixed, X, V, A, g, c, cb, sc)
+            corrections += cc is not c  # (applied; not where the plain step is kept)
+            c = cc
             if q is not None and q < CORRECTION_MIN:
                 correct = False
         slope = float(g @ c)
@@ -640,8 +649,9 @@ def solve_direct(
                                                  log_segments, sides)
     first = not compiled.COMPILING
     with compiled.fixed_dispatch():  # one path for the whole solve
-        # a first use: the kernels compile in the background (moving obstacles: numpy anyway)
-        reference = compiled.supports_obstacles(problem) and compiled.building(problem.space)
+        # a first use: the kernels compile in the background (the group operations use them
+        # whatever the obstacles are)
+        reference = compiled.building(problem.space)
         try:
             repair_args = {"sides": sides, "seed": seed, "plan_time": plan_time}
             traj = _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segments, repair_args,

@@ -65,6 +65,7 @@ import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
+from . import kernel_types as kt
 from .groups import _BDOT_TAYLOR, _BETA_TAYLOR, _C_TAYLOR, _TAYLOR_JINV
 
 EUCLIDEAN, SO3, SE2, SE3 = 0, 1, 2, 3
@@ -1540,10 +1541,10 @@ def curve_states(counter, nchunk, gate, se3, so3, se2, X, V, A, h, chart, k, Bt,
 # ---------------------------------------------------------------------------------------
 # one signature per kernel, compiled on first use
 # ---------------------------------------------------------------------------------------
-_f8, _i8 = types.float64, types.int64
-_F1, _F2, _F3 = (types.Array(_f8, d, "C") for d in (1, 2, 3))
-_I1, _I2 = types.Array(_i8, 1, "C"), types.Array(_i8, 2, "C")
-_B1 = types.Array(types.boolean, 1, "C")
+_f8, _i8 = kt.f8, kt.i8
+_F1, _F2, _F3 = kt.F1, kt.F2, kt.F3
+_I1, _I2 = kt.I1, kt.I2
+_B1 = kt.B1
 _COUNT = (_I1, _i8, _I1)  # the chunk counter, the number of chunks, the helpers' gate
 _G = object()  # where a signature takes the group markers
 #: the one signature each kernel is compiled for, per group (the group markers spliced in
@@ -1556,7 +1557,7 @@ SIGNATURES = {
                           _F2, _F1, _F1, _I1, _F2, _F1, _F1, _I1, types.boolean, types.boolean, types.boolean,
                           _F3, _F2, _F3, _F3, _F3, _F3, _F1, _F1, _B1, _F2),
     "assemble_gradient": (_F2, _B1, _F1),
-    "_assemble_banded_chunks": _COUNT + (_F3, _B1, _f8, types.Array(_f8, 2, "F"), _F1),
+    "_assemble_banded_chunks": _COUNT + (_F3, _B1, _f8, kt.FF2, _F1),
     "retract": (_G, _F2, _F2, _F2, _F1, _f8, _F2, _F2, _F2),
     "clearance_grid": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _F2, _F2, _F1, _I1, _F2, _F1, _I1, _F2),
     "curve_states": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _I1, _F3, _I2, _F1, _F2, _F2, _F2, _F2),
@@ -1601,11 +1602,12 @@ logger = logging.getLogger("planner.kernels")
 
 def _kernel(key: str):
     """(dispatcher, signature) of ``"module:name@gid"`` (a kernel of a module with
-    SIGNATURES, for group gid)."""
+    SIGNATURES, for group gid; a build id that is not a group's number, such as
+    ``"constrained"``, takes no group markers)."""
     qualname, gid = key.split("@")
     mod, name = qualname.split(":")
     m = importlib.import_module(mod)
-    return getattr(m, name), signature(m.SIGNATURES, name, int(gid))
+    return getattr(m, name), signature(m.SIGNATURES, name, int(gid) if gid.lstrip("-").isdigit() else gid)
 
 
 def _is_compiled(disp, sig) -> bool:
@@ -1784,7 +1786,9 @@ def compile_mode() -> str:
 def cached_state(keys) -> bool | None:
     """True if every kernel of ``keys`` (``"module:name@gid"``) is compiled in this process
     or in numba's disk cache, False if one is missing, None if that cannot be told
-    (caching off)."""
+    (caching off, or ``NUMBA_DISABLE_JIT``)."""
+    if numba.config.DISABLE_JIT:  # NUMBA_DISABLE_JIT: plain Python functions, nothing to build
+        return None
     for k in keys:
         disp, sig = _kernel(k)
         if _is_compiled(disp, sig):

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import tempfile
 import textwrap
+import threading
 
 import numpy as np
 import pytest
@@ -206,16 +207,25 @@ def dispatch(monkeypatch):
 
 def test_dispatch_follows_the_build(dispatch):
     """A first use starts one build (of the direct and the shooting kernels) and takes the
-    numpy path; it looks again between solves, not within one (fixed_dispatch); once the
-    cache holds them it uses them and stays there."""
+    numpy path; it looks again between solves; within one (fixed_dispatch) the first
+    answer stands, even when the build ends meanwhile or another thread sees it end; once
+    the cache holds them it uses them and stays there."""
     w = dispatch
     gid = kernels.SE3
     assert not compiled.kernels_available(gid) and not compiled.kernels_available(gid, "flow")
     assert len(w["started"]) == 1 and w["started"][0][0] == gid
     assert set(w["started"][0][1]) == set(kernels.DIRECT_KERNELS) | set(kernels.FLOW_KERNELS)
-    w["cached"], w["running"] = True, False
     with compiled.fixed_dispatch():
-        assert not compiled.kernels_available(gid)  # not within a solve
+        assert not compiled.kernels_available(gid)
+        w["cached"], w["running"] = True, False
+        other = []
+        t = threading.Thread(target=lambda: other.append(compiled.kernels_available(gid)))
+        t.start()
+        t.join()
+        assert other == [True]  # another thread, not in this solve: the kernels
+        with compiled.fixed_dispatch():  # nested: the outer block's answers
+            assert not compiled.kernels_available(gid)
+        assert not compiled.kernels_available(gid)  # not within this solve
     assert compiled.kernels_available(gid)
     w["cached"] = False
     assert compiled.kernels_available(gid)  # never back
@@ -233,6 +243,31 @@ def test_constrained_dispatch_follows_the_build(dispatch, monkeypatch):
     assert compiled.constrained_available() and sqp.kernels_now() is sqp
     monkeypatch.setenv("PLANNER_KERNELS", "numpy")
     assert not compiled.constrained_available()
+
+
+def test_unicycle_solves_note_their_path(dispatch, monkeypatch):
+    """A unicycle solve while the builds run: the numpy twins, noted "kernels_building";
+    once cached: the kernels (the same J), no note; compiling in this process (wait mode):
+    noted "includes_compilation" once."""
+    import planner
+
+    w = dispatch
+    problem = planner.bundled("unicycle").problem
+    first = planner.solve(problem, dt=0.08)
+    assert first.info.notes.get("kernels_building") and "includes_compilation" not in first.info.notes
+    assert compiled.CONSTRAINED_BUILD in {g for g, _ in w["started"]}
+    w["cached"], w["running"] = True, False
+    later = planner.solve(problem, dt=0.08)
+    assert "kernels_building" not in later.info.notes
+    assert later.cost == pytest.approx(first.cost, rel=1e-10)
+    monkeypatch.setenv("PLANNER_COMPILE", "wait")
+    monkeypatch.setattr(compiled, "_AVAILABLE", {})
+    monkeypatch.setattr(compiled, "COMPILED_CONSTRAINED", False)
+    monkeypatch.setattr(compiled, "COMPILING", compiled.COMPILING)
+    monkeypatch.setattr(kernels, "prepare", lambda costs, gid, what: gid == compiled.CONSTRAINED_BUILD)
+    compiling = planner.solve(problem, dt=0.08)
+    assert compiling.info.notes.get("includes_compilation") and compiled.COMPILED_CONSTRAINED
+    assert "includes_compilation" not in planner.solve(problem, dt=0.08).info.notes
 
 
 def test_a_failed_build_compiles_here(dispatch):

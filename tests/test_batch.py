@@ -254,6 +254,10 @@ def test_cli_batch_end_to_end(tmp_path):
 
 
 def test_cli_batch_ctrl_c_keeps_finished_results(tmp_path):
+    # the kernels in the disk cache first: a worker compiling them (the suite's
+    # PLANNER_COMPILE=wait, a fresh cache) stalls for half a minute, and the run's timing
+    # around the Ctrl-C would depend on where in the suite this test runs
+    planner.bundled("unicycle").solve(fast=True)
     out = tmp_path / "out"
     scen = [str(MODELS / f"{n}.toml") for n in ("se3_two_spheres", "so3_forbidden", "planar_body",
                                                 "se3_rigid_body", "unicycle", "se3_hector")]

@@ -235,8 +235,10 @@ def test_kept_gauss_newton_matrix_is_newton_less_its_correction(kind, monkeypatc
 def test_corrected_step_solves_the_retracted_newton_system(kind, monkeypatch):
     """The defect correction (:func:`planner.direct._corrected_step`) makes the step solve
     the linearised system of the retraction, g + J c = 0 (J c: central differences of the
-    gradient along c), to the square of the plain step's defect: the plain step −H⁻¹g is
-    off by the matrix's O(h²) interpolation error (off Rⁿ), the corrected one by its square."""
+    gradient along c), far better than the plain step: the plain step −H⁻¹g is off by the
+    matrix's O(h²) interpolation error (off Rⁿ), the corrected one by about the square of
+    that relative error plus the forward difference's rounding (measured ratios ~3e-3 to
+    6e-3; the test asks for < 0.05)."""
     from scipy.linalg.lapack import dpbtrf, dpbtrs
 
     monkeypatch.setenv("PLANNER_KERNELS", "numpy")
@@ -302,12 +304,12 @@ def test_paper_examples_levels_iterations(name):
 
 @pytest.mark.parametrize("name", ["se3_two_spheres", "se3_hector", "planar_body"])
 def test_corrected_newton_levels_converge_in_five_iterations(name, monkeypatch):
-    """With the defect correction (:data:`planner.direct.CORRECT_NEWTON_STEPS`): ≤ 5
+    """With the defect correction (``PLANNER_NEWTON=corrected``): ≤ 5
     iterations on every level at dt = 0.01, hector's coarse level included, and on the SE(3)
     coarse levels, which end with Newton steps, a last |g| contraction below 1e-2 (without
     it the Newton tails contract linearly, ×0.05–0.07 per step: hector's coarse level
     0.22 → 1.2e-2 → 8.6e-4 in 6 iterations; corrected 12 → 0.22 → 1.1e-4 in 5)."""
-    monkeypatch.setattr(direct, "CORRECT_NEWTON_STEPS", True)
+    monkeypatch.setenv("PLANNER_NEWTON", "corrected")
     rows = _levels(planner.bundled(name).problem, 0.01)
     assert all(its <= 5 for _, its, _ in rows), rows
     for label, its, gn in rows:

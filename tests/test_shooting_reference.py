@@ -104,19 +104,17 @@ def test_vector_field(case):
         cs._rhs(Y[i], *pb[:4], *pb[5:], want0[i])
     _close(ref.rhs(Y, t, *pb), want)
     _close(ref.rhs(Y.reshape(3, 4, N), t.reshape(3, 4), *pb), want.reshape(3, 4, N))  # any leading shape
-    got, got0 = np.empty_like(Y), np.empty_like(Y)
-    for i in range(12):
-        ref._rhs_t(Y[i], t[i], *pb, got[i])
-        ref._rhs(Y[i], *pb[:4], *pb[5:], got0[i])
-    _close(got, want)
-    _close(got0, want0)
+    _close(ref.rhs(Y[3], t[3], *pb), want[3])  # one state
+    still = pb[:4] + (np.zeros_like(pb[4]),) + pb[5:]
+    _close(ref.rhs(Y, np.zeros(12), *still), want0)  # static disks: the compiled _rhs
     if moving and n_disks:
         assert not np.allclose(want, want0)  # the disks' motion enters the field
 
 
 @pytest.mark.parametrize("case", CASES, ids=IDS)
 def test_rk4_and_the_stored_grid(case):
-    """``_rk4`` with a grid (as ShootingTrajectory fills it) and the vectorised ``grids``."""
+    """The vectorised ``grids`` against the compiled ``_rk4`` with a grid (as
+    ShootingTrajectory fills it one interval at a time)."""
     n_disks, moving, sig, J, steps = case
     rng = np.random.default_rng(200 + CASES.index(case))
     pb = make_problem(rng, n_disks, moving, sig)
@@ -124,24 +122,15 @@ def test_rk4_and_the_stored_grid(case):
     starts, dur = make_intervals(rng, J)
     h = dur / steps
     want = np.empty((J, steps + 1, N))
-    got = np.empty_like(want)
-    yw, yg = Y.copy(), Y.copy()
+    yw = Y.copy()
     for j in range(J):
         cs._rk4(yw[j], starts[j], h[j], steps, *pb, want[j])
-        ref._rk4(yg[j], starts[j], h[j], steps, *pb, got[j])
-    _close(got, want)
-    _close(yg[:J], yw[:J])  # in place: the end state
-    assert np.array_equal(got[:, -1], yg[:J]) and np.array_equal(got[:, 0], Y[:J])
+    assert np.array_equal(want[:, -1], yw[:J]) and np.array_equal(want[:, 0], Y[:J])
     Yc = Y.copy()
     allg = np.empty_like(want)
     ref.grids(Yc, starts, h, steps, *pb, allg)
     assert np.array_equal(Yc, Y)  # grids leaves its input alone
     _close(allg, want)
-    # without a grid: only the end state
-    y1, y2 = Y[0].copy(), Y[0].copy()
-    cs._rk4(y1, starts[0], h[0], steps, *pb, np.empty((0, N)))
-    ref._rk4(y2, starts[0], h[0], steps, *pb, np.empty((0, N)))
-    _close(y2[None], y1[None])
     # the vectorised rk4 stepping all rows together, each with its own start and step
     Z = Y[:J].copy()
     ref.rk4(Z, starts, h, steps, *pb)
@@ -257,25 +246,21 @@ def bundled():
 
 
 def test_a_shooting_solve_on_the_twins_matches_the_compiled_one(bundled, monkeypatch):
-    """The bundled unicycle's shooting solve with flows, _rk4 and dense replaced by their
-    twins (no compiled shooting kernel called) gives the compiled solve's extremal."""
+    """The bundled unicycle's shooting solve on the twins (PLANNER_KERNELS=numpy: no
+    compiled shooting kernel may be called) gives the compiled solve's extremal."""
     problem, direct = bundled
     compiled = planner.solve(problem, method="shooting", guess=direct)
-    calls = dict.fromkeys(["flows", "_rk4", "dense"], 0)
 
-    def counted(name):
-        f = getattr(ref, name)
+    def forbidden(*a):
+        raise AssertionError("a compiled shooting kernel was called")
 
-        def call(*a):
-            calls[name] += 1
-            return f(*a)
-        return call
-
-    for name in calls:
-        monkeypatch.setattr(cs, name, counted(name))
+    monkeypatch.setenv("PLANNER_KERNELS", "numpy")
+    for name in ("flows", "_rk4", "dense"):
+        monkeypatch.setattr(cs, name, forbidden)
     twin = planner.solve(problem, method="shooting", guess=direct)
-    assert all(n > 0 for n in calls.values()), calls
-    assert twin.info.converged and twin.info.iterations == compiled.info.iterations
+    # the Newton iteration stops at a defect of the flows' rounding level: on paths that
+    # differ by rounding it may take one iteration more or fewer
+    assert twin.info.converged and abs(twin.info.iterations - compiled.info.iterations) <= 1
     assert twin.info.notes["shooting_intervals"] == compiled.info.notes["shooting_intervals"]
     scale = 1.0 + np.max(np.abs(compiled.Y))
     assert np.max(np.abs(twin.Y - compiled.Y)) <= 1e-10 * scale

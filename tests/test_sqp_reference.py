@@ -67,3 +67,9 @@ def test_lagrangian_gradient_and_forms_match_kernel(seed):
     lin2, quad2 = sqp_reference.local_forms(ev.gradient, ev.hessian, dl)
     assert lin2 == pytest.approx(lin, rel=1e-12, abs=1e-12)
     assert quad2 == pytest.approx(quad, rel=1e-12, abs=1e-12)
+
+
+def test_the_twin_counts_the_kernels_unknowns():
+    from planner.constraint import transcription
+
+    assert sqp_reference.NL == transcription.NL

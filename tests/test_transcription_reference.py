@@ -192,3 +192,4 @@ def test_the_reference_imports_only_numpy():
     names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     assert names <= {"numpy", "__future__"}
+    assert ref.NL == NL  # its own copy of the local unknowns' count

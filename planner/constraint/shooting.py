@@ -39,12 +39,12 @@ from scipy.sparse.linalg import splu
 from .. import compiled
 from ..discretisation import Mesh
 from ..errors import SolverDiagnostics, SolverError
+from ..kernel_types import F1, F2, F3, b1, f8, i8
 from ..progress import report
 from ..problem import Problem
 from ..trajectory import SolverInfo, Trajectory
 from . import shooting_reference
 from .conditions import curve_energy
-from .kernel_types import F1, F2, F3, b1, f8, i8
 from .solve import check_problem, solve_constrained, with_constrained_kernels
 from .transcription import knot_before
 
@@ -176,10 +176,10 @@ def dense(grid, knots, h, t, t_ref, m, Jz, sig, cen, vel, r2, taus, out, dout):
 
 
 def kernels_now():
-    """The implementation of this module's kernels to use now: this module (compiled), or
-    :mod:`planner.constraint.shooting_reference` (numpy, the same to rounding) while they
-    are being built (:func:`planner.compiled.constrained_available`)."""
-    return sys.modules[__name__] if compiled.constrained_available() else shooting_reference
+    """This module's kernels (compiled) or their numpy twins
+    (:mod:`planner.constraint.shooting_reference`) while they are being built
+    (:func:`planner.compiled.constrained`)."""
+    return compiled.constrained(sys.modules[__name__], shooting_reference)
 
 
 class _Layout:
@@ -270,11 +270,11 @@ class ShootingTrajectory(Trajectory):
         self.grid = np.empty((J, steps + 1, NSTATE))
         self.h = layout.durations / steps
         starts = layout.t[:-1] - problem.times[0]
-        if compiled.constrained_available():
+        if kernels_now() is shooting_reference:  # all intervals in one vectorised call
+            shooting_reference.grids(self.Y, starts, self.h, steps, *self._args, self.grid)
+        else:
             for j in range(J):
                 _rk4(self.Y[j].copy(), starts[j], self.h[j], steps, *self._args, self.grid[j])
-        else:  # all intervals in one vectorised call
-            shooting_reference.grids(self.Y, starts, self.h, steps, *self._args, self.grid)
         wk = np.nonzero(layout.is_wp)[0]
         self.mesh = Mesh(layout.t.copy(), np.diff(layout.t), wk, np.repeat(np.arange(wk.size - 1), np.diff(wk)))
         self.X = self.Y[:, :3].copy()
@@ -285,7 +285,7 @@ class ShootingTrajectory(Trajectory):
 
     def _states(self, t):
         t = np.asarray(t, float)
-        tf = np.ascontiguousarray(t.reshape(-1))
+        tf = compiled.kernel_array(t.reshape(-1))  # (read-only: another specialisation)
         out = np.empty((tf.size, NSTATE))
         dout = np.empty((tf.size, NSTATE))
         kernels_now().dense(self.grid, self.layout.t, self.h, tf, float(self.problem.times[0]), *self._args, out, dout)

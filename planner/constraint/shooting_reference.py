@@ -1,45 +1,33 @@
 """Numpy reference twin of the compiled kernels of :mod:`planner.constraint.shooting`.
 
-The same computation as the numba kernels ``flows``, ``dense``, ``_rk4``, ``_rhs_t`` and
-``_rhs`` (same signatures, same outputs, same operations in the same order, so the same
-results to rounding: the only differences are the last bits of cos/sin and of the
-compiled code's instruction selection; on the tests' random problems they agree bitwise),
-written in plain numpy so that a solve can run before (or without) the compiler: nothing
-here calls a compiled function, and it imports nothing of the planner (the shooting module
-imports it: it picks these twins while its kernels are being built).
-The mathematics (the normal extremals' vector field, RK4 with fixed substeps, the flow
-Jacobians by central differences) is in the docstring of :mod:`planner.constraint.shooting`.
+The same computation as the numba kernels ``flows`` and ``dense`` (same signatures, same
+outputs, same operations in the same order, so the same results to rounding: the only
+differences are the last bits of cos/sin and of the compiled code's instruction
+selection; on the tests' random problems they agree bitwise), and :func:`grids` for what
+``ShootingTrajectory`` gets from the compiled ``_rk4`` one interval at a time, written in
+plain numpy so that a solve can run before (or without) the compiler: nothing here calls
+a compiled function, and it imports nothing of the planner (the shooting module imports
+it: it picks these twins while its kernels are being built). The mathematics (the normal
+extremals' vector field, RK4 with fixed substeps, the flow Jacobians by central
+differences) is in the docstring of :mod:`planner.constraint.shooting`.
 
 Vectorised rather than looped: :func:`rk4` steps any number of states together as one
 (n, 10) array, each row with its own start time and step (the shooting intervals start at
 different times and have different lengths), and :func:`rhs` evaluates the vector field
 row by row in one pass (a loop over the disks only, in the compiled kernel's summation
 order). :func:`flows` stacks all intervals and, with ``jac``, their 2·10 perturbed copies
-into one array of J·21 rows; :func:`dense` steps all requested times at once. Only the
-RK4 steps are a Python loop (and the same-signature ``_rk4``, one state per call, steps
-that state in Python floats).
-
-Which compiled kernels the shooting solve calls from Python (everything else is called
-only from inside these): ``flows`` (the defects and their Jacobian blocks, every Newton
-iterate and line-search trial), ``_rk4`` with a grid (:class:`~planner.constraint.shooting.
-ShootingTrajectory` fills its stored grid one interval at a time; ``flows`` never writes a
-grid) and ``dense`` (every evaluation of the shooting trajectory: its cost, clearance,
-samples, certificate). Each has a twin of the same name and signature here;
-:func:`grids` fills all intervals' grids in one vectorised call. ``dense`` locates the
-interval with ``transcription.knot_before`` (a compiled function too); its numpy twin is
-:func:`knot_before` here.
+into one array of J·21 rows; :func:`dense` steps all requested times at once; only the
+RK4 steps are a Python loop. ``dense`` locates the interval as
+``transcription.knot_before`` does (:func:`knot_before` here).
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
 #: the state's size (:data:`planner.constraint.shooting.NSTATE`)
 NSTATE = 10
 
-__all__ = ["rhs", "rk4", "grids", "flows", "dense", "knot_before", "_rhs", "_rhs_t", "_rk4"]
 
 
 def rhs(Y: np.ndarray, t, m: float, Jz: float, sig: float, cen: np.ndarray, vel: np.ndarray,
@@ -66,20 +54,15 @@ def rhs(Y: np.ndarray, t, m: float, Jz: float, sig: float, cen: np.ndarray, vel:
     return out
 
 
-def _field(Z, tt, m, Jz, sig, cen, vel, r2, taus, out, cos=np.cos, sin=np.sin):
+def _field(Z, tt, m, Jz, sig, cen, vel, r2, taus, out):
     """:func:`rhs` on component-major states Z (10, ...) into out (10, ...): the compiled
-    ``_rhs_t`` expression by expression (same operations, same order). Also on one state
-    as 10 Python floats (Z, out lists; cen, vel nested lists; cos, sin from :mod:`math`),
-    for :func:`_rk4`'s single state."""
+    ``_rhs_t`` expression by expression (same operations, same order)."""
     th = Z[2]
     u, u1, u2, r, r1, r2_, lam = Z[3], Z[4], Z[5], Z[6], Z[7], Z[8], Z[9]
-    c = cos(th)
-    s = sin(th)
-    if isinstance(th, float):
-        gx = gy = 0.0
-    else:
-        gx = np.zeros(th.shape)
-        gy = np.zeros(th.shape)
+    c = np.cos(th)
+    s = np.sin(th)
+    gx = np.zeros(np.shape(th))
+    gy = np.zeros(np.shape(th))
     for j in range(len(cen)):  # the disks, in the compiled kernel's summation order
         cx, cy = cen[j]
         vx, vy = vel[j]
@@ -147,55 +130,12 @@ def rk4(Y: np.ndarray, t0, h, steps: int, m: float, Jz: float, sig: float, cen: 
     return Y
 
 
-def _rk4(y: np.ndarray, t0: float, h: float, steps: int, m: float, Jz: float, sig: float,
-         cen: np.ndarray, vel: np.ndarray, r2: np.ndarray, taus: np.ndarray, grid: np.ndarray) -> None:
-    """Twin of the compiled ``_rk4``: ``steps`` RK4 steps of size h from the single state y
-    (10,) at time t0 [s since T_0], in place; the states into grid[0..steps] if grid has
-    rows (as ``ShootingTrajectory`` fills its stored grid, one interval per call).
-
-    One state is stepped in Python floats (numpy's per-call overhead would dominate ten
-    numbers: some 20× slower); the same operations in the same order as :func:`rk4`."""
-    z = [float(v) for v in y]
-    t0, h = float(t0), float(h)
-    pb = (float(m), float(Jz), float(sig), np.asarray(cen, float).tolist(), np.asarray(vel, float).tolist(),
-          np.asarray(r2, float).tolist(), np.asarray(taus, float).tolist())
-    keep = grid.shape[0] > 0
-    if keep:
-        grid[0] = z
-    k1, k2, k3, k4 = ([0.0] * NSTATE for _ in range(4))
-    hh = 0.5 * h
-    h6 = h / 6.0
-    for n in range(steps):
-        tn = t0 + n * h
-        tm = tn + 0.5 * h
-        _field(z, tn, *pb, k1, math.cos, math.sin)
-        _field([a + hh * b for a, b in zip(z, k1)], tm, *pb, k2, math.cos, math.sin)
-        _field([a + hh * b for a, b in zip(z, k2)], tm, *pb, k3, math.cos, math.sin)
-        _field([a + h * b for a, b in zip(z, k3)], tn + h, *pb, k4, math.cos, math.sin)
-        z = [a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(z, k1, k2, k3, k4)]
-        if keep:
-            grid[n + 1] = z
-    y[:] = z
-
-
 def grids(Y: np.ndarray, starts: np.ndarray, h: np.ndarray, steps: int, m: float, Jz: float, sig: float,
           cen: np.ndarray, vel: np.ndarray, r2: np.ndarray, taus: np.ndarray, grid: np.ndarray) -> None:
     """All intervals' stored grids at once: grid[j] (steps + 1, 10) = the RK4 states from
     Y[j] at starts[j] with step h[j] (what ``ShootingTrajectory`` gets from one ``_rk4``
     call per interval; ``Y`` is not modified)."""
     rk4(np.array(Y[: grid.shape[0]], float), starts, h, steps, m, Jz, sig, cen, vel, r2, taus, grid)
-
-
-def _rhs_t(y: np.ndarray, tt: float, m: float, Jz: float, sig: float, cen: np.ndarray, vel: np.ndarray,
-           r2: np.ndarray, taus: np.ndarray, out: np.ndarray) -> None:
-    """Twin of the compiled ``_rhs_t``: the vector field at y and time tt into out."""
-    rhs(y, tt, m, Jz, sig, cen, vel, r2, taus, out)
-
-
-def _rhs(y: np.ndarray, m: float, Jz: float, sig: float, cen: np.ndarray, r2: np.ndarray,
-         taus: np.ndarray, out: np.ndarray) -> None:
-    """Twin of the compiled ``_rhs``: the vector field with static disks (t = 0)."""
-    rhs(y, 0.0, m, Jz, sig, cen, np.zeros_like(cen), r2, taus, out)
 
 
 def flows(Y0: np.ndarray, starts: np.ndarray, durations: np.ndarray, steps: int, m: float, Jz: float,

@@ -56,7 +56,7 @@ def with_constrained_kernels(problem: Problem, solve, *args):
     was = compiled.COMPILED_CONSTRAINED
     with compiled.fixed_dispatch():
         building = not compiled.constrained_available() and compiled.enabled()
-        building = building or (compiled.supports_obstacles(problem) and compiled.building(problem.space))
+        building = compiled.building(problem.space) or building  # (both looked at: a first use starts both)
         traj = solve(*args)
     if compiled.COMPILED_CONSTRAINED and not was:
         traj.info.notes["includes_compilation"] = True

@@ -42,12 +42,11 @@ import numpy as np
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from .. import compiled
-
 from ..errors import SolverDiagnostics, SolverError
+from ..kernel_types import B1, F1, F2, F3, FF2, I2, f8, i8
 from ..progress import report
 from ..trajectory import SolverInfo
 from . import sqp_reference
-from .kernel_types import B1, F1, F2, F3, FF2, I2, f8, i8
 from .transcription import NL, Layout, evaluate
 
 _JIT = dict(cache=True, nogil=True)
@@ -170,10 +169,10 @@ def local_forms(grad, H, dl):
 
 
 def kernels_now():
-    """The implementation of this module's kernels to use now: this module (compiled), or
-    :mod:`planner.constraint.sqp_reference` (numpy, the same to rounding) while they are
-    being built (:func:`planner.compiled.constrained_available`)."""
-    return sys.modules[__name__] if compiled.constrained_available() else sqp_reference
+    """This module's kernels (compiled) or their numpy twins
+    (:mod:`planner.constraint.sqp_reference`) while they are being built
+    (:func:`planner.compiled.constrained`)."""
+    return compiled.constrained(sys.modules[__name__], sqp_reference)
 
 
 class KKT:

@@ -9,7 +9,9 @@ Each interval k contributes its local blocks — the Hessian H[k] (24×24) over 
 unknowns, the defect Jacobian Gj[k] (3×24), the gradient grad[k] (24) — at the global
 positions ``cidx[k]`` (−1: a pinned unknown, left out) and ``midx[k]`` (its three
 multipliers). The scatter-adds run in the compiled kernels' interval order (``np.add.at``
-is sequential), so the assembled entries equal theirs bit for bit.
+is sequential), so the scaling s and the Hessian's entries equal theirs bit for bit; the
+row norms r, the right-hand side and the local forms sum short products in einsum's
+order instead (equal to rounding).
 """
 
 from __future__ import annotations
@@ -84,7 +86,10 @@ def lagrangian_gradient(idx: np.ndarray, H: np.ndarray, Gj: np.ndarray, grad: np
 
 
 def local_forms(grad: np.ndarray, H: np.ndarray, dl: np.ndarray) -> tuple[float, float]:
-    """(Σ g·d, Σ dᵀHd) over the intervals' local blocks."""
-    lin = float(np.einsum("ka,ka->", grad, dl))
-    quad = float(np.einsum("ka,kab,kb->", dl, H, dl))
+    """(Σ g·d, Σ dᵀHd) over the intervals' local blocks (rows where d = 0 skipped, as the
+    kernel does: a non-finite row there does not count)."""
+    on = dl != 0.0
+    lin = float(np.sum(grad[on] * dl[on]))
+    Hd = np.einsum("kab,kb->ka", H, dl)
+    quad = float(np.sum(dl[on] * Hd[on]))
     return lin, quad

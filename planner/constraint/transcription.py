@@ -47,8 +47,8 @@ from .. import compiled
 from ..discretisation import Mesh
 from ..evaluation import CurveEvaluation
 from ..interpolation import _hermite_monomial_coeffs, hermite_basis
+from ..kernel_types import F1, F2, F3, F4, f8, i8
 from . import transcription_reference
-from .kernel_types import F1, F2, F3, F4, f8, i8
 
 GAUSS_NODES = 8
 _GX, _GW = np.polynomial.legendre.leggauss(GAUSS_NODES)
@@ -560,7 +560,7 @@ def evaluate(layout: Layout, z: np.ndarray, level: int = 0, mu: np.ndarray | Non
     H = np.empty((n, NL, NL))
     Gj = np.empty((n, 3, NL))
     mu_ = lay.zero_mu if mu is None else np.ascontiguousarray(np.asarray(mu, float).reshape(M, 3))
-    kernel = evaluate_kernel if compiled.constrained_available() else transcription_reference.evaluate_kernel
+    kernel = compiled.constrained(evaluate_kernel, transcription_reference.evaluate_kernel)
     feasible = kernel(L, lay.h, lay.B0, lay.B1, lay.IB, lay.IB1, lay.Aint, GW, lay.mass, lay.inertia,
                                lay.sigma, lay.node_centers, lay.r2, lay.taus, int(level), mu_,
                                terms, cons, grad, H, Gj)
@@ -681,14 +681,13 @@ def curve(mesh: Mesh, X, V, A, S_left, S_right, t, derivatives: int = 1):
     p = p_k + ∫ R(θ)(vx, vy) by the 8-point Gauss rule on [t_k, t] (compiled)."""
     t = np.asarray(t, float)
     shape = t.shape
-    tf = np.ascontiguousarray(t.reshape(-1))
+    c = compiled.kernel_array  # (a read-only array would compile another specialisation)
+    tf = c(t.reshape(-1))
     Cd, CI = _curve_coeffs()
     xo = np.empty((tf.size, 3))
     do = np.empty((tf.size, derivatives + 1, 3))
-    c = np.ascontiguousarray
-    kernel = curve_kernel if compiled.constrained_available() else transcription_reference.curve_kernel
-    kernel(mesh.knots, mesh.h, c(X, dtype=float), c(V, dtype=float), c(A, dtype=float), c(S_left, dtype=float),
-                 c(S_right, dtype=float), tf, Cd, CI, GTAU, GW, int(derivatives), xo, do)
+    kernel = compiled.constrained(curve_kernel, transcription_reference.curve_kernel)
+    kernel(mesh.knots, mesh.h, c(X), c(V), c(A), c(S_left), c(S_right), tf, Cd, CI, GTAU, GW, int(derivatives), xo, do)
     return (xo.reshape(shape + (3,)),) + tuple(do[:, d].reshape(shape + (3,)) for d in range(derivatives + 1))
 
 
