@@ -253,11 +253,14 @@ def test_cli_batch_end_to_end(tmp_path):
     assert [row["status"] for row in read_summary(out)] == ["ok", "ok"]
 
 
+def _default_sigint():
+    """In the child before exec: SIGINT to its default, as at a terminal (a suite started
+    in the background by a non-interactive shell ignores SIGINT, and a child inherits
+    that: the Ctrl-C would then never reach the batch)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_cli_batch_ctrl_c_keeps_finished_results(tmp_path):
-    # the kernels in the disk cache first: a worker compiling them (the suite's
-    # PLANNER_COMPILE=wait, a fresh cache) stalls for half a minute, and the run's timing
-    # around the Ctrl-C would depend on where in the suite this test runs
-    planner.bundled("unicycle").solve(fast=True)
     out = tmp_path / "out"
     scen = [str(MODELS / f"{n}.toml") for n in ("se3_two_spheres", "so3_forbidden", "planar_body",
                                                 "se3_rigid_body", "unicycle", "se3_hector")]
@@ -267,7 +270,8 @@ def test_cli_batch_ctrl_c_keeps_finished_results(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     p = subprocess.Popen([sys.executable, "-m", "planner", "batch", *scen, "--out", str(out), "--fast",
                           "--workers", "2"], cwd=ROOT, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+                         stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
+                         preexec_fn=_default_sigint)
     try:
         deadline = time.monotonic() + 120
         while not ((out / "summary.csv").exists() and read_summary(out)):
