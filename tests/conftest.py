@@ -40,11 +40,32 @@ def rng():
 
 def pytest_collection_finish(session):
     """The background-build test (tests/test_background_build.py) runs last, its first
-    process started now: its build compiles beside the other tests."""
+    process started now: its build compiles beside the other tests. The builds of this
+    session's kernels start now too (:func:`_build_all`, in a thread of its own)."""
     e2e = [it for it in session.items if it.name == "test_first_use_builds_in_the_background"]
     if e2e and e2e[0].module.first_use_possible():
         session.items[:] = [it for it in session.items if it not in e2e] + e2e
         e2e[0].module.FirstUse.start()
+    import threading
+
+    import numba
+
+    from planner import compiled
+
+    if compiled.enabled() and not numba.config.DISABLE_JIT:
+        _BUILDER.append(threading.Thread(target=_build_all, daemon=True, name="suite-builds"))
+        _BUILDER[0].start()
+
+
+#: the thread of :func:`_build_all` (once started)
+_BUILDER: list = []
+
+
+def pytest_runtest_setup(item):
+    """The background-build tests patch planner.kernels' build functions: the suite's
+    builds are done before they run."""
+    if item.module.__name__ == "test_background_build" and _BUILDER:
+        _BUILDER[0].join()
 
 
 def pytest_unconfigure(config):
@@ -55,3 +76,44 @@ def pytest_unconfigure(config):
     if proc is not None and proc.poll() is None:  # the session stopped before the test
         proc.kill()
         proc.wait()
+
+
+#: test modules that call no group's compiled kernels (robots use the shared assembly
+#: kernels only; measured with a plugin recording each module's dispatch calls): they run
+#: first, while the background builds started at collection (:func:`_build_all`) compile
+#: the groups' kernels on the other core
+KERNEL_FREE = frozenset({
+    "test_bench_clutter_smoke", "test_groups", "test_mbm_scenes", "test_metric",
+    "test_robot_collision", "test_robot_scenario", "test_robot_viz", "test_robots",
+    "test_scenario", "test_seeding", "test_viz_html",
+})
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The kernel-free modules first (in their collected order), then the rest."""
+    items[:] = ([it for it in items if it.module.__name__ in KERNEL_FREE]
+                + [it for it in items if it.module.__name__ not in KERNEL_FREE])
+
+
+def _build_all():
+    """Background builds of every group's kernels and the unicycle's, all at once (niced;
+    each split over two processes by cost): the evaluation kernels, which cannot be split,
+    compile side by side instead of one group after another, and beside the kernel-free
+    tests. A test needing a group's kernels waits for its build in kernels.prepare and loads
+    them from the cache. Nothing starts where the cache holds them already. Returns when
+    every build has ended."""
+    import time
+
+    from planner import compiled, kernels
+
+    both = {k: c for part in compiled._PARTS.values() for k, c in part.items()}
+    builds = [(g, both, f"the kernels for {compiled._GROUP_NAMES[g]}")
+              for g in (kernels.SE3, kernels.SO3, kernels.SE2, kernels.EUCLIDEAN)]
+    builds.append((compiled.CONSTRAINED_BUILD, compiled.CONSTRAINED_KERNELS, "the unicycle's kernels"))
+    for gid, costs, what in builds:
+        try:
+            kernels.start_build(costs, gid, what)
+        except Exception:  # a build that cannot start: the tests compile in process
+            pass
+    while any(kernels.build_running(gid) for gid, _, _ in builds):
+        time.sleep(0.5)
