@@ -120,13 +120,14 @@ def kernels_available(gid: int, part: str = "direct") -> bool:
 
 
 _PARTS = {"direct": kernels.DIRECT_KERNELS, "flow": kernels.FLOW_KERNELS}
+#: what a group's build compiles: both parts
+_BOTH_PARTS = {k: c for part in _PARTS.values() for k, c in part.items()}
 
 
 def _look(gid: int, part: str) -> bool:
     if (part == "direct" and gid in _READY) or kernels.compile_mode() == "wait":
         return True
-    both = {k: c for part in _PARTS.values() for k, c in part.items()}  # the build makes both parts
-    return _look_build(_PARTS[part], gid, both, f"the kernels for {_GROUP_NAMES[gid]}", report=part == "direct")
+    return _look_build(_PARTS[part], gid, _BOTH_PARTS, f"the kernels for {_GROUP_NAMES[gid]}", report=part == "direct")
 
 
 def _look_build(needed: dict, build_id: int, builds: dict, what: str, report: bool = True) -> bool:
@@ -199,6 +200,13 @@ def constrained_available() -> bool:
     return enabled() and not numba.config.DISABLE_JIT and _available("constrained", _look_constrained)
 
 
+def constrained_building() -> bool:
+    """True if the constrained kernels are used but not now: a background build compiles
+    them (not with ``PLANNER_KERNELS=numpy`` or ``NUMBA_DISABLE_JIT``, where the twins are
+    the choice, not a wait)."""
+    return enabled() and not numba.config.DISABLE_JIT and not constrained_available()
+
+
 def constrained(compiled_impl, twin):
     """``compiled_impl`` (a module or function of compiled constrained kernels) if
     :func:`constrained_available`, else its numpy ``twin``."""
@@ -265,9 +273,6 @@ def kernel_array(a, dtype=float) -> np.ndarray:
     return a if a.flags.writeable else a.copy()
 
 
-_arr = kernel_array
-
-
 class SpaceConstants:
     """Per-space arrays the kernels read (built once and cached on the space)."""
 
@@ -278,8 +283,8 @@ class SpaceConstants:
         self.marks = kernels.group_markers(self.gid)
         self.gi, self.gv = _coo(m.gamma)
         self.ri, self.rv = _coo(m.curvature_tensor)
-        self.inertia = _arr(m.inertia)
-        self.cholT = _arr(m.chol.T)
+        self.inertia = kernel_array(m.inertia)
+        self.cholT = kernel_array(m.chol.T)
 
 
 def space_constants(space) -> SpaceConstants:
@@ -389,12 +394,12 @@ def _unit_basis(tau: np.ndarray, order: int) -> np.ndarray:
     if B is None:
         if len(_BASIS_CACHE) > 64:
             _BASIS_CACHE.clear()
-        B = _BASIS_CACHE[key] = _arr(hermite_basis(tau, 1.0, order=order))
+        B = _BASIS_CACHE[key] = kernel_array(hermite_basis(tau, 1.0, order=order))
     return B
 
 
 def flat_points(X: np.ndarray) -> np.ndarray:
-    return _arr(X.reshape(X.shape[0], -1))
+    return kernel_array(X.reshape(X.shape[0], -1))
 
 
 #: True once this process compiled the kernels (its first solve then includes their
@@ -448,7 +453,7 @@ def _evaluate_constants(problem, mesh, k: SpaceConstants, tau, weights) -> tuple
     if len(cache) > 8:
         cache.clear()
     ob = obstacle_arrays(problem)
-    const = (_arr(mesh.h), _unit_basis(tau, 2), _arr(weights), k.gi, k.gv, k.ri, k.rv, k.inertia, k.cholT,
+    const = (kernel_array(mesh.h), _unit_basis(tau, 2), kernel_array(weights), k.gi, k.gv, k.ri, k.rv, k.inertia, k.cholT,
              float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx, ob.Qs, ob.rho2, ob.otaus, ob.oidx)
     cache[key] = (state, const)
     return const
@@ -467,8 +472,8 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     O = len(problem.obstacles)
     const = _evaluate_constants(problem, mesh, k, tau, weights)
     Xf = flat_points(X)
-    V = _arr(V)
-    A = _arr(A)
+    V = kernel_array(V)
+    A = kernel_array(A)
     chart = np.empty((M, 3, n))
     want = bool(gradient or hessian)
     kind = hessian if isinstance(hessian, str) else "newton"
@@ -532,7 +537,7 @@ def clearance(problem, mesh, X, V, A, samples_per_interval: int, chart) -> np.nd
     M = mesh.num_intervals
     nchunk = kernels.chunk_count(M, 4)
     mins = np.empty((nchunk, ob.count))
-    args = (*k.marks, flat_points(X), _arr(V), _arr(A), _arr(mesh.h), _arr(np.stack(chart, axis=1)), B0,
+    args = (*k.marks, flat_points(X), kernel_array(V), kernel_array(A), kernel_array(mesh.h), kernel_array(np.stack(chart, axis=1)), B0,
             ob.centers, ob.radii, ob.sidx, ob.Qs, ob.rhos, ob.oidx, mins)
     cost_us = M * tau.size * max(1, ob.count) * kernels.COST_US["clearance sample"]
     kernels.run_chunks(kernels.clearance_grid, nchunk, args, kernels.thread_count(cost_us))
@@ -544,11 +549,11 @@ def retract(space, X, V, A, c, alpha: float):
     k = space_constants(space)
     _use(k)
     Xf = flat_points(X)
-    V = _arr(V)
+    V = kernel_array(V)
     Xn = np.empty(Xf.shape)
     Vn = np.empty(V.shape)
     An = np.empty(V.shape)
-    kernels.retract(*k.marks, Xf, V, _arr(A), _arr(c), float(alpha), Xn, Vn, An)
+    kernels.retract(*k.marks, Xf, V, kernel_array(A), kernel_array(c), float(alpha), Xn, Vn, An)
     return Xn.reshape(X.shape), Vn, An
 
 
@@ -558,15 +563,15 @@ def curve_states(space, mesh, X, V, A, chart, t: np.ndarray):
     _use(k_const)
     shape = t.shape
     k, tau = mesh.locate(t.reshape(-1))
-    Bt = _arr(hermite_basis(tau, 1.0, order=2))
+    Bt = kernel_array(hermite_basis(tau, 1.0, order=2))
     T = k.size
     n = space.dim
     xo = np.empty((T, int(np.prod(space.point_shape))))
     vo = np.empty((T, n))
     ao = np.empty((T, n))
     w2o = np.empty((T, n))
-    args = (*k_const.marks, flat_points(X), _arr(V), _arr(A), _arr(mesh.h), _arr(np.stack(chart, axis=1)),
-            _arr(k, np.int64), Bt, k_const.gi, k_const.gv, xo, vo, ao, w2o)
+    args = (*k_const.marks, flat_points(X), kernel_array(V), kernel_array(A), kernel_array(mesh.h), kernel_array(np.stack(chart, axis=1)),
+            kernel_array(k, np.int64), Bt, k_const.gi, k_const.gv, xo, vo, ao, w2o)
     kernels.run_chunks(kernels.curve_states, kernels.chunk_count(T, 16), args,
                        kernels.thread_count(T * kernels.COST_US["curve sample"]))
     return (xo.reshape(shape + space.point_shape), vo.reshape(shape + (n,)), ao.reshape(shape + (n,)),

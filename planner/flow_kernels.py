@@ -361,7 +361,7 @@ class FlowConstants:
         ob = compiled.obstacle_arrays(problem)
         self.gid = k.gid
         self.marks = k.marks
-        self.tensors = (k.gi, k.gv, k.ri, k.rv, compiled._arr(space.metric.inertia_inv))
+        self.tensors = (k.gi, k.gv, k.ri, k.rv, compiled.kernel_array(space.metric.inertia_inv))
         count = len(problem.obstacles)
         okind = np.empty(count, dtype=np.int64)
         opos = np.empty(count, dtype=np.int64)
@@ -433,7 +433,7 @@ def shooting_jacobian_blocks(problem, X, Z, durations, steps: int, eps, starts=N
     states Z (M+1, 3, n), interval lengths ``durations`` (M,) flowed with ``steps`` RKMK4
     steps each from the times ``starts`` (M,) [s since T_0; None: the spheres at their
     centres c], and difference steps eps (M, 4n)."""
-    from .compiled import _arr
+    from .compiled import kernel_array as _arr
 
     space = problem.space
     n = space.dim

@@ -106,8 +106,7 @@ def _build_all():
 
     from planner import compiled, kernels
 
-    both = {k: c for part in compiled._PARTS.values() for k, c in part.items()}
-    builds = [(g, both, f"the kernels for {compiled._GROUP_NAMES[g]}")
+    builds = [(g, compiled._BOTH_PARTS, f"the kernels for {compiled._GROUP_NAMES[g]}")
               for g in (kernels.SE3, kernels.SO3, kernels.SE2, kernels.EUCLIDEAN)]
     builds.append((compiled.CONSTRAINED_BUILD, compiled.CONSTRAINED_KERNELS, "the unicycle's kernels"))
     for gid, costs, what in builds:

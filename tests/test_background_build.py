@@ -238,11 +238,11 @@ def test_constrained_dispatch_follows_the_build(dispatch, monkeypatch):
     w = dispatch
     assert not compiled.constrained_available()
     assert w["started"] == [(compiled.CONSTRAINED_BUILD, sorted(compiled.CONSTRAINED_KERNELS))]
-    assert sqp.kernels_now() is sqp_reference
+    assert sqp.kernels_now() is sqp_reference and compiled.constrained_building()
     w["cached"], w["running"] = True, False
     assert compiled.constrained_available() and sqp.kernels_now() is sqp
     monkeypatch.setenv("PLANNER_KERNELS", "numpy")
-    assert not compiled.constrained_available()
+    assert not compiled.constrained_available() and not compiled.constrained_building()
 
 
 def test_unicycle_solves_note_their_path(dispatch, monkeypatch):

@@ -66,9 +66,10 @@ def test_with_the_jit_disabled_the_twins_run():
     import sys
 
     code = ("from planner import compiled, kernels\n"
-            "print(compiled.constrained_available(), compiled.kernels_available(kernels.SE3),"
+            "print(compiled.constrained_available(), compiled.constrained_building(),"
+            " compiled.kernels_available(kernels.SE3),"
             " kernels.cached_state([next(iter(compiled.CONSTRAINED_KERNELS)) + '@constrained']))\n")
     env = {**__import__("os").environ, "NUMBA_DISABLE_JIT": "1", "PLANNER_COMPILE": "background"}
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split() == ["False", "True", "None"], r.stdout
+    assert r.stdout.split() == ["False", "False", "True", "None"], r.stdout  # twins, not "building"

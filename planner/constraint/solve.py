@@ -55,7 +55,7 @@ def with_constrained_kernels(problem: Problem, solve, *args):
     compiled the kernels in this solve, ``PLANNER_COMPILE=wait``)."""
     was = compiled.COMPILED_CONSTRAINED
     with compiled.fixed_dispatch():
-        building = not compiled.constrained_available() and compiled.enabled()
+        building = compiled.constrained_building()
         building = compiled.building(problem.space) or building  # (both looked at: a first use starts both)
         traj = solve(*args)
     if compiled.COMPILED_CONSTRAINED and not was:
