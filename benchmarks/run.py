@@ -95,9 +95,10 @@ def points_curve(problem, mesh, X, V, A):
     return planner.Trajectory(problem, mesh, X, Vf, Af)
 
 
-def run_planner(problem, method, dt, repeat):
+def run_planner(problem, method, dt, repeat, min_repeat=FAST_REPEAT):
     """Median wall time of planner.solve; ``direct-1t``: the direct method with the
-    compiled kernels on one thread (numba.set_num_threads(1)), for a single-core figure."""
+    compiled kernels on one thread (numba.set_num_threads(1)), for a single-core figure.
+    Runs under FAST_S seconds are repeated at least ``min_repeat`` times."""
     import numba
 
     threads = numba.get_num_threads()
@@ -105,10 +106,10 @@ def run_planner(problem, method, dt, repeat):
         numba.set_num_threads(1)
     times, traj = [], None
     try:
-        for i in range(max(repeat, FAST_REPEAT)):
+        for i in range(max(repeat, min_repeat)):
             if sum(times) > 10.0:  # slow methods: fewer repeats
                 break
-            if i >= repeat and _median(times) > FAST_S:  # fast methods: at least FAST_REPEAT
+            if i >= repeat and _median(times) > FAST_S:  # fast methods: at least min_repeat
                 break
             gc.collect()
             t0 = time.perf_counter()
@@ -216,7 +217,7 @@ def table(args, methods, peers):
         for m in methods:
             try:
                 if m in ("direct", "direct-1t", "shooting", "paper"):
-                    r, traj = run_planner(problem, m, args.dt, args.repeat)
+                    r, traj = run_planner(problem, m, args.dt, args.repeat, args.min_repeat)
                 else:
                     if peers.get(m):
                         skipped.append({"scenario": name, "method": m, "reason": peers[m]})
@@ -264,7 +265,7 @@ def accuracy_race(args, peers, target=1e-6):
     ref, kind, _ = reference(problem, args.ref_dt)
     out = {"target_path_err": target, "reference": kind, "runs": []}
     for dt in args.race_dts:
-        r, traj = run_planner(problem, "direct", dt, args.repeat)
+        r, traj = run_planner(problem, "direct", dt, args.repeat, args.min_repeat)
         out["runs"].append({"method": "direct", "dt": dt, "solve_s": r["solve_s"], "path_err": path_error(problem, traj, ref)})
         print(f"  race direct dt={dt}: {r['solve_s']:.4f} s, path {out['runs'][-1]['path_err']:.2e}", flush=True)
     if not peers.get("ipopt"):
@@ -280,8 +281,8 @@ def accuracy_race(args, peers, target=1e-6):
 
 
 # ---- scaling ----------------------------------------------------------------------------------------
-def measure_scaling(problem, dt, repeat, method="direct"):
-    r, traj = run_planner(problem, method, dt, repeat)
+def measure_scaling(problem, dt, repeat, method="direct", min_repeat=FAST_REPEAT):
+    r, traj = run_planner(problem, method, dt, repeat, min_repeat)
     gc.collect()
     planner.compiled._SCRATCH.clear()  # count the reused work arrays too
     tracemalloc.start()
@@ -298,15 +299,15 @@ def scaling(args):
     base = sc.main_scenarios()["paper_se3"][0]
     for dt in args.scaling_dts:
         rep = args.repeat if dt >= 0.001 else max(1, args.repeat // 3)
-        out["steps"].append(measure_scaling(base, dt, rep))
+        out["steps"].append(measure_scaling(base, dt, rep, min_repeat=args.min_repeat))
         print("  steps", out["steps"][-1], flush=True)
     for n in args.scaling_waypoints:
-        row = measure_scaling(sc.waypoint_chain(n), 0.01, max(1, args.repeat // 2))
+        row = measure_scaling(sc.waypoint_chain(n), 0.01, max(1, args.repeat // 2), min_repeat=args.min_repeat)
         row["waypoints"] = n
         out["waypoints"].append(row)
         print("  waypoints", row, flush=True)
     for k in args.scaling_obstacles:
-        row = measure_scaling(sc.obstacle_field(k), 0.01, max(1, args.repeat // 2))
+        row = measure_scaling(sc.obstacle_field(k), 0.01, max(1, args.repeat // 2), min_repeat=args.min_repeat)
         row["obstacles"] = k
         out["obstacles"].append(row)
         print("  obstacles", row, flush=True)
@@ -348,7 +349,7 @@ def fmt(x, f="{:.3g}"):
 
 def markdown(res) -> str:
     L = [f"# planner benchmark ({res['when']})", "", f"machine: {res['machine']}; versions: {res['versions']}", "",
-         f"dt = {res['args']['dt']}, median of {res['args']['repeat']} runs, of {FAST_REPEAT} for runs under {FAST_S} s "
+         f"dt = {res['args']['dt']}, median of {res['args']['repeat']} runs, of {res['args'].get('min_repeat', FAST_REPEAT)} for runs under {FAST_S} s "
          f"(IPOPT: of {max(1, res['args']['repeat'] // 2)}). "
          "J: common evaluator (see benchmarks/run.py); path error vs the reference at 1 kHz.", "",
          "| scenario | method | build [s] | solve [s] | its | J | max waypoint err | end-vel err | min clearance | path err |",
@@ -419,10 +420,14 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-scaling", action="store_true")
     ap.add_argument("--skip-race", action="store_true")
     ap.add_argument("--smoke", action="store_true", help="tiny run: paper SE(3), dt 0.05, planner methods only")
+    ap.add_argument("--min-repeat", type=int, default=FAST_REPEAT,
+                    help=f"runs under {FAST_S} s are repeated at least this many times")
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
     if args.smoke:
-        args.dt, args.ref_dt, args.repeat = 0.05, 0.025, 1
+        # the harness end to end, one run each (15 runs of each fast solve, each after a full
+        # garbage collection, were a third of the smoke run's time)
+        args.dt, args.ref_dt, args.repeat, args.min_repeat = 0.05, 0.025, 1, 1
         args.methods = [m for m in args.methods if m in ("direct", "direct-1t", "shooting", "paper")]
         args.scenarios = args.scenarios or ["paper_se3"]
         args.skip_race = True
