@@ -231,26 +231,56 @@ def _violation(ev, pending: float) -> float:
     return float(np.sum(np.abs(ev.defects))) + pending
 
 
-def _continuation_step(lay, kkt, ev, z, target, mu, beta, cmax, c_ok):
+def _rhs_without_move(kkt: KKT, ev, mu) -> np.ndarray:
+    """The right-hand side of :func:`assemble_kkt` for δ = 0 in the scaling of ``kkt``'s last
+    solve (of ``ev``): −s·(g + Gᵀμ) on the unknowns, −r·c on the multipliers."""
+    lay = kkt.lay
+    rhs = np.zeros(lay.N)
+    ok = lay.cidx >= 0
+    ca = lay.cidx[ok]
+    acc = ev.gradient + np.einsum("kca,kc->ka", ev.jacobian, mu)
+    np.add.at(rhs, ca, -kkt.s[ca] * acc[ok])
+    rhs[lay.midx.reshape(-1)] = (-kkt.r[lay.midx] * ev.defects).reshape(-1)
+    return rhs
+
+
+def _continuation_step(lay, kkt, ev, z, target, mu, beta, cmax, c_ok, trials: int = 5):
     """One predictor step of the continuation onto the pinned targets: the pinned unknowns
     move by β·(target − z), the free ones by the KKT step of the Gauss–Newton model at ``ev``
-    (level 1). Returns (z, Δμ, ev at the trial (level 0)) if the full step is collision-free,
-    keeps the defects below max(c_ok, current) and J finite, else None."""
+    (level 1). The step is affine in β (one matrix, the right-hand side linear in the pinned
+    move), so a rejected β is halved within the step — up to ``trials`` values of β, one
+    factorisation, a second back-substitution (β = 0) — as a line search on the homotopy
+    parameter. Returns (z, Δμ, ev at the trial (level 0), β taken) for the first β whose
+    step is collision-free, keeps the defects below max(c_ok, current) and J finite, else
+    None."""
     pinned = ~lay.free
-    delta = np.where(pinned, beta * (target - z), 0.0)
-    out = kkt.solve(ev, mu, delta[lay.idx], 1e-10)
+    gap = np.where(pinned, target - z, 0.0)
+    out = kkt.solve(ev, mu, (beta * gap)[lay.idx], 1e-10)
     if out is None:
         return None
-    d, dmu = out
-    zt = z + d + delta
-    if beta == 1.0:
-        zt[pinned] = target[pinned]
-    et = evaluate(lay, zt, 0)
-    if not et.feasible or not np.isfinite(et.cost) or et.cost > 10 * ev.cost + 1.0:
-        return None
-    if float(np.max(np.abs(et.defects))) > max(c_ok, cmax):
-        return None
-    return zt, dmu, et
+    d_b, dmu_b = out
+    base = None
+    b = beta
+    for trial in range(trials):
+        if trial == 0:
+            d, dmu = d_b, dmu_b
+        else:
+            if base is None:  # the step at β = 0 (the same factorisation)
+                base = kkt._back(_rhs_without_move(kkt, ev, mu))
+                if base is None:
+                    return None
+            f = b / beta
+            d = base[0] + f * (d_b - base[0])
+            dmu = base[1] + f * (dmu_b - base[1])
+        zt = z + d + b * gap
+        if b == 1.0:
+            zt[pinned] = target[pinned]
+        et = evaluate(lay, zt, 0)
+        if (et.feasible and np.isfinite(et.cost) and et.cost <= 10 * ev.cost + 1.0
+                and float(np.max(np.abs(et.defects))) <= max(c_ok, cmax)):
+            return zt, dmu, et, b
+        b *= 0.5
+    return None
 
 
 class _State:
@@ -326,7 +356,7 @@ def _sqp_step(st: _State, kkt: KKT, notes: dict):
 
 
 def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = None, tol: float = 1e-9,
-        max_iter: int = 100, verbose: bool = False, label: str = "direct"):
+        max_iter: int = 100, verbose: bool = False, label: str = "direct", ctol: float = 1e-11):
     """Minimise J(z) subject to the defects c(z) = 0 and the pinned unknowns at ``target``
     (see the module docstring). Returns (z, μ, info, ev) with ev the evaluation at z
     (level 2: the Lagrangian's Hessian).
@@ -357,8 +387,8 @@ def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = 
     it = 0
     converged = False
     scale = 1.0 + float(np.max(np.abs(z[lay.pose])))
-    ctol = 1e-11 * scale
-    c_ok = 3e-3 * scale
+    ctol = ctol * scale
+    c_ok = 1e-2 * scale
     beta = 1.0
     continuation = 0
     prev_step, prev_full = np.inf, False
@@ -369,7 +399,7 @@ def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = 
             out = _continuation_step(lay, kkt, st.ev, st.z, target, st.mu, beta,
                                      float(np.max(np.abs(st.ev.defects))), c_ok)
             if out is not None:
-                st.z, dmu, _ = out
+                st.z, dmu, _, beta = out
                 st.mu = st.mu + dmu
                 continuation += 1
                 pending = bool(np.any(st.z[pinned] != target[pinned]))
@@ -381,12 +411,10 @@ def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = 
                 report(label, it, f"[{label}] it {it:3d}  J = {st.ev.cost:.12g}  |c| = {c_now:.2e}  "
                        f"continuation, beta = {beta:g}", cost=st.ev.cost, residual=c_now, verbose=verbose)
                 continue
-            beta *= 0.25
+            beta *= 0.25  # no β down to β/16 kept clear: a corrector, then a shorter predictor
             if beta < 1e-6:
                 notes["stopped"] = "continuation onto the constraint failed"
                 break
-            if float(np.max(np.abs(st.ev.defects))) < 0.1 * c_ok and beta >= 1e-3:
-                continue  # a shorter predictor first
         ok, alpha, exact = _sqp_step(st, kkt, notes)
         if not ok:
             if pending and beta >= 1e-6:
