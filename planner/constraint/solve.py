@@ -204,7 +204,7 @@ def relaxed_starts(problem: Problem, mesh: Mesh, W, windings, log_segments, max_
 
 
 def _solve_from_relaxed(problem: Problem, mesh: Mesh, W, windings, log_segments, sides, tol, max_iter, verbose,
-                        label, notes):
+                        label, notes, ctol=1e-11):
     """The first level of a solve without a guess: from each relaxed start in turn, the
     continuation onto the constraint, else the knife-edge curve along its path
     (:func:`tangent_start`); the first converged solve."""
@@ -214,7 +214,7 @@ def _solve_from_relaxed(problem: Problem, mesh: Mesh, W, windings, log_segments,
             data = nodal_from_guess(problem, mesh, rel, W) if kind == "continuation" else tangent_start(
                 problem, mesh, rel, W)
             try:
-                res = _solve_level(problem, mesh, data, None, tol, max_iter, verbose, label)
+                res = _solve_level(problem, mesh, data, None, tol, max_iter, verbose, label, ctol)
             except SolverError:  # the start touches an obstacle
                 continue
             out = out or res
@@ -321,10 +321,16 @@ def _transfer_multipliers(coarse: Mesh, mesh: Mesh, mu: np.ndarray) -> np.ndarra
     return mu.reshape(-1, 3)[kc]
 
 
-def _solve_level(problem, mesh, data, mu, tol, max_iter, verbose, label):
+#: a coarse level's step and (relative) defect tolerances: its solution only starts the next
+#: level, whose first step (the change of discretisation) is about 1e-2 relative
+COARSE_TOL, COARSE_CTOL = 1e-3, 1e-8
+
+
+def _solve_level(problem, mesh, data, mu, tol, max_iter, verbose, label, ctol=1e-11):
     lay = Layout(problem, mesh)
     z = lay.pack(*data)
-    z, mu, info, ev = sqp(lay, z, _targets(lay, z), mu, tol=tol, max_iter=max_iter, verbose=verbose, label=label)
+    z, mu, info, ev = sqp(lay, z, _targets(lay, z), mu, tol=tol, max_iter=max_iter, verbose=verbose, label=label,
+                          ctol=ctol)
     return lay, z, mu, info, ev
 
 
@@ -372,10 +378,10 @@ def solve_constrained(problem: Problem, dt: float = 0.01, guess=None, tol: float
     for lv, m_ in enumerate(levels):
         last = lv == len(levels) - 1
         lab = label if last else "direct/coarse"
-        lvl_tol = tol if last else 1e-6
+        lvl_tol, lvl_ctol = (tol, 1e-11) if last else (COARSE_TOL, COARSE_CTOL)
         if lv == 0 and guess is None:
             lay, z, mu, info, ev = _solve_from_relaxed(problem, m_, W, windings, log_segments, sides, lvl_tol,
-                                                       max_iter, verbose, lab, notes)
+                                                       max_iter, verbose, lab, notes, lvl_ctol)
         else:
             if lv > 0:
                 prev = ConstrainedTrajectory(problem, lay, z, None, ev)
@@ -383,14 +389,14 @@ def solve_constrained(problem: Problem, dt: float = 0.01, guess=None, tol: float
                 mu = _transfer_multipliers(lay.mesh, m_, mu)
                 notes.setdefault("levels", []).append({"intervals": lay.M, "iterations": info.iterations})
             try:
-                lay, z, mu, info, ev = _solve_level(problem, m_, data, mu, lvl_tol, max_iter, verbose, lab)
+                lay, z, mu, info, ev = _solve_level(problem, m_, data, mu, lvl_tol, max_iter, verbose, lab, lvl_ctol)
             except SolverError:
                 if guess is not None:
                     raise
                 # the coarser curve dips into a disk between its Gauss nodes: start this level afresh
                 notes["restarted level"] = lv
                 lay, z, mu, info, ev = _solve_from_relaxed(problem, m_, W, windings, log_segments, sides, lvl_tol,
-                                                           max_iter, verbose, lab, notes)
+                                                           max_iter, verbose, lab, notes, lvl_ctol)
         if not info.converged and not last:
             break
     info.solve_time = time.perf_counter() - t_start
