@@ -364,8 +364,12 @@ def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = 
     While pinned unknowns are off their targets (a relaxed start), the iterations are a
     predictor–corrector continuation: a predictor step moves the pinned unknowns by β of
     their distance to the target and the others by the Gauss–Newton KKT step, taken whole if
-    it stays collision-free and keeps the defects small (then β doubles, up to 1); otherwise
-    a corrector — an SQP iteration at fixed pins — and β is quartered.
+    it stays collision-free and keeps the defects below 1e-2·(1 + max |x|); a rejected β is
+    halved within the same iteration (down to β/16, :func:`_continuation_step`), the β taken
+    doubles for the next predictor (up to 1). If no β is taken, a corrector — an SQP
+    iteration at fixed pins — and β is quartered. ``ctol``: the defect tolerance of the
+    convergence test, relative to 1 + max |x| (a coarse ladder level's solution only starts
+    the next level: :mod:`planner.constraint.solve` passes a looser one there).
 
     Raises:
         SolverError: the start touches an obstacle.
