@@ -17,7 +17,9 @@ safeguard ("hybrid", measured against a Levenberg–Marquardt shift alone in
 benchmarks/bench_newton.py): Newton where its matrix is positive definite and its full
 step is taken; where the Cholesky factorisation fails or the line search shortens a
 Newton step, Gauss–Newton, and back to Newton after a full Gauss–Newton step (on a fine
-mesh, where Newton's matrix costs more, only once Gauss–Newton contracts slowly); a
+mesh, where Newton's matrix costs more, only once Gauss–Newton contracts slowly; once a
+level has seen Gauss–Newton's full steps contract slowly near its solution, the ladder's
+finer levels start with Newton's matrix, as Gauss–Newton's would contract as slowly there); a
 Levenberg–Marquardt shift H + μ|diag H| if even that matrix is not positive definite, or
 after a shortened step; it is dropped after a full step whose decrease the model predicted
 (the ratio of actual to predicted decrease near 1), else it decays by ×10 per full step.
@@ -468,6 +470,11 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                 # a full step: the local regime, where Newton's matrix gives quadratic
                 # convergence instead of Gauss–Newton's linear (on a fine mesh only where
                 # Gauss–Newton's contraction is slow: there its matrix costs more)
+                if not first and rate > NEWTON_RATE and gnorm < 1e-2 * trace[0]:
+                    # slow near the solution (|g| down 100×, not the global phase): the
+                    # omitted second-order terms matter on this problem (the ladder's finer
+                    # levels then start with Newton's matrix)
+                    notes["slow_gauss_newton"] = True
                 mode = "newton"
                 switches += 1
                 factor = None
@@ -493,11 +500,14 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
     """Move points out of (inflated) obstacles.
 
     Sphere: positions inside are moved onto the inflated sphere, sideways to the path
-    (the component of p − c across the path tangent); ``sides[j] = −1`` mirrors the
-    detour around obstacle j to the other side. ForbiddenOrientation: rotations inside are
-    moved along the geodesic away from Q.
+    (the component of p − c across the path tangent, :func:`_arc_offsets`); ``sides[j] =
+    −1`` mirrors the detour around obstacle j to the other side. ForbiddenOrientation: the
+    same in the chart φ = Log(QᵀR) at Q, where the cone is the ball |φ| < ρ and the path's
+    tangent is dφ/dt = J_r(φ)⁻¹ω (a push along the geodesic away from Q instead sent the
+    knots of a path passing near Q to opposite sides: no collision-free start on some
+    random problems).
     """
-    from .groups import so3_exp, so3_log
+    from .groups import so3_exp, so3_log, so3_right_jacobian_inv
     from .obstacles import ForbiddenOrientation, Sphere
 
     space = problem.space
@@ -516,26 +526,8 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
             # the path's tangent relative to the sphere (a moving one is passed around in its
             # own frame, where the centre is fixed and the path moves with p' − c')
             T = np.einsum("...ij,...j->...i", space.position_jacobian(X), tangent)[inside] - ob.velocity
-            Tn = T / np.maximum(np.linalg.norm(T, axis=-1, keepdims=True), 1e-12)
-            along = np.sum(d[inside] * Tn, axis=-1, keepdims=True)
-            dperp = d[inside] - along * Tn
-            ref = np.sum(dperp, axis=0)
-            if np.linalg.norm(ref) < 1e-6 * ob.radius * inside.size:
-                # the path runs through the centre: pick a direction across the mean tangent
-                t = np.sum(Tn, axis=0)
-                t = t / max(np.linalg.norm(t), 1e-12)
-                e = np.eye(d.shape[-1])[np.argmin(np.abs(t))]
-                ref = e - (e @ t) * t
-            ref = ref / np.linalg.norm(ref)
-            u = np.where(np.linalg.norm(dperp, axis=-1, keepdims=True) > 1e-6 * ob.radius, dperp, ref)
-            if ob.moving:  # one side for every knot: the relative path crosses the centre's line
-                u = np.broadcast_to(ref, dperp.shape)
-            if sides.get(j, 1) < 0:
-                u = u - 2 * (u @ ref)[:, None] * ref
-            u = u / np.linalg.norm(u, axis=-1, keepdims=True)
-            # the point of the inflated sphere with the same along-path coordinate (an arc)
-            along = np.clip(along, -0.95 * rad, 0.95 * rad)
-            newp = c[inside] + along * Tn + np.sqrt(rad**2 - along**2) * u
+            # (a moving sphere: one side for every knot, the relative path crosses the centre's line)
+            newp = c[inside] + _arc_offsets(d[inside], T, rad, ob.radius, ob.moving, sides.get(j, 1) < 0)
             X[inside] = space.with_position(X[inside], newp)
             moved[inside] = True
         elif isinstance(ob, ForbiddenOrientation):
@@ -546,12 +538,40 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
             inside = np.nonzero(ang < lim)[0]
             if inside.size == 0:
                 continue
-            axis = np.where(ang[inside, None] > 1e-9, phi[inside] / np.maximum(ang[inside, None], 1e-12), [1.0, 0.0, 0.0])
-            if sides.get(j, 1) < 0:
-                axis = -axis
-            X[inside] = space.with_rotation(X[inside], ob.Q @ so3_exp(lim * axis))
+            omega = tangent[inside][:, space.rotation_slice]
+            T = np.einsum("...ij,...j->...i", so3_right_jacobian_inv(phi[inside]), omega)
+            newphi = _arc_offsets(phi[inside], T, lim, max(ob.radius, 0.3), False, sides.get(j, 1) < 0)
+            X[inside] = space.with_rotation(X[inside], ob.Q @ so3_exp(newphi))
             moved[inside] = True
     return X, moved
+
+
+def _arc_offsets(d: np.ndarray, T: np.ndarray, rad: float, scale: float, one_side: bool, flip: bool) -> np.ndarray:
+    """Offsets (k, m) from a ball's centre, on its surface of radius ``rad``, for points at
+    offsets ``d`` inside it that a path crosses with tangents ``T`` (k, m): the same
+    coordinate along the path (clipped to ±0.95 rad: an arc over the ball), across it on the
+    side of each point's perpendicular offset (their sum where the path runs through the
+    centre; that for every point if ``one_side``), mirrored if ``flip``. ``scale``: the
+    length below which an offset counts as zero (times 1e-6)."""
+    Tn = T / np.maximum(np.linalg.norm(T, axis=-1, keepdims=True), 1e-12)
+    along = np.sum(d * Tn, axis=-1, keepdims=True)
+    dperp = d - along * Tn
+    ref = np.sum(dperp, axis=0)
+    if np.linalg.norm(ref) < 1e-6 * scale * d.shape[0]:
+        # the path runs through the centre: pick a direction across the mean tangent
+        t = np.sum(Tn, axis=0)
+        t = t / max(np.linalg.norm(t), 1e-12)
+        e = np.eye(d.shape[-1])[np.argmin(np.abs(t))]
+        ref = e - (e @ t) * t
+    ref = ref / np.linalg.norm(ref)
+    u = np.where(np.linalg.norm(dperp, axis=-1, keepdims=True) > 1e-6 * scale, dperp, ref)
+    if one_side:
+        u = np.broadcast_to(ref, dperp.shape)
+    if flip:
+        u = u - 2 * (u @ ref)[:, None] * ref
+    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    along = np.clip(along, -0.95 * rad, 0.95 * rad)
+    return along * Tn + np.sqrt(rad**2 - along**2) * u
 
 
 def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8, sides=None, **_):
@@ -684,12 +704,17 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
             # coarse mesh resampled at the next level's knots leaves little for that level
             # (levels about 10x apart, the first at ~0.1 s)
             Xc, Vc, Ac, evc = _initial_data_evaluated(problem, levels[0], W, log_segments, max_iter, repair_args)
+            kind = None  # the next level's first matrix: by mesh size, or Newton's (see below)
             for lv, coarse in enumerate(levels):
                 if lv > 0:
-                    Xc, Vc, Ac, evc = _transfer(problem, levels[lv - 1], coarse, Xc, Vc, Ac, evc, W, log_segments, max_iter, repair_args)
-                Xc, Vc, Ac, _, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=COARSE_TOL, max_iter=max_iter,
-                                                   label="direct/coarse", ev=evc)
-            X, V, A, ev0 = _transfer(problem, levels[-1], mesh, Xc, Vc, Ac, evc, W, log_segments, max_iter, repair_args)
+                    Xc, Vc, Ac, evc = _transfer(problem, levels[lv - 1], coarse, Xc, Vc, Ac, evc, W, log_segments,
+                                                max_iter, repair_args, kind)
+                Xc, Vc, Ac, cinfo, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=COARSE_TOL, max_iter=max_iter,
+                                                       label="direct/coarse", ev=evc)
+                if cinfo.notes.get("slow_gauss_newton"):
+                    kind = "newton"  # Gauss–Newton contracted slowly near this level's solution
+            X, V, A, ev0 = _transfer(problem, levels[-1], mesh, Xc, Vc, Ac, evc, W, log_segments, max_iter, repair_args,
+                                     kind)
         else:
             X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
     X, V, A, info, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose, ev=ev0)
@@ -720,12 +745,14 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
     return traj
 
 
-def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, max_iter, repair_args=None):
+def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, max_iter, repair_args=None,
+              kind=None):
     """Nodal data on ``mesh`` resampled from the solution on ``coarse``, with its
-    evaluation (gradient and matrix: the next solve starts from it); the geodesic /
-    repaired data instead if the resampled curve is not clear of the obstacles."""
+    evaluation (gradient and matrix of ``kind``, default :func:`_first_matrix`'s: the next
+    solve starts from it); the geodesic / repaired data instead if the resampled curve is
+    not clear of the obstacles."""
     X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev), W)
-    ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh))
+    ev = _evaluate(problem, mesh, X, V, A, True, kind or _first_matrix(problem, mesh))
     if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
         X, V, A, ev = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
     return X, V, A, ev

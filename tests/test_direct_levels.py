@@ -110,8 +110,10 @@ def test_levenberg_marquardt_shift_dropped_when_the_model_holds(monkeypatch):
     """The shift μ raised by shortened steps in the global phase is dropped after a full
     step whose decrease the model predicted (ratio near 1), so the local phase takes
     unshifted Newton / Gauss–Newton steps: on the SO(3) example's coarse level (30
-    intervals) the last factorisations have μ = MU_MIN and the level takes 11 iterations
-    (with μ decaying ×10 per full step: 12, the tail's factorisations at μ = 1e-3 … 1e-6)."""
+    intervals) the last factorisations have μ = MU_MIN (the one after a step shortened late,
+    at its 6th iteration, is shifted, the next ones not) and the level takes 10 iterations
+    (before this rule, with μ decaying ×10 per full step: 12, from the radial push-out's
+    start, the tail's factorisations at μ = 1e-3 … 1e-6)."""
     from planner import direct
 
     shifts, its = [], {}
@@ -130,7 +132,7 @@ def test_levenberg_marquardt_shift_dropped_when_the_model_holds(monkeypatch):
     monkeypatch.setattr(direct, "_gauss_newton", gn)
     traj = planner.solve(planner.bundled("so3_forbidden").problem, dt=0.01)
     assert traj.info.converged and abs(traj.cost - 23.339578292) < 1e-8
-    assert its["direct/coarse"] <= 11, its
+    assert its["direct/coarse"] <= 10, its
     coarse = [d for m, d in shifts if m == 30]
     assert max(coarse) >= direct.MU_FIRST  # (the global phase did shift)
-    assert coarse[-3:] == [direct.MU_MIN] * 3, coarse
+    assert coarse[-2:] == [direct.MU_MIN] * 2, coarse

@@ -47,3 +47,37 @@ def test_forbidden_orientation_on_the_geodesic():
     traj = planner.solve(p, dt=0.02)
     assert np.all(traj.clearance(32) > 0)
     assert traj.info.converged
+
+
+def test_arc_offsets_lie_on_the_ball_on_one_side_with_the_path_coordinate():
+    """The push-out's arc (spheres and, in the chart at Q, forbidden orientations): points
+    inside a ball, crossed by a straight path off its centre, go to its surface with their
+    along-path coordinate, all on the side of the path's offset; ``flip`` mirrors them."""
+    from planner.direct import _arc_offsets
+
+    s = np.linspace(-0.15, 0.15, 7)
+    off = np.array([0.0, 0.03, 0.01])
+    d = s[:, None] * np.array([1.0, 0.0, 0.0]) + off  # path along x, 0.032 from the centre
+    T = np.tile([2.0, 0.0, 0.0], (s.size, 1))
+    for flip in (False, True):
+        new = _arc_offsets(d, T, 0.3, 0.3, False, flip)
+        np.testing.assert_allclose(np.linalg.norm(new, axis=1), 0.3, rtol=1e-12)
+        np.testing.assert_allclose(new[:, 0], s, atol=1e-15)  # the along-path coordinate kept
+        side = new[:, 1:] @ off[1:]
+        assert np.all(side < 0) if flip else np.all(side > 0)
+
+
+def test_so3_path_near_the_cones_axis_gets_a_start():
+    """Random SO(3) problem 266 (tests/random_problems.py): the obstacle-free path passes
+    near Q, inside the forbidden cone; pushing its knots along the geodesics away from Q sent
+    neighbours to opposite sides, and every repair round failed ("could not build a
+    collision-free initial guess"). With the arc around the cone it solves, clear on a
+    1 kHz grid, through the waypoints."""
+    import random_problems as gen
+
+    pb = gen.so3_problem(266)
+    traj = planner.solve(pb, dt=0.02)
+    assert np.max(traj.waypoint_errors()) < 1e-9
+    t = np.arange(traj.t0, traj.tf, 1e-3)
+    assert np.min(traj.clearance_profile(t)) > 0
+    assert traj.cost == pytest.approx(51.1200965, rel=1e-6)

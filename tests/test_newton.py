@@ -293,7 +293,7 @@ def _levels(problem, dt):
 def test_paper_examples_levels_iterations(name):
     """Issue 17's target, default settings, dt = 0.01: ≤ 5 iterations on every level of the
     paper SE(3) example and the planar body; on the SO(3) example on its free and fine
-    levels (its coarse level takes 11, not met). The obstacle-free levels stop at the
+    levels (its coarse level takes 10, not met). The obstacle-free levels stop at the
     coarse levels' tolerance (before: 8 iterations on the SO(3) and planar free levels)."""
     rows = _levels(planner.bundled(name).problem, 0.01)
     for label, its, _ in rows:
@@ -317,3 +317,45 @@ def test_corrected_newton_levels_converge_in_five_iterations(name, monkeypatch):
             # (uncorrected: paper 0.90 → 1.6e-2, hector 1.2e-2 → 8.6e-4; corrected 1.8e-3 →
             # 4.5e-6, 0.22 → 1.1e-4)
             assert gn[-1] < 1e-2 * gn[-2] and gn[-1] < 1e-3, (label, gn)
+
+
+def _first_matrices(problem, dt):
+    """{intervals: kind of the first matrix evaluated on that mesh} of a direct solve."""
+    first = {}
+    orig = direct._evaluate
+
+    def counted(pb, mesh, X, V, A, gradient, hessian, *a, **k):
+        if hessian:
+            first.setdefault(mesh.num_intervals, hessian if isinstance(hessian, str) else "newton")
+        return orig(pb, mesh, X, V, A, gradient, hessian, *a, **k)
+
+    direct._evaluate = counted
+    try:
+        traj = planner.solve(problem, method="direct", dt=dt)
+    finally:
+        direct._evaluate = orig
+    return first, traj
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.001])
+def test_finer_levels_start_with_newton_where_gauss_newton_proved_slow(dt):
+    """SO(3)'s coarse level sees Gauss–Newton's full steps contract slowly near its
+    solution (the forbidden orientation's second-order terms, which Gauss–Newton omits): the
+    finer levels start with Newton's matrix and take 2 iterations each (before: Gauss–Newton
+    first, 5 on the last level, 1 Gauss–Newton + 2 Newton matrices + 3 gradients). Same J."""
+    pb = planner.bundled("so3_forbidden").problem
+    first, traj = _first_matrices(pb, dt)
+    rows = _levels(pb, dt)
+    fine = [n for n in first if n > 30]
+    assert fine and all(first[n] == "newton" for n in fine), first
+    assert first[30] == "gauss-newton", first  # the coarse level itself: by its size
+    assert rows[-1][1] <= 3 and rows[-1][0] == "direct", rows
+    assert traj.cost == pytest.approx(23.339578292, rel=1e-9)
+
+
+def test_fast_gauss_newton_keeps_the_fine_level_on_gauss_newton():
+    """The paper SE(3) example: Gauss–Newton contracts fast near the coarse solution (its
+    slow steps are the global phase), so the fine level keeps the cheaper Gauss–Newton
+    matrix and its 2 iterations."""
+    first, _ = _first_matrices(planner.bundled("se3_two_spheres").problem, 0.01)
+    assert first[187] == "gauss-newton", first
