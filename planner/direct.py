@@ -19,7 +19,9 @@ step is taken; where the Cholesky factorisation fails or the line search shorten
 Newton step, Gauss–Newton, and back to Newton after a full Gauss–Newton step (on a fine
 mesh, where Newton's matrix costs more, only once Gauss–Newton contracts slowly; once a
 level has seen Gauss–Newton's full steps contract slowly near its solution, the ladder's
-finer levels start with Newton's matrix, as Gauss–Newton's would contract as slowly there); a
+finer levels start with Newton's matrix, as Gauss–Newton's would contract as slowly there:
+one full step contracting slower than ×0.3 with |g| 100× below the level's start, noted
+``slow_gauss_newton`` in that level's notes); a
 Levenberg–Marquardt shift H + μ|diag H| if even that matrix is not positive definite, or
 after a shortened step; it is dropped after a full step whose decrease the model predicted
 (the ratio of actual to predicted decrease near 1), else it decays by ×10 per full step.
@@ -507,7 +509,7 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
     knots of a path passing near Q to opposite sides: no collision-free start on some
     random problems).
     """
-    from .groups import so3_exp, so3_log, so3_right_jacobian_inv
+    from .groups import so3_exp, so3_log
     from .obstacles import ForbiddenOrientation, Sphere
 
     space = problem.space
@@ -538,12 +540,19 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
             inside = np.nonzero(ang < lim)[0]
             if inside.size == 0:
                 continue
-            omega = tangent[inside][:, space.rotation_slice]
-            T = np.einsum("...ij,...j->...i", so3_right_jacobian_inv(phi[inside]), omega)
+            T = _chart_velocity(space, phi[inside], tangent[inside])
             newphi = _arc_offsets(phi[inside], T, lim, max(ob.radius, 0.3), False, sides.get(j, 1) < 0)
             X[inside] = space.with_rotation(X[inside], ob.Q @ so3_exp(newphi))
             moved[inside] = True
     return X, moved
+
+
+def _chart_velocity(space, phi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """dφ/dt = J_r(φ)⁻¹ω of φ = Log(QᵀR) along a curve with body velocity v (its angular part
+    ω, the space's ``rotation_slice``; R' = Rω̂), batched."""
+    from .groups import so3_right_jacobian_inv
+
+    return np.einsum("...ij,...j->...i", so3_right_jacobian_inv(phi), v[..., space.rotation_slice])
 
 
 def _arc_offsets(d: np.ndarray, T: np.ndarray, rad: float, scale: float, one_side: bool, flip: bool) -> np.ndarray:
@@ -569,6 +578,15 @@ def _arc_offsets(d: np.ndarray, T: np.ndarray, rad: float, scale: float, one_sid
         u = np.broadcast_to(ref, dperp.shape)
     if flip:
         u = u - 2 * (u @ ref)[:, None] * ref
+    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    # across each point's own tangent (ref, or the mirror, need not be where the tangents
+    # turn), so that along·Tn + √(rad² − along²)·u lies on the ball
+    u = u - np.sum(u * Tn, axis=-1, keepdims=True) * Tn
+    short = np.linalg.norm(u, axis=-1) < 1e-6
+    if np.any(short):  # u along the tangent: any direction across it
+        tn = Tn[short]
+        e = np.eye(d.shape[-1])[np.argmin(np.abs(tn), axis=-1)]
+        u[short] = e - np.sum(e * tn, axis=-1, keepdims=True) * tn
     u = u / np.linalg.norm(u, axis=-1, keepdims=True)
     along = np.clip(along, -0.95 * rad, 0.95 * rad)
     return along * Tn + np.sqrt(rad**2 - along**2) * u
@@ -749,8 +767,9 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
               kind=None):
     """Nodal data on ``mesh`` resampled from the solution on ``coarse``, with its
     evaluation (gradient and matrix of ``kind``, default :func:`_first_matrix`'s: the next
-    solve starts from it); the geodesic / repaired data instead if the resampled curve is
-    not clear of the obstacles."""
+    solve starts from it; a built-in transcription's kind only); the geodesic / repaired
+    data instead if the resampled curve is not clear of the obstacles."""
+    assert kind is None or problem.space.transcription is None, kind
     X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev), W)
     ev = _evaluate(problem, mesh, X, V, A, True, kind or _first_matrix(problem, mesh))
     if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):

@@ -81,3 +81,42 @@ def test_so3_path_near_the_cones_axis_gets_a_start():
     t = np.arange(traj.t0, traj.tf, 1e-3)
     assert np.min(traj.clearance_profile(t)) > 0
     assert traj.cost == pytest.approx(51.1200965, rel=1e-6)
+
+
+@pytest.mark.parametrize("flip", [False, True])
+@pytest.mark.parametrize("one_side", [False, True])
+def test_arc_offsets_lie_on_the_ball_where_the_path_turns(flip, one_side):
+    """With tangents that turn from point to point (and for the mirrored side, one side for
+    every point, a path through the centre) every offset is on the ball and keeps its
+    along-path coordinate."""
+    from planner.direct import _arc_offsets
+
+    rng = np.random.default_rng(3)
+    d = rng.uniform(-0.15, 0.15, size=(9, 3))
+    T = rng.normal(size=(9, 3))
+    new = _arc_offsets(d, T, 0.3, 0.3, one_side, flip)
+    np.testing.assert_allclose(np.linalg.norm(new, axis=1), 0.3, rtol=1e-12)
+    Tn = T / np.linalg.norm(T, axis=1, keepdims=True)
+    np.testing.assert_allclose(np.sum(new * Tn, axis=1), np.sum(d * Tn, axis=1), atol=1e-14)
+    through = np.linspace(-0.2, 0.2, 5)[:, None] * np.array([1.0, 0.0, 0.0])  # dperp = 0
+    new = _arc_offsets(through, np.tile([1.0, 0.0, 0.0], (5, 1)), 0.3, 0.3, one_side, flip)
+    np.testing.assert_allclose(np.linalg.norm(new, axis=1), 0.3, rtol=1e-12)
+    np.testing.assert_allclose(new[:, 0], through[:, 0], atol=1e-15)
+
+
+@pytest.mark.parametrize("space", [planner.SO3(np.diag([1.0, 2.0, 3.0])), planner.SE3()], ids=["SO3", "SE3"])
+def test_chart_velocity_is_the_derivative_of_log_in_the_cones_chart(space):
+    """The push-out's tangent in the chart φ = Log(QᵀR): dφ/dt = J_r(φ)⁻¹ω with ω the angular
+    part of the body velocity (SE(3): the last three components), against a central
+    difference along x·Exp(t v)."""
+    from planner.direct import _chart_velocity
+    from planner.groups import so3_log
+
+    rng = np.random.default_rng(5)
+    Q = pin.exp3(rng.normal(size=3))
+    X = space.integrate(space.identity(), rng.normal(scale=0.5, size=space.dim))
+    v = rng.normal(size=space.dim)
+    phi = lambda t: so3_log(Q.T @ space.rotation(space.integrate(X, t * v)))  # noqa: E731
+    h = 1e-6
+    fd = (phi(h) - phi(-h)) / (2 * h)
+    np.testing.assert_allclose(_chart_velocity(space, phi(0.0), v), fd, rtol=1e-6, atol=1e-8)

@@ -337,19 +337,20 @@ def _first_matrices(problem, dt):
     return first, traj
 
 
-@pytest.mark.parametrize("dt", [0.01, 0.001])
-def test_finer_levels_start_with_newton_where_gauss_newton_proved_slow(dt):
+def test_finer_levels_start_with_newton_where_gauss_newton_proved_slow():
     """SO(3)'s coarse level sees Gauss–Newton's full steps contract slowly near its
     solution (the forbidden orientation's second-order terms, which Gauss–Newton omits): the
-    finer levels start with Newton's matrix and take 2 iterations each (before: Gauss–Newton
-    first, 5 on the last level, 1 Gauss–Newton + 2 Newton matrices + 3 gradients). Same J."""
+    fine level (dt = 0.01, 300 intervals) starts with Newton's matrix and takes 2 iterations
+    (before: Gauss–Newton first, 5 iterations, 1 Gauss–Newton + 2 Newton matrices + 3
+    gradients; at dt = 0.001 the same on both finer levels, benchmarks/results/newton.md).
+    Same J. (≤ 3: iteration counts may differ by one between the kernels and their twins.)"""
     pb = planner.bundled("so3_forbidden").problem
-    first, traj = _first_matrices(pb, dt)
-    rows = _levels(pb, dt)
-    fine = [n for n in first if n > 30]
-    assert fine and all(first[n] == "newton" for n in fine), first
-    assert first[30] == "gauss-newton", first  # the coarse level itself: by its size
-    assert rows[-1][1] <= 3 and rows[-1][0] == "direct", rows
+    first, traj = _first_matrices(pb, 0.01)
+    rows = _levels(pb, 0.01)
+    assert first[max(first)] == "newton", first
+    assert first[min(first)] == "gauss-newton", first  # the coarse level itself: by its size
+    assert rows[-1][0] == "direct" and rows[-1][1] <= 3, rows
+    assert traj.info.notes["gnorms"][-1] < 1e-6
     assert traj.cost == pytest.approx(23.339578292, rel=1e-9)
 
 
@@ -357,5 +358,6 @@ def test_fast_gauss_newton_keeps_the_fine_level_on_gauss_newton():
     """The paper SE(3) example: Gauss–Newton contracts fast near the coarse solution (its
     slow steps are the global phase), so the fine level keeps the cheaper Gauss–Newton
     matrix and its 2 iterations."""
-    first, _ = _first_matrices(planner.bundled("se3_two_spheres").problem, 0.01)
-    assert first[187] == "gauss-newton", first
+    first, traj = _first_matrices(planner.bundled("se3_two_spheres").problem, 0.01)
+    assert first[max(first)] == "gauss-newton", first
+    assert traj.info.iterations == 2

@@ -18,7 +18,7 @@ from planner.constraint import sqp as csqp
 from planner.constraint.transcription import Layout, evaluate
 from planner.direct import _coarse_meshes, internal_waypoints
 
-J_PAPER = 2335.348334
+J_PAPER = {0.05: 2335.348334415562, 0.01: 2335.348334444172}  # (before and after, identical)
 
 
 @pytest.mark.parametrize("dt", [0.05, 0.01])
@@ -30,8 +30,9 @@ def test_paper_levels(dt):
     assert levels[0]["iterations"] <= 11  # was 18
     assert tr.info.iterations <= 4  # the fine level (3)
     assert tr.info.converged
-    assert abs(tr.cost - J_PAPER) < 1e-6 * J_PAPER
-    assert np.max(tr.waypoint_errors()) < 1e-9
+    assert abs(tr.cost - J_PAPER[dt]) < 1e-9 * J_PAPER[dt]
+    # the waypoints exactly, though the coarse level meets them only to its defect tolerance
+    assert np.max(tr.waypoint_errors()) < 1e-12
 
 
 def test_predictor_affine_in_beta():
@@ -56,7 +57,11 @@ def test_predictor_affine_in_beta():
     scale = np.max(np.abs(d1))
     assert np.max(np.abs(d0 + 0.25 * (d1 - d0) - dh)) < 1e-8 * scale
     assert np.max(np.abs(dmu0 + 0.25 * (dmu1 - dmu0) - dmuh)) < 1e-8 * np.max(np.abs(dmu1))
-    # and the full step from the relaxed start touches disk 2: the β taken is below 1
+    # and the full step from the relaxed start touches a disk (its curve is infeasible), so
+    # the β taken is below 1
+    z1 = z + d1 + gap
+    z1[~lay.free] = target[~lay.free]
+    assert not evaluate(lay, z1, 0).feasible
     out = csqp._continuation_step(lay, kkt, ev, z, target, mu, 1.0, float(np.max(np.abs(ev.defects))),
                                   1e-2 * (1 + float(np.max(np.abs(z[lay.pose])))))
     assert out is not None

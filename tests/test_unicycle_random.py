@@ -26,7 +26,7 @@ def _check(seed: int) -> str | None:
     clr = min(float(np.min(np.linalg.norm(p - ob.center, axis=1) - ob.radius)) for ob in pr.obstacles)
     if clr <= 0:
         return f"seed {seed}: touches a disk at 1 kHz (clearance {clr:.3g} m)"
-    if np.max(d.waypoint_errors()) > 1e-9:
+    if np.max(d.waypoint_errors()) > 1e-12:
         return f"seed {seed}: misses a waypoint by {np.max(d.waypoint_errors()):.3g}"
     if np.max(np.abs(d.sample(1000.0)["v"][:, 1])) != 0.0:
         return f"seed {seed}: vy != 0"

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .. import compiled
-from ..direct import _coarse_meshes, _wrap, gauss_newton, internal_waypoints, solve_direct
+from ..direct import COARSE_TOL, _coarse_meshes, _wrap, gauss_newton, internal_waypoints, solve_direct
 from ..discretisation import Mesh
 from ..errors import ProblemError, SolverDiagnostics, SolverError
 from ..evaluation import CurveEvaluation
@@ -41,7 +41,7 @@ from ..obstacles import Sphere
 from ..problem import Problem
 from ..trajectory import Trajectory
 from .planar_seed import planar_seed
-from .sqp import sqp
+from .sqp import FINE_CTOL, sqp
 from .trajectory import ConstrainedTrajectory
 from .transcription import Layout, curve, evaluate, second_derivatives_from
 
@@ -204,7 +204,7 @@ def relaxed_starts(problem: Problem, mesh: Mesh, W, windings, log_segments, max_
 
 
 def _solve_from_relaxed(problem: Problem, mesh: Mesh, W, windings, log_segments, sides, tol, max_iter, verbose,
-                        label, notes, ctol=1e-11):
+                        label, notes, ctol=FINE_CTOL):
     """The first level of a solve without a guess: from each relaxed start in turn, the
     continuation onto the constraint, else the knife-edge curve along its path
     (:func:`tangent_start`); the first converged solve."""
@@ -309,8 +309,15 @@ def nodal_from_guess(problem: Problem, mesh: Mesh, guess, W):
     else:
         raise ProblemError(f"guess: expected a planner Trajectory (SE2 or {space.name}) or (times, poses) arrays, "
                            f"got {type(guess).__name__}")
+    return _pinned(problem, mesh, W, (X, V, A, Sl, Sr))
+
+
+def _pinned(problem: Problem, mesh: Mesh, W, data):
+    """Nodal data (X, V, A, S_left, S_right) with the pinned values exact: the waypoint poses
+    (in the data's heading winding) and the end velocities."""
+    X, V, A, Sl, Sr = data
     X = np.array(X, float)
-    X[mesh.waypoint_knots] = space.nearest_representative(W, X[mesh.waypoint_knots])
+    X[mesh.waypoint_knots] = problem.space.nearest_representative(W, X[mesh.waypoint_knots])
     V = np.array(V, float)
     V[0], V[-1] = problem.v0, problem.vT
     return X, V, np.array(A, float), np.array(Sl, float), np.array(Sr, float)
@@ -321,12 +328,13 @@ def _transfer_multipliers(coarse: Mesh, mesh: Mesh, mu: np.ndarray) -> np.ndarra
     return mu.reshape(-1, 3)[kc]
 
 
-#: a coarse level's step and (relative) defect tolerances: its solution only starts the next
-#: level, whose first step (the change of discretisation) is about 1e-2 relative
-COARSE_TOL, COARSE_CTOL = 1e-3, 1e-8
+#: a coarse level's (relative) defect tolerance, beside its step tolerance
+#: :data:`planner.direct.COARSE_TOL`: its solution only starts the next level, whose first
+#: step (the change of discretisation) is about 1e-2 relative
+COARSE_CTOL = 1e-8
 
 
-def _solve_level(problem, mesh, data, mu, tol, max_iter, verbose, label, ctol=1e-11):
+def _solve_level(problem, mesh, data, mu, tol, max_iter, verbose, label, ctol=FINE_CTOL):
     lay = Layout(problem, mesh)
     z = lay.pack(*data)
     z, mu, info, ev = sqp(lay, z, _targets(lay, z), mu, tol=tol, max_iter=max_iter, verbose=verbose, label=label,
@@ -378,14 +386,16 @@ def solve_constrained(problem: Problem, dt: float = 0.01, guess=None, tol: float
     for lv, m_ in enumerate(levels):
         last = lv == len(levels) - 1
         lab = label if last else "direct/coarse"
-        lvl_tol, lvl_ctol = (tol, 1e-11) if last else (COARSE_TOL, COARSE_CTOL)
+        lvl_tol, lvl_ctol = (tol, FINE_CTOL) if last else (COARSE_TOL, COARSE_CTOL)
         if lv == 0 and guess is None:
             lay, z, mu, info, ev = _solve_from_relaxed(problem, m_, W, windings, log_segments, sides, lvl_tol,
                                                        max_iter, verbose, lab, notes, lvl_ctol)
         else:
             if lv > 0:
                 prev = ConstrainedTrajectory(problem, lay, z, None, ev)
-                data = prev.knot_data(m_.knots)
+                # (the coarse curve meets the waypoints only to its defect tolerance: the next
+                # level pins them exactly)
+                data = _pinned(problem, m_, W, prev.knot_data(m_.knots))
                 mu = _transfer_multipliers(lay.mesh, m_, mu)
                 notes.setdefault("levels", []).append({"intervals": lay.M, "iterations": info.iterations})
             try:

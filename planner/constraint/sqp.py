@@ -21,7 +21,7 @@ obstacles and decreases the ℓ1 merit φ = J + ρ(Σ|c| + Σ|z_pinned − targe
 ρ ≥ 2 max |multipliers|; a rejected full step is retried once with a second-order
 correction (the same factorisation, right-hand side the defects at the trial point: the
 Maratos effect of the ℓ1 merit near the solution). Convergence: the targets reached, defects
-below 1e-11·(1 + max |x|) and a full step — or the distance to the solution that the
+below ``ctol``·(1 + max |x|) (:data:`FINE_CTOL` by default) and a full step — or the distance to the solution that the
 contraction of the full steps predicts — below ``tol``; or, at the rounding floor, J and the
 defects stagnant over three iterations.
 
@@ -50,6 +50,9 @@ from . import sqp_reference
 from .transcription import NL, Layout, evaluate
 
 _JIT = dict(cache=True, nogil=True)
+#: the defect tolerance of the convergence test, relative to 1 + max |x| (the default; a
+#: coarse ladder level's is looser, :data:`planner.constraint.solve.COARSE_CTOL`)
+FINE_CTOL = 1e-11
 #: the one signature each kernel is compiled for (:mod:`.kernel_types`)
 SIGNATURES = {
     "kkt_scaling": (I2, I2, B1, F3, F3, F1, F1),
@@ -356,7 +359,7 @@ def _sqp_step(st: _State, kkt: KKT, notes: dict):
 
 
 def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = None, tol: float = 1e-9,
-        max_iter: int = 100, verbose: bool = False, label: str = "direct", ctol: float = 1e-11):
+        max_iter: int = 100, verbose: bool = False, label: str = "direct", ctol: float = FINE_CTOL):
     """Minimise J(z) subject to the defects c(z) = 0 and the pinned unknowns at ``target``
     (see the module docstring). Returns (z, μ, info, ev) with ev the evaluation at z
     (level 2: the Lagrangian's Hessian).
@@ -415,7 +418,9 @@ def sqp(lay: Layout, z: np.ndarray, target: np.ndarray, mu: np.ndarray | None = 
                 report(label, it, f"[{label}] it {it:3d}  J = {st.ev.cost:.12g}  |c| = {c_now:.2e}  "
                        f"continuation, beta = {beta:g}", cost=st.ev.cost, residual=c_now, verbose=verbose)
                 continue
-            beta *= 0.25  # no β down to β/16 kept clear: a corrector, then a shorter predictor
+            # no β down to β/16 kept clear: a corrector, then the predictor again from β/4 (at
+            # the corrector's point, where the β rejected here may pass)
+            beta *= 0.25
             if beta < 1e-6:
                 notes["stopped"] = "continuation onto the constraint failed"
                 break
