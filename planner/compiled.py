@@ -124,13 +124,27 @@ _PARTS = {"direct": kernels.DIRECT_KERNELS, "flow": kernels.FLOW_KERNELS}
 _BOTH_PARTS = {k: c for part in _PARTS.values() for k, c in part.items()}
 
 
+def _group_build(gid: int) -> tuple:
+    """(build id, kernels, announcement) of group ``gid``'s background build."""
+    return gid, _BOTH_PARTS, f"the kernels for {_GROUP_NAMES[gid]}"
+
+
+def background_builds() -> list:
+    """Every background build the dispatch may start, as (build id, kernels
+    ``{"module:name": cost}``, what it is announced as): the four groups' (the SE(3)
+    examples' first) and the constrained transcription's."""
+    return [_group_build(g) for g in (kernels.SE3, kernels.SO3, kernels.SE2, kernels.EUCLIDEAN)] + [
+        (CONSTRAINED_BUILD, CONSTRAINED_KERNELS, _CONSTRAINED_WHAT)]
+
+
 def _look(gid: int, part: str) -> bool:
     if (part == "direct" and gid in _READY) or kernels.compile_mode() == "wait":
         return True
-    return _look_build(_PARTS[part], gid, _BOTH_PARTS, f"the kernels for {_GROUP_NAMES[gid]}", report=part == "direct")
+    build_id, builds, what = _group_build(gid)
+    return _look_build(_PARTS[part], build_id, builds, what, report=part == "direct")
 
 
-def _look_build(needed: dict, build_id: int, builds: dict, what: str, report: bool = True) -> bool:
+def _look_build(needed: dict, build_id: int | str, builds: dict, what: str, report: bool = True) -> bool:
     """Whether the kernels ``needed`` (``{"module:name": cost}``) of build ``build_id`` are
     usable now: in the cache (said once if ``report``), or to be compiled in this process
     (no disk cache; this process's build ended without them); False while a build runs,
@@ -187,6 +201,7 @@ CONSTRAINED_KERNELS = {f"{__name__.rpartition('.')[0]}.constraint.{k}": c for k,
     ("sqp:lagrangian_gradient", 0.4), ("sqp:local_forms", 0.3))}
 #: the build id (lock, log, ``"module:name@id"`` keys) of :data:`CONSTRAINED_KERNELS`
 CONSTRAINED_BUILD = "constrained"
+_CONSTRAINED_WHAT = "the unicycle's kernels"
 #: True once this process compiled the constrained kernels (``PLANNER_COMPILE=wait``)
 COMPILED_CONSTRAINED = False
 
@@ -215,7 +230,7 @@ def constrained(compiled_impl, twin):
 
 def _look_constrained() -> bool:
     global COMPILED_CONSTRAINED
-    what = "the unicycle's kernels"
+    what = _CONSTRAINED_WHAT
     if kernels.compile_mode() != "wait":
         use = _look_build(CONSTRAINED_KERNELS, CONSTRAINED_BUILD, CONSTRAINED_KERNELS, what)
         keys = [f"{q}@{CONSTRAINED_BUILD}" for q in CONSTRAINED_KERNELS]

@@ -188,12 +188,14 @@ def _cheap_matrix(mesh: Mesh) -> bool:
     return mesh.num_intervals * (kernels.COST_US["hessian"] - kernels.COST_US["gradient"]) < NEWTON_REBUILD_US
 
 
-def _first_matrix(problem: Problem, mesh: Mesh):
+def _first_matrix(problem: Problem, mesh: Mesh, gauss_newton_slow: bool = False):
     """The matrix kind of a level's first evaluation: Newton on small meshes, Gauss–Newton
-    (cheaper; the solver moves to Newton where it contracts slowly) on fine ones."""
+    (cheaper; the solver moves to Newton where it contracts slowly) on fine ones, but
+    Newton there too where a coarser level of the same problem found Gauss–Newton slow
+    near its solution (``gauss_newton_slow``: its notes' ``slow_gauss_newton``)."""
     if problem.space.transcription is not None:
         return True
-    if (_cheap_matrix(mesh) or _strategy() == "lm") and _strategy() != "gn":
+    if (_cheap_matrix(mesh) or gauss_newton_slow or _strategy() == "lm") and _strategy() != "gn":
         return "newton"
     return "gauss-newton"
 
@@ -567,11 +569,9 @@ def _arc_offsets(d: np.ndarray, T: np.ndarray, rad: float, scale: float, one_sid
     dperp = d - along * Tn
     ref = np.sum(dperp, axis=0)
     if np.linalg.norm(ref) < 1e-6 * scale * d.shape[0]:
-        # the path runs through the centre: pick a direction across the mean tangent
+        # the path runs through the centre: a direction across the mean tangent
         t = np.sum(Tn, axis=0)
-        t = t / max(np.linalg.norm(t), 1e-12)
-        e = np.eye(d.shape[-1])[np.argmin(np.abs(t))]
-        ref = e - (e @ t) * t
+        ref = _across(t / max(np.linalg.norm(t), 1e-12))
     ref = ref / np.linalg.norm(ref)
     u = np.where(np.linalg.norm(dperp, axis=-1, keepdims=True) > 1e-6 * scale, dperp, ref)
     if one_side:
@@ -584,12 +584,17 @@ def _arc_offsets(d: np.ndarray, T: np.ndarray, rad: float, scale: float, one_sid
     u = u - np.sum(u * Tn, axis=-1, keepdims=True) * Tn
     short = np.linalg.norm(u, axis=-1) < 1e-6
     if np.any(short):  # u along the tangent: any direction across it
-        tn = Tn[short]
-        e = np.eye(d.shape[-1])[np.argmin(np.abs(tn), axis=-1)]
-        u[short] = e - np.sum(e * tn, axis=-1, keepdims=True) * tn
+        u[short] = _across(Tn[short])
     u = u / np.linalg.norm(u, axis=-1, keepdims=True)
     along = np.clip(along, -0.95 * rad, 0.95 * rad)
     return along * Tn + np.sqrt(rad**2 - along**2) * u
+
+
+def _across(t: np.ndarray) -> np.ndarray:
+    """A direction perpendicular to each unit vector t (..., m): the coordinate axis least
+    aligned with it, less its component along t (nonzero: that axis is at most 1/√m along t)."""
+    e = np.eye(t.shape[-1])[np.argmin(np.abs(t), axis=-1)]
+    return e - np.sum(e * t, axis=-1, keepdims=True) * t
 
 
 def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8, sides=None, **_):
@@ -722,17 +727,16 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
             # coarse mesh resampled at the next level's knots leaves little for that level
             # (levels about 10x apart, the first at ~0.1 s)
             Xc, Vc, Ac, evc = _initial_data_evaluated(problem, levels[0], W, log_segments, max_iter, repair_args)
-            kind = None  # the next level's first matrix: by mesh size, or Newton's (see below)
+            slow = False  # a level found Gauss–Newton slow near its solution (_first_matrix)
             for lv, coarse in enumerate(levels):
                 if lv > 0:
                     Xc, Vc, Ac, evc = _transfer(problem, levels[lv - 1], coarse, Xc, Vc, Ac, evc, W, log_segments,
-                                                max_iter, repair_args, kind)
+                                                max_iter, repair_args, slow)
                 Xc, Vc, Ac, cinfo, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=COARSE_TOL, max_iter=max_iter,
                                                        label="direct/coarse", ev=evc)
-                if cinfo.notes.get("slow_gauss_newton"):
-                    kind = "newton"  # Gauss–Newton contracted slowly near this level's solution
+                slow = slow or bool(cinfo.notes.get("slow_gauss_newton"))
             X, V, A, ev0 = _transfer(problem, levels[-1], mesh, Xc, Vc, Ac, evc, W, log_segments, max_iter, repair_args,
-                                     kind)
+                                     slow)
         else:
             X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
     X, V, A, info, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose, ev=ev0)
@@ -764,14 +768,13 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
 
 
 def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, max_iter, repair_args=None,
-              kind=None):
+              gauss_newton_slow: bool = False):
     """Nodal data on ``mesh`` resampled from the solution on ``coarse``, with its
-    evaluation (gradient and matrix of ``kind``, default :func:`_first_matrix`'s: the next
-    solve starts from it; a built-in transcription's kind only); the geodesic / repaired
-    data instead if the resampled curve is not clear of the obstacles."""
-    assert kind is None or problem.space.transcription is None, kind
+    evaluation (gradient and the matrix :func:`_first_matrix` picks: the next solve starts
+    from it); the geodesic / repaired data instead if the resampled curve is not clear of
+    the obstacles."""
     X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev), W)
-    ev = _evaluate(problem, mesh, X, V, A, True, kind or _first_matrix(problem, mesh))
+    ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh, gauss_newton_slow))
     if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
         X, V, A, ev = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
     return X, V, A, ev

@@ -106,9 +106,7 @@ def _build_all():
 
     from planner import compiled, kernels
 
-    builds = [(g, compiled._BOTH_PARTS, f"the kernels for {compiled._GROUP_NAMES[g]}")
-              for g in (kernels.SE3, kernels.SO3, kernels.SE2, kernels.EUCLIDEAN)]
-    builds.append((compiled.CONSTRAINED_BUILD, compiled.CONSTRAINED_KERNELS, "the unicycle's kernels"))
+    builds = compiled.background_builds()
     for gid, costs, what in builds:
         try:
             kernels.start_build(costs, gid, what)

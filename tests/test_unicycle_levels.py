@@ -52,7 +52,7 @@ def test_predictor_affine_in_beta():
     assert np.max(np.abs(gap)) > 0.1  # a relaxed start: off the knife edge
     kkt = csqp.KKT(lay)
     d1, dmu1 = kkt.solve(ev, mu, gap[lay.idx], 1e-10)
-    d0, dmu0 = kkt._back(csqp._rhs_without_move(kkt, ev, mu))
+    d0, dmu0 = kkt._back(kkt.rhs_for(ev, mu, lay.zero_local))
     dh, dmuh = kkt.solve(ev, mu, (0.25 * gap)[lay.idx], 1e-10)
     scale = np.max(np.abs(d1))
     assert np.max(np.abs(d0 + 0.25 * (d1 - d0) - dh)) < 1e-8 * scale

@@ -193,6 +193,7 @@ class KKT:
         self.mult_row[lay.midx.reshape(-1)] = True
         self.zpos = np.ascontiguousarray(lay.kkt_of_z[lay.free])
         self.factor = None
+        self._ab_rhs = None  # band storage that only :meth:`rhs_for` writes (the factor keeps self.ab)
 
     def solve(self, ev, mu, delta_local, damping: float = 0.0):
         """(d over z — zero on pinned unknowns —, Δμ (M, 3)), or None if the matrix is
@@ -208,6 +209,19 @@ class KKT:
             return None
         self.factor = (lu, piv)
         return self._back(self.rhs)
+
+    def rhs_for(self, ev, mu, delta_local, damping: float = 0.0) -> np.ndarray:
+        """The right-hand side :meth:`solve` would factorise with, for another pinned move
+        ``delta_local``, in the scaling of the last solve (the same assembly kernel, into
+        work arrays of its own: the last factorisation stays)."""
+        lay = self.lay
+        if self._ab_rhs is None:
+            self._ab_rhs = np.zeros_like(self.ab, order="F")
+        rhs = np.zeros(lay.N)
+        kernels_now().assemble_kkt(lay.cidx, lay.midx, self.mult_row, ev.hessian, ev.jacobian, ev.gradient,
+                                   ev.defects, mu, delta_local, self.s, self.r, float(damping), 1e-14, lay.kl,
+                                   lay.ku, self._ab_rhs, rhs)
+        return rhs
 
     def _back(self, rhs):
         lay = self.lay
@@ -234,26 +248,13 @@ def _violation(ev, pending: float) -> float:
     return float(np.sum(np.abs(ev.defects))) + pending
 
 
-def _rhs_without_move(kkt: KKT, ev, mu) -> np.ndarray:
-    """The right-hand side of :func:`assemble_kkt` for δ = 0 in the scaling of ``kkt``'s last
-    solve (of ``ev``): −s·(g + Gᵀμ) on the unknowns, −r·c on the multipliers."""
-    lay = kkt.lay
-    rhs = np.zeros(lay.N)
-    ok = lay.cidx >= 0
-    ca = lay.cidx[ok]
-    acc = ev.gradient + np.einsum("kca,kc->ka", ev.jacobian, mu)
-    np.add.at(rhs, ca, -kkt.s[ca] * acc[ok])
-    rhs[lay.midx.reshape(-1)] = (-kkt.r[lay.midx] * ev.defects).reshape(-1)
-    return rhs
-
-
 def _continuation_step(lay, kkt, ev, z, target, mu, beta, cmax, c_ok, trials: int = 5):
     """One predictor step of the continuation onto the pinned targets: the pinned unknowns
     move by β·(target − z), the free ones by the KKT step of the Gauss–Newton model at ``ev``
     (level 1). The step is affine in β (one matrix, the right-hand side linear in the pinned
     move), so a rejected β is halved within the step — up to ``trials`` values of β, one
-    factorisation, a second back-substitution (β = 0) — as a line search on the homotopy
-    parameter. Returns (z, Δμ, ev at the trial (level 0), β taken) for the first β whose
+    factorisation, a second right-hand side (:meth:`KKT.rhs_for` at β = 0) and
+    back-substitution — as a line search on the homotopy parameter. Returns (z, Δμ, ev at the trial (level 0), β taken) for the first β whose
     step is collision-free, keeps the defects below max(c_ok, current) and J finite, else
     None."""
     pinned = ~lay.free
@@ -269,7 +270,7 @@ def _continuation_step(lay, kkt, ev, z, target, mu, beta, cmax, c_ok, trials: in
             d, dmu = d_b, dmu_b
         else:
             if base is None:  # the step at β = 0 (the same factorisation)
-                base = kkt._back(_rhs_without_move(kkt, ev, mu))
+                base = kkt._back(kkt.rhs_for(ev, mu, lay.zero_local))
                 if base is None:
                     return None
             f = b / beta
