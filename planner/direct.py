@@ -60,6 +60,14 @@ MU_FIRST = 1e-4
 #: ρ in (RHO_GOOD, 1/RHO_GOOD)), the shift drops to MU_MIN; otherwise it falls ×10 per full
 #: step and rises ×10 per shortened one
 RHO_GOOD = 0.5
+#: after this many shortened Newton steps a level keeps Newton's matrix, as a trust region
+THRASH = 4
+#: full Gauss–Newton steps contracting slower than this crawl: the next is doubled while J falls
+CRAWL_RATE = 0.9
+#: ... and at least this cosine with the step before
+ALIGNED = 0.9
+#: the longest step a crawl doubles to, in units of the full step
+EXPAND_MAX = 1024.0
 #: step tolerance of the ladder's coarse levels (their solutions only start the next level)
 COARSE_TOL = 1e-3
 #: step tolerance of the obstacle-free level: like a coarse level's, its solution only
@@ -358,6 +366,12 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     correct = _corrects_steps() and can_newton and not isinstance(space, Euclidean)
     corrections = 0
     factor_mu = MU_MIN
+    cut_newton = 0  # Newton steps the line search shortened (each a switch to Gauss–Newton)
+    shifting = False  # after THRASH of them: Newton with the shift as a trust region
+    nu = 2.0  # the shift's growth factor on a shortened step (Nielsen)
+    crawling = False  # the last full step was about as long as the one before
+    prev_c = np.zeros(0)  # the last step's direction
+    expansions = 0  # steps doubled along a crawl
     for it in range(1, max_iter + 1):
         if factor is None:
             if ev.hessian is None or (builtin and ev.matrix_kind != mode):
@@ -367,7 +381,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                 cb, info_ = dpbtrf(ab, lower=1, overwrite_ab=1)
                 if info_ == 0 or damping > 1e12:
                     break
-                if mode == "newton" and strategy == "hybrid":
+                if mode == "newton" and strategy == "hybrid" and not shifting:
                     # not positive definite (off the minimum): Gauss–Newton from here
                     mode = "gauss-newton"
                     switches += 1
@@ -404,7 +418,8 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         accepted = False
         # a full step contracting slower than 0.3 will rebuild the matrix at its end point:
         # evaluate it there with the matrix at once (not twice, see below)
-        rebuild = (mode == "newton" and cheap) or (np.isfinite(prev_step) and float(np.abs(c).max()) > 0.3 * prev_step)
+        rebuild = (shifting or (mode == "newton" and cheap)
+                   or (np.isfinite(prev_step) and float(np.abs(c).max()) > 0.3 * prev_step))
         # (the matrix built at once is Newton's where a full step leads to Newton, see below)
         kind = "newton" if can_newton and (mode == "newton" or strategy == "hybrid") else base_kind
         while alpha > 1e-10:
@@ -427,18 +442,49 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                 factor = None
                 continue
             break
+        if (crawling and mode == "gauss-newton"
+                and float(c @ prev_c) > ALIGNED * float(np.linalg.norm(c) * np.linalg.norm(prev_c))):
+            # the full Gauss–Newton steps crawl (each about as long as the last and along it:
+            # a flat valley, where the matrix's curvature, without the second variation's
+            # indefinite terms, is far above J's): go on along the step, doubling it while J
+            # falls (the trials evaluate J alone)
+            best = evn.cost
+            while alpha < EXPAND_MAX:
+                Xt, Vt, At = _retract(space, X, V, A, c, 2 * alpha)
+                evt = _evaluate(problem, mesh, Xt, Vt, At, False, False)
+                if not (evt.feasible and evt.cost < best - slack * abs(best)):
+                    break
+                alpha *= 2
+                best = evt.cost
+                expansions += 1
+            if alpha > 1.0:
+                Xn, Vn, An = _retract(space, X, V, A, c, alpha)
+                evn = _evaluate(problem, mesh, Xn, Vn, An, True, kind if rebuild else False)
+        prev_c = c
         step_norm = float(np.abs(alpha * c).max())
         X, V, A, ev = Xn, Vn, An, evn
-        if fresh:  # the shift follows how well the (shifted) model predicted the step
+        if fresh and shifting:
+            # Levenberg–Marquardt as a trust region (Nielsen's update of the shift): ρ, the
+            # actual decrease over the shifted model's, ½(−gᵀc + μ cᵀDc) with D = diag H
+            pred = 0.5 * (-slope + damping * float(np.sum((c / sc) ** 2)))
+            rho = (history[-1] - ev.cost) / pred if pred > 0 else 0.0
+            if alpha >= 1.0 and rho > 0:
+                damping = max(damping * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), MU_MIN)
+                nu = 2.0
+            else:
+                damping = max(damping, MU_FIRST) * nu
+                nu *= 2.0
+        elif fresh:  # the shift follows how well the (shifted) model predicted the step
             # ρ: the actual decrease over the model's, −½gᵀc for the full step of a new factor
             rho = (history[-1] - ev.cost) / (-0.5 * slope) if slope < 0 else 0.0
             if alpha == 1.0 and RHO_GOOD < rho < 1.0 / RHO_GOOD:
                 damping = MU_MIN  # the model held over the whole step: no shift from here
             else:
-                damping = max(damping * 0.1, MU_MIN) if alpha == 1.0 else max(damping * 10, MU_FIRST)
+                damping = max(damping * 0.1, MU_MIN) if alpha >= 1.0 else max(damping * 10, MU_FIRST)
         history.append(ev.cost)
         report(label, it, f"[{label}] it {it:3d}  J = {ev.cost:.10g}  |g| = {gnorm:.2e}  step = {step_norm:.2e}  "
-               f"alpha = {alpha:g}", cost=ev.cost, residual=gnorm, step=step_norm, alpha=alpha, verbose=verbose)
+               f"alpha = {alpha:g}  {'new ' if fresh else ''}{mode}", cost=ev.cost, residual=gnorm, step=step_norm,
+               alpha=alpha, verbose=verbose)
         first = not np.isfinite(prev_step)
         rate = 1.0 if first else step_norm / prev_step
         prev_step = step_norm
@@ -466,11 +512,22 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             met = True
             notes["stopped"] = "rounding floor of the gradient"
             break
-        if can_newton and strategy == "hybrid":
+        if can_newton and strategy == "hybrid" and not shifting:
             if mode == "newton" and alpha < 1.0:
                 mode = "gauss-newton"  # the Newton model did not hold over the step
                 switches += 1
-            elif mode == "gauss-newton" and alpha == 1.0 and (cheap or (not first and rate > NEWTON_RATE)):
+                cut_newton += 1
+                if cut_newton >= THRASH:
+                    # Newton → (shortened) → Gauss–Newton → Newton … over and over (a long
+                    # valley of J with negative curvature): the level goes on with a new
+                    # Newton matrix at every step, shifted to H + μ diag H with μ driven by
+                    # the ratio of actual to predicted decrease (a trust region, above)
+                    shifting = True
+                    mode = "newton"
+                    damping = max(damping, MU_FIRST)
+                    nu = 2.0
+                    notes["shifted_newton"] = it
+            elif mode == "gauss-newton" and alpha >= 1.0 and (cheap or (not first and rate > NEWTON_RATE)):
                 # a full step: the local regime, where Newton's matrix gives quadratic
                 # convergence instead of Gauss–Newton's linear (on a fine mesh only where
                 # Gauss–Newton's contraction is slow: there its matrix costs more)
@@ -484,8 +541,9 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                 factor = None
         if mode == "newton" and cheap:
             factor = None  # a new matrix at every Newton step on a small mesh
-        if alpha < 1.0 or (not first and rate > 0.3):
+        if alpha < 1.0 or (not first and rate > 0.3) or shifting:
             factor = None
+        crawling = alpha >= 1.0 and not first and rate > CRAWL_RATE
     g = _assemble_gradient(ev, fixed)
     gnorm = float(np.abs(g).max())
     trace.append(gnorm)
@@ -495,6 +553,8 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         notes["switches"] = switches
     if corrections:
         notes["corrections"] = corrections
+    if expansions:
+        notes["expansions"] = expansions
     converged = met or step_norm < 1e-6 * (1 + float(np.abs(V).max())) or gnorm < 1e-8 * (1 + ev.cost)
     info = SolverInfo(method=label, iterations=it, residual=gnorm, cost_history=history, converged=converged, notes=notes)
     return X, V, A, info, ev
@@ -504,7 +564,8 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
     """Move points out of (inflated) obstacles.
 
     Sphere: positions inside are moved onto the inflated sphere, sideways to the path
-    (the component of p − c across the path tangent, :func:`_arc_offsets`); ``sides[j] =
+    (the component of p − c across the path tangent, :func:`_arc_offsets`; each run of
+    consecutive knots inside, one pass of the path, to one side); ``sides[j] =
     −1`` mirrors the detour around obstacle j to the other side. ForbiddenOrientation: the
     same in the chart φ = Log(QᵀR) at Q, where the cone is the ball |φ| < ρ and the path's
     tangent is dφ/dt = J_r(φ)⁻¹ω (a push along the geodesic away from Q instead sent the
@@ -520,18 +581,28 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
     moved = np.zeros(X.shape[0], dtype=bool)
     for j, ob in enumerate(problem.obstacles):
         if isinstance(ob, Sphere):
-            rad = ob.radius * (1 + margin)
             # the centre at each knot's time t (a moving sphere is avoided where it is then)
             c = np.broadcast_to(ob.center_at(t), X.shape[:1] + ob.center.shape)
-            d = space.position(X) - c
-            inside = np.nonzero(np.linalg.norm(d, axis=-1) < rad)[0]
+            pos = space.position(X)
+            d = pos - c
+            # the inflated ball, grown to each knot's spacing s (the longer of its two chords):
+            # a chord of length s passes within ρ of c only if an end is within √(ρ² + s²/4),
+            # and ends on a ball of that radius, ±s/2 along the path, leave it ρ clear (an
+            # obstacle smaller than the knot spacing, between two knots, is not missed)
+            chord = np.linalg.norm(np.diff(pos, axis=0), axis=-1)
+            spacing = np.maximum(np.append(chord, 0.0), np.insert(chord, 0, 0.0))
+            rads = np.hypot(ob.radius * (1 + margin), 0.5 * spacing)
+            inside = np.nonzero(np.linalg.norm(d, axis=-1) < rads)[0]
             if inside.size == 0:
                 continue
             # the path's tangent relative to the sphere (a moving one is passed around in its
             # own frame, where the centre is fixed and the path moves with p' − c')
             T = np.einsum("...ij,...j->...i", space.position_jacobian(X), tangent)[inside] - ob.velocity
             # (a moving sphere: one side for every knot, the relative path crosses the centre's line)
-            newp = c[inside] + _arc_offsets(d[inside], T, rad, ob.radius, ob.moving, sides.get(j, 1) < 0)
+            newp = np.empty_like(d[inside])
+            for r in _runs(inside):  # each pass of the path through the ball: one side
+                newp[r] = c[inside[r]] + _arc_offsets(d[inside[r]], T[r], rads[inside[r]], ob.radius, ob.moving,
+                                                      sides.get(j, 1) < 0)
             X[inside] = space.with_position(X[inside], newp)
             moved[inside] = True
         elif isinstance(ob, ForbiddenOrientation):
@@ -543,10 +614,18 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
             if inside.size == 0:
                 continue
             T = _chart_velocity(space, phi[inside], tangent[inside])
-            newphi = _arc_offsets(phi[inside], T, lim, max(ob.radius, 0.3), False, sides.get(j, 1) < 0)
+            newphi = np.empty_like(T)
+            for r in _runs(inside):
+                newphi[r] = _arc_offsets(phi[inside[r]], T[r], lim, max(ob.radius, 0.3), False, sides.get(j, 1) < 0)
             X[inside] = space.with_rotation(X[inside], ob.Q @ so3_exp(newphi))
             moved[inside] = True
     return X, moved
+
+
+def _runs(inside: np.ndarray) -> list[np.ndarray]:
+    """Positions in ``inside`` (sorted knot indices) of its runs of consecutive knots: the
+    separate passes of the path through one obstacle."""
+    return np.split(np.arange(inside.size), np.nonzero(np.diff(inside) > 1)[0] + 1)
 
 
 def _chart_velocity(space, phi: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -557,13 +636,16 @@ def _chart_velocity(space, phi: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.einsum("...ij,...j->...i", so3_right_jacobian_inv(phi), v[..., space.rotation_slice])
 
 
-def _arc_offsets(d: np.ndarray, T: np.ndarray, rad: float, scale: float, one_side: bool, flip: bool) -> np.ndarray:
-    """Offsets (k, m) from a ball's centre, on its surface of radius ``rad``, for points at
-    offsets ``d`` inside it that a path crosses with tangents ``T`` (k, m): the same
-    coordinate along the path (clipped to ±0.95 rad: an arc over the ball), across it on the
-    side of each point's perpendicular offset (their sum where the path runs through the
-    centre; that for every point if ``one_side``), mirrored if ``flip``. ``scale``: the
-    length below which an offset counts as zero (times 1e-6)."""
+def _arc_offsets(d: np.ndarray, T: np.ndarray, rad: float | np.ndarray, scale: float, one_side: bool,
+                 flip: bool) -> np.ndarray:
+    """Offsets (k, m) from a ball's centre, on its surface of radius ``rad`` (one, or one per
+    point), for points at offsets ``d`` inside it that a path crosses with tangents ``T``
+    (k, m): the same coordinate along the path (clipped to ±0.95 rad: an arc over the
+    ball), across it in the direction of each point's perpendicular offset, mirrored onto
+    the side of their sum where it points away from it (one pass of the path: one detour on
+    one side; a direction across the mean tangent where the path runs through the centre;
+    the summed direction for every point if ``one_side``), all mirrored if ``flip``.
+    ``scale``: the length below which an offset counts as zero (times 1e-6)."""
     Tn = T / np.maximum(np.linalg.norm(T, axis=-1, keepdims=True), 1e-12)
     along = np.sum(d * Tn, axis=-1, keepdims=True)
     dperp = d - along * Tn
@@ -574,6 +656,10 @@ def _arc_offsets(d: np.ndarray, T: np.ndarray, rad: float, scale: float, one_sid
         ref = _across(t / max(np.linalg.norm(t), 1e-12))
     ref = ref / np.linalg.norm(ref)
     u = np.where(np.linalg.norm(dperp, axis=-1, keepdims=True) > 1e-6 * scale, dperp, ref)
+    # one side for the run: a point whose own offset points away from the summed one (a path
+    # that crosses near the centre while it turns) is mirrored onto that side
+    away = (u @ ref) < 0
+    u[away] -= 2 * (u[away] @ ref)[:, None] * ref
     if one_side:
         u = np.broadcast_to(ref, dperp.shape)
     if flip:
@@ -586,6 +672,7 @@ def _arc_offsets(d: np.ndarray, T: np.ndarray, rad: float, scale: float, one_sid
     if np.any(short):  # u along the tangent: any direction across it
         u[short] = _across(Tn[short])
     u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    rad = np.asarray(rad, dtype=float)[..., None] if np.ndim(rad) else rad
     along = np.clip(along, -0.95 * rad, 0.95 * rad)
     return along * Tn + np.sqrt(rad**2 - along**2) * u
 
@@ -600,7 +687,21 @@ def _across(t: np.ndarray) -> np.ndarray:
 def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8, sides=None, **_):
     """Repair nodal data whose curve crosses an obstacle: push the offending knots out of
     the inflated obstacles, smooth the detour over its neighbours, and rebuild velocities
-    from the points. Returns nodal data whose curve is clear at every quadrature point."""
+    from the points. Returns nodal data whose curve is clear at every quadrature point.
+    ``sides``: {obstacle index: ±1}, −1 mirrors the detour around that obstacle (see
+    :func:`_push_out`)."""
+    out = _repair_rounds(problem, mesh, X, V, A, max_rounds, sides)
+    if out is None:
+        raise SolverError(
+            "could not build a collision-free initial guess; give one with guess=",
+            SolverDiagnostics(method="direct", message="guess repair failed"),
+        )
+    return out
+
+
+def _repair_rounds(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int, sides):
+    """:func:`collision_free_guess`'s rounds with one choice of sides: (X, V, A) once the
+    curve is clear, pushed out with a margin ×1.5 larger every round, or None."""
     space = problem.space
     wk = set(mesh.waypoint_knots.tolist())
     X = X.copy()
@@ -622,10 +723,7 @@ def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int 
         Af[0], Af[-1] = A[0], A[-1]
         V, A = Vf, Af
         margin *= 1.5
-    raise SolverError(
-        "could not build a collision-free initial guess; give one with guess=",
-        SolverDiagnostics(method="direct", message="guess repair failed"),
-    )
+    return None
 
 
 def _repair(problem: Problem, mesh: Mesh, X, V, A, repair_args=None):
@@ -771,12 +869,23 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
               gauss_newton_slow: bool = False):
     """Nodal data on ``mesh`` resampled from the solution on ``coarse``, with its
     evaluation (gradient and the matrix :func:`_first_matrix` picks: the next solve starts
-    from it); the geodesic / repaired data instead if the resampled curve is not clear of
-    the obstacles."""
+    from it); where the resampled curve is not clear of the obstacles, that curve pushed
+    out (:func:`collision_free_guess`), or if that fails (or the space has a repair of its
+    own) the geodesic / repaired data."""
     X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev), W)
     ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh, gauss_newton_slow))
     if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
-        X, V, A, ev = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
+        # the coarse curve is clear at its own quadrature points, not between them: push
+        # the resampled curve out (it is far nearer the solution than a new start; already
+        # on the sides the coarse level chose, so with its natural sides). A space with a
+        # repair of its own (a robot's sampled seed, which ignores the curve) starts anew.
+        try:
+            if problem.space.guess_repair is not None:
+                raise SolverError("the space's own repair starts anew")
+            X, V, A = collision_free_guess(problem, mesh, X, V, A)
+        except SolverError:
+            return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
+        ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh, gauss_newton_slow))
     return X, V, A, ev
 
 

@@ -120,3 +120,55 @@ def test_chart_velocity_is_the_derivative_of_log_in_the_cones_chart(space):
     h = 1e-6
     fd = (phi(h) - phi(-h)) / (2 * h)
     np.testing.assert_allclose(_chart_velocity(space, phi(0.0), v), fd, rtol=1e-6, atol=1e-8)
+
+
+def test_arc_offsets_put_one_pass_on_one_side():
+    """A path crossing a ball near its centre while it turns: the points' own offsets
+    across their tangents change sign (the middle one on the other side); all go to the
+    side of their summed offset, on the ball, with their along-path coordinates."""
+    from planner.direct import _arc_offsets
+
+    d = np.array([[-0.2, 0.04, 0.0], [-0.1, 0.02, 0.0], [0.0, -0.01, 0.0], [0.1, 0.03, 0.0], [0.2, 0.05, 0.0]])
+    T = np.tile([1.0, 0.0, 0.0], (5, 1))
+    new = _arc_offsets(d, T, 0.3, 0.3, False, False)
+    np.testing.assert_allclose(np.linalg.norm(new, axis=1), 0.3, rtol=1e-12)
+    np.testing.assert_allclose(new[:, 0], d[:, 0], atol=1e-15)
+    assert np.all(new[:, 1] > 0)
+    assert np.all(_arc_offsets(d, T, 0.3, 0.3, False, True)[:, 1] < 0)
+
+
+def test_push_out_catches_a_sphere_between_two_knots():
+    """A sphere smaller than the knot spacing, centred between two knots of a straight
+    path, 0.02 off it: neither knot is within the inflated radius, but the chord between
+    them crosses the sphere. The push-out's ball grows with the spacing, √(ρ_m² + s²/4):
+    both knots move, to one side, and their chord clears the sphere."""
+    from planner.direct import _push_out
+
+    space = planner.Euclidean(2)
+    X = np.column_stack([np.linspace(0.0, 2.0, 6), np.zeros(6)])  # spacing 0.4
+    ob = planner.Sphere([1.0, 0.02], 0.1, tau=0.01)
+    pb = planner.Problem(space, [0.0, 1.0], X[[0, -1]], np.zeros(2), np.zeros(2), obstacles=[ob])
+    V = np.tile([2.0, 0.0], (6, 1))
+    Xp, moved = _push_out(pb, X, 0.25, V, t=np.linspace(0.0, 1.0, 6))
+    assert moved.tolist() == [False, False, True, True, False, False]
+    assert np.all(Xp[2:4, 1] < 0)  # away from the centre's side (+y)
+    a, b = Xp[2], Xp[3]
+    s = np.clip(np.dot(ob.center - a, b - a) / np.dot(b - a, b - a), 0, 1)
+    assert np.linalg.norm(a + s * (b - a) - ob.center) > ob.radius
+
+
+def test_push_out_sends_each_pass_to_its_own_side():
+    """A path through a sphere, out, and back through it on the other side of the centre:
+    two runs of knots inside, each pushed to the side of its own offset (one side for all
+    of them would make the way back cross the way there)."""
+    from planner.direct import _push_out, _runs
+
+    assert [r.tolist() for r in _runs(np.array([2, 3, 4, 9, 10]))] == [[0, 1, 2], [3, 4]]
+    space = planner.Euclidean(2)
+    X = np.array([[0.8, 0.03], [1.0, 0.03], [1.2, 0.03], [1.6, 0.5], [1.2, -0.03], [1.0, -0.03], [0.8, -0.03]])
+    V = np.array([[1.0, 0.0]] * 3 + [[0.0, -1.0]] + [[-1.0, 0.0]] * 3)
+    ob = planner.Sphere([1.0, 0.0], 0.2, tau=0.01)
+    pb = planner.Problem(space, [0.0, 1.0], X[[0, -1]], np.zeros(2), np.zeros(2), obstacles=[ob])
+    Xp, moved = _push_out(pb, X, 0.25, V, t=np.linspace(0.0, 1.0, 7))
+    assert moved.tolist() == [True, True, True, False, True, True, True]
+    assert np.all(Xp[:3, 1] > 0) and np.all(Xp[4:, 1] < 0)
