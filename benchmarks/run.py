@@ -42,7 +42,8 @@ from pathlib import Path
 import numpy as np
 
 import planner
-from planner.direct import _clear, _initial_data, geodesic_guess, internal_waypoints, nodal_from_points
+from planner.direct import _clear, _initial_data, geodesic_guess, internal_waypoints
+from planner.discretisation import nodal_from_points
 from planner.discretisation import Mesh
 
 from . import scenarios as sc

@@ -606,3 +606,17 @@ def quadrature_times(problem: Problem, mesh: Mesh, tau: np.ndarray) -> np.ndarra
     """Times t_k + τ h_k − T_0 [s] of local points τ on every interval, (M, len(τ)): the
     time argument of the obstacles."""
     return (mesh.knots[:-1, None] - problem.times[0]) + mesh.h[:, None] * np.asarray(tau)[None, :]
+
+
+def nodal_from_points(space, knots: np.ndarray, X: np.ndarray):
+    """Body velocity and its derivative at knots from the points alone (finite
+    differences in exponential coordinates, second order on non-uniform knots)."""
+    V = np.zeros((X.shape[0], space.dim))
+    A = np.zeros_like(V)
+    hm = knots[1:-1] - knots[:-2]
+    hp = knots[2:] - knots[1:-1]
+    dm = space.difference(X[1:-1], X[:-2])  # ≈ −hm v + hm²/2 a
+    dp = space.difference(X[1:-1], X[2:])  # ≈ hp v + hp²/2 a
+    V[1:-1] = (dp * (hm**2)[:, None] - dm * (hp**2)[:, None]) / (hm * hp * (hm + hp))[:, None]
+    A[1:-1] = 2 * (dp * hm[:, None] + dm * hp[:, None]) / (hm * hp * (hm + hp))[:, None]
+    return V, A

@@ -684,7 +684,7 @@ def seed_nodal_data(problem, mesh, X, samples: int = _SAMPLES, verify: bool = Tr
     """Nodal data (X, V, A) for the direct method from seed points X (K, nq), with a
     collision-free Hermite curve.
 
-    V, A from :func:`planner.direct.nodal_from_points` (second-order finite differences),
+    V, A from :func:`planner.discretisation.nodal_from_points` (second-order finite differences),
     V = v0, vT and A = 0 at the ends. The Hermite curve is checked on a grid ``samples``
     times finer than the knots (joint limits, world and self pairs: the solver's
     ``transcription.clearance`` and ``self_clearance``); on an interval that fails, the
@@ -700,7 +700,7 @@ def seed_nodal_data(problem, mesh, X, samples: int = _SAMPLES, verify: bool = Tr
         SolverError: the curve still collides (e.g. v0 or vT pushes the end intervals into
             an obstacle).
     """
-    from .direct import nodal_from_points
+    from .discretisation import nodal_from_points
 
     space = _check_space(problem)
     X = np.array(X, dtype=float)

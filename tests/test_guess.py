@@ -6,7 +6,8 @@ import pinocchio as pin
 import pytest
 
 import planner
-from planner.direct import collision_free_guess, geodesic_guess, internal_waypoints
+from planner.direct import geodesic_guess, internal_waypoints
+from planner.push_out import collision_free_guess
 from planner.discretisation import Mesh, fine_clearance
 
 
@@ -53,7 +54,7 @@ def test_arc_offsets_lie_on_the_ball_on_one_side_with_the_path_coordinate():
     """The push-out's arc (spheres and, in the chart at Q, forbidden orientations): points
     inside a ball, crossed by a straight path off its centre, go to its surface with their
     along-path coordinate, all on the side of the path's offset; ``flip`` mirrors them."""
-    from planner.direct import _arc_offsets
+    from planner.push_out import _arc_offsets
 
     s = np.linspace(-0.15, 0.15, 7)
     off = np.array([0.0, 0.03, 0.01])
@@ -89,7 +90,7 @@ def test_arc_offsets_lie_on_the_ball_where_the_path_turns(flip, one_side):
     """With tangents that turn from point to point (and for the mirrored side, one side for
     every point, a path through the centre) every offset is on the ball and keeps its
     along-path coordinate."""
-    from planner.direct import _arc_offsets
+    from planner.push_out import _arc_offsets
 
     rng = np.random.default_rng(3)
     d = rng.uniform(-0.15, 0.15, size=(9, 3))
@@ -109,7 +110,7 @@ def test_chart_velocity_is_the_derivative_of_log_in_the_cones_chart(space):
     """The push-out's tangent in the chart φ = Log(QᵀR): dφ/dt = J_r(φ)⁻¹ω with ω the angular
     part of the body velocity (SE(3): the last three components), against a central
     difference along x·Exp(t v)."""
-    from planner.direct import _chart_velocity
+    from planner.push_out import _chart_velocity
     from planner.groups import so3_log
 
     rng = np.random.default_rng(5)
@@ -126,7 +127,7 @@ def test_arc_offsets_put_one_pass_on_one_side():
     """A path crossing a ball near its centre while it turns: the points' own offsets
     across their tangents change sign (the middle one on the other side); all go to the
     side of their summed offset, on the ball, with their along-path coordinates."""
-    from planner.direct import _arc_offsets
+    from planner.push_out import _arc_offsets
 
     d = np.array([[-0.2, 0.04, 0.0], [-0.1, 0.02, 0.0], [0.0, -0.01, 0.0], [0.1, 0.03, 0.0], [0.2, 0.05, 0.0]])
     T = np.tile([1.0, 0.0, 0.0], (5, 1))
@@ -142,7 +143,7 @@ def test_push_out_catches_a_sphere_between_two_knots():
     path, 0.02 off it: neither knot is within the inflated radius, but the chord between
     them crosses the sphere. The push-out's ball grows with the spacing, √(ρ_m² + s²/4):
     both knots move, to one side, and their chord clears the sphere."""
-    from planner.direct import _push_out
+    from planner.push_out import _push_out
 
     space = planner.Euclidean(2)
     X = np.column_stack([np.linspace(0.0, 2.0, 6), np.zeros(6)])  # spacing 0.4
@@ -161,7 +162,7 @@ def test_push_out_sends_each_pass_to_its_own_side():
     """A path through a sphere, out, and back through it on the other side of the centre:
     two runs of knots inside, each pushed to the side of its own offset (one side for all
     of them would make the way back cross the way there)."""
-    from planner.direct import _push_out, _runs
+    from planner.push_out import _push_out, _runs
 
     assert [r.tolist() for r in _runs(np.array([2, 3, 4, 9, 10]))] == [[0, 1, 2], [3, 4]]
     space = planner.Euclidean(2)

@@ -8,7 +8,7 @@ length × (1 + κ/clearance), which keeps the path off the disks) joins each pai
 consecutive waypoints. The polylines are smoothed, resampled by arc length at the mesh's
 knots (constant speed on each segment), the heading follows the path and blends into each
 waypoint's heading near it, and the body velocities come from the points
-(:func:`planner.direct.nodal_from_points`).
+(:func:`planner.discretisation.nodal_from_points`).
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from ..direct import _wrap, nodal_from_points
+from ..direct import _wrap
+from ..discretisation import nodal_from_points
 from ..errors import SolverDiagnostics, SolverError
 
 

@@ -1,0 +1,187 @@
+"""Collision-free starts by pushing a curve out of the obstacles (issue 17).
+
+Where the obstacle-free solution (or a level's resampled curve) crosses an obstacle,
+:func:`collision_free_guess` moves the knots inside each inflated obstacle onto an arc
+round it, rebuilds the velocities from the points (:func:`planner.discretisation.
+nodal_from_points`) and repeats with a margin ×1.5 larger until the curve is clear at its
+quadrature points and on a grid 8 times finer than the knots.
+
+The arc (:func:`_arc_offsets`): a point keeps its coordinate along the path (clipped to
+±0.95 of the radius) and goes across it, to the side of the pass's summed offset. A
+sphere is inflated to √(ρ_m² + s²/4) at a knot whose longer chord is s (ρ_m = ρ(1 +
+margin)), so that an obstacle between two knots is caught and the chord between the
+pushed knots clears it. A forbidden orientation Q (the cone |Log(QᵀR)| < ρ) is the ball
+|φ| < ρ in the chart φ = Log(QᵀR), where the path's tangent is dφ/dt = J_r(φ)⁻¹ω.
+Figures: benchmarks/results/stress.md.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .discretisation import Mesh, evaluate_curve, fine_clearance, nodal_from_points
+from .errors import SolverDiagnostics, SolverError
+from .groups import so3_exp, so3_log, so3_right_jacobian_inv
+from .obstacles import ForbiddenOrientation, Sphere
+from .problem import Problem
+
+
+def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarray, sides=None, t=None):
+    """Move points out of (inflated) obstacles.
+
+    Sphere: positions inside are moved onto the inflated sphere, sideways to the path
+    (the component of p − c across the path tangent, :func:`_arc_offsets`; each run of
+    consecutive knots inside, one pass of the path, to one side); ``sides[j] =
+    −1`` mirrors the detour around obstacle j to the other side. ForbiddenOrientation: the
+    same in the chart φ = Log(QᵀR) at Q, where the cone is the ball |φ| < ρ and the path's
+    tangent is dφ/dt = J_r(φ)⁻¹ω (a push along the geodesic away from Q instead sent the
+    knots of a path passing near Q to opposite sides: no collision-free start on some
+    random problems).
+    """
+    space = problem.space
+    sides = sides or {}
+    X = X.copy()
+    moved = np.zeros(X.shape[0], dtype=bool)
+    for j, ob in enumerate(problem.obstacles):
+        if isinstance(ob, Sphere):
+            # the centre at each knot's time t (a moving sphere is avoided where it is then)
+            c = np.broadcast_to(ob.center_at(t), X.shape[:1] + ob.center.shape)
+            pos = space.position(X)
+            d = pos - c
+            # the inflated ball, grown to each knot's spacing s (the longer of its two chords):
+            # a chord of length s passes within ρ of c only if an end is within √(ρ² + s²/4),
+            # and ends on a ball of that radius, ±s/2 along the path, leave it ρ clear (an
+            # obstacle smaller than the knot spacing, between two knots, is not missed)
+            chord = np.linalg.norm(np.diff(pos, axis=0), axis=-1)
+            spacing = np.maximum(np.append(chord, 0.0), np.insert(chord, 0, 0.0))
+            rads = np.hypot(ob.radius * (1 + margin), 0.5 * spacing)
+            inside = np.nonzero(np.linalg.norm(d, axis=-1) < rads)[0]
+            if inside.size == 0:
+                continue
+            # the path's tangent relative to the sphere (a moving one is passed around in its
+            # own frame, where the centre is fixed and the path moves with p' − c')
+            T = np.einsum("...ij,...j->...i", space.position_jacobian(X), tangent)[inside] - ob.velocity
+            # (a moving sphere: one side for every knot, the relative path crosses the centre's line)
+            newp = np.empty_like(d[inside])
+            for r in _runs(inside):  # each pass of the path through the ball: one side
+                newp[r] = c[inside[r]] + _arc_offsets(d[inside[r]], T[r], rads[inside[r]], ob.radius, ob.moving,
+                                                      sides.get(j, 1) < 0)
+            X[inside] = space.with_position(X[inside], newp)
+            moved[inside] = True
+        elif isinstance(ob, ForbiddenOrientation):
+            R = space.rotation(X)
+            phi = so3_log(np.einsum("ji,...jk->...ik", ob.Q, R))
+            ang = np.linalg.norm(phi, axis=-1)
+            lim = ob.radius + margin * max(ob.radius, 0.3)
+            inside = np.nonzero(ang < lim)[0]
+            if inside.size == 0:
+                continue
+            T = _chart_velocity(space, phi[inside], tangent[inside])
+            newphi = np.empty_like(T)
+            for r in _runs(inside):
+                newphi[r] = _arc_offsets(phi[inside[r]], T[r], lim, max(ob.radius, 0.3), False, sides.get(j, 1) < 0)
+            X[inside] = space.with_rotation(X[inside], ob.Q @ so3_exp(newphi))
+            moved[inside] = True
+    return X, moved
+
+
+def _runs(inside: np.ndarray) -> list[np.ndarray]:
+    """Positions in ``inside`` (sorted knot indices) of its runs of consecutive knots: the
+    separate passes of the path through one obstacle."""
+    return np.split(np.arange(inside.size), np.nonzero(np.diff(inside) > 1)[0] + 1)
+
+
+def _chart_velocity(space, phi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """dφ/dt = J_r(φ)⁻¹ω of φ = Log(QᵀR) along a curve with body velocity v (its angular part
+    ω, the space's ``rotation_slice``; R' = Rω̂), batched."""
+    return np.einsum("...ij,...j->...i", so3_right_jacobian_inv(phi), v[..., space.rotation_slice])
+
+
+def _arc_offsets(d: np.ndarray, T: np.ndarray, rad: float | np.ndarray, scale: float, one_side: bool,
+                 flip: bool) -> np.ndarray:
+    """Offsets (k, m) from a ball's centre, on its surface of radius ``rad`` (one, or one per
+    point), for points at offsets ``d`` inside it that a path crosses with tangents ``T``
+    (k, m): the same coordinate along the path (clipped to ±0.95 rad: an arc over the
+    ball), across it in the direction of each point's perpendicular offset, mirrored onto
+    the side of their sum where it points away from it (one pass of the path: one detour on
+    one side; a direction across the mean tangent where the path runs through the centre;
+    the summed direction for every point if ``one_side``), all mirrored if ``flip``.
+    ``scale``: the length below which an offset counts as zero (times 1e-6)."""
+    Tn = T / np.maximum(np.linalg.norm(T, axis=-1, keepdims=True), 1e-12)
+    along = np.sum(d * Tn, axis=-1, keepdims=True)
+    dperp = d - along * Tn
+    ref = np.sum(dperp, axis=0)
+    if np.linalg.norm(ref) < 1e-6 * scale * d.shape[0]:
+        # the path runs through the centre: a direction across the mean tangent
+        t = np.sum(Tn, axis=0)
+        ref = _across(t / max(np.linalg.norm(t), 1e-12))
+    ref = ref / np.linalg.norm(ref)
+    u = np.where(np.linalg.norm(dperp, axis=-1, keepdims=True) > 1e-6 * scale, dperp, ref)
+    # one side for the run: a point whose own offset points away from the summed one (a path
+    # that crosses near the centre while it turns) is mirrored onto that side
+    away = (u @ ref) < 0
+    u[away] -= 2 * (u[away] @ ref)[:, None] * ref
+    if one_side:
+        u = np.broadcast_to(ref, dperp.shape)
+    if flip:
+        u = u - 2 * (u @ ref)[:, None] * ref
+    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    # across each point's own tangent (ref, or the mirror, need not be where the tangents
+    # turn), so that along·Tn + √(rad² − along²)·u lies on the ball
+    u = u - np.sum(u * Tn, axis=-1, keepdims=True) * Tn
+    short = np.linalg.norm(u, axis=-1) < 1e-6
+    if np.any(short):  # u along the tangent: any direction across it
+        u[short] = _across(Tn[short])
+    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    rad = np.asarray(rad, dtype=float)[..., None] if np.ndim(rad) else rad
+    along = np.clip(along, -0.95 * rad, 0.95 * rad)
+    return along * Tn + np.sqrt(rad**2 - along**2) * u
+
+
+def _across(t: np.ndarray) -> np.ndarray:
+    """A direction perpendicular to each unit vector t (..., m): the coordinate axis least
+    aligned with it, less its component along t (nonzero: that axis is at most 1/√m along t)."""
+    e = np.eye(t.shape[-1])[np.argmin(np.abs(t), axis=-1)]
+    return e - np.sum(e * t, axis=-1, keepdims=True) * t
+
+
+def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8, sides=None, **_):
+    """Repair nodal data whose curve crosses an obstacle: push the offending knots out of
+    the inflated obstacles, smooth the detour over its neighbours, and rebuild velocities
+    from the points. Returns nodal data whose curve is clear at every quadrature point.
+    ``sides``: {obstacle index: ±1}, −1 mirrors the detour around that obstacle (see
+    :func:`_push_out`)."""
+    out = _repair_rounds(problem, mesh, X, V, A, max_rounds, sides)
+    if out is None:
+        raise SolverError(
+            "could not build a collision-free initial guess; give one with guess=",
+            SolverDiagnostics(method="direct", message="guess repair failed"),
+        )
+    return out
+
+
+def _repair_rounds(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int, sides):
+    """:func:`collision_free_guess`'s rounds with one choice of sides: (X, V, A) once the
+    curve is clear, pushed out with a margin ×1.5 larger every round, or None."""
+    space = problem.space
+    wk = set(mesh.waypoint_knots.tolist())
+    X = X.copy()
+    margin = 0.25
+    for rounds in range(max_rounds):
+        ev = evaluate_curve(problem, mesh, X, V, A)
+        clear = fine_clearance(problem, mesh, X, V, A, 8)
+        if ev.feasible and np.all(clear > 0):
+            return X, V, A
+        # the side choice mirrors the first detour only; later rounds keep that side
+        Xp, moved = _push_out(problem, X, margin, V, sides if rounds == 0 else None, mesh.knots - problem.times[0])
+        for k in list(np.nonzero(moved)[0]):
+            if k in wk:
+                moved[k] = False
+                Xp[k] = X[k]
+        X = Xp
+        Vf, Af = nodal_from_points(space, mesh.knots, X)
+        Vf[0], Vf[-1] = problem.v0, problem.vT
+        Af[0], Af[-1] = A[0], A[-1]
+        V, A = Vf, Af
+        margin *= 1.5
+    return None
