@@ -43,8 +43,7 @@ import numpy as np
 
 import planner
 from planner.direct import _clear, _initial_data, geodesic_guess, internal_waypoints
-from planner.discretisation import nodal_from_points
-from planner.discretisation import Mesh
+from planner.discretisation import Mesh, nodal_from_points
 
 from . import scenarios as sc
 

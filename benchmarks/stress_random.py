@@ -2,8 +2,8 @@
 space solved by the default direct method and checked (through the waypoints, with the end
 velocities, clear of every obstacle on a 1 kHz grid). Prints, per space, how many were
 solved and valid, every failure with its seed and reason, and the total wall time; with
-``--out`` also one JSON line per problem (seed, outcome, J, levels' iterations, time), so
-two commits can be compared seed by seed.
+``--out`` also one JSON line per problem (seed, outcome, J, the last level's iterations,
+time), so that two commits can be compared seed by seed.
 
     python benchmarks/stress_random.py [--spaces rn so3 se2 se3 unicycle] [--seeds 400 2000]
                                        [--out rows.jsonl]

@@ -30,7 +30,7 @@ the suite's, benchmarks/results/stress.md): full Gauss–Newton steps that crawl
 valley (each contracting slower than ×0.9 and aligned with the last) are doubled while J
 falls; a level whose Newton steps the line search has shortened four times (Newton and
 Gauss–Newton steps alternating along a curved valley) goes on as a trust region: a new
-Newton matrix at every step, shifted by μ diag H with μ from the ratio of actual to
+Newton matrix at every step, shifted by μ|diag H| with μ from the ratio of actual to
 predicted decrease (Nielsen's update).
 With ``PLANNER_NEWTON=corrected`` (off by default), Newton steps get one defect correction
 with the gradient's directional derivative along the step in the solver's retraction (one
@@ -363,7 +363,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     cut_newton = 0  # Newton steps the line search shortened (each a switch to Gauss–Newton)
     shifting = False  # after THRASH of them: Newton with the shift as a trust region
     nu = 2.0  # the shift's growth factor on a shortened step (Nielsen)
-    crawling = False  # the last full step was about as long as the one before
+    crawling = False  # the last step, full and Gauss–Newton's, was about as long as the one before
     prev_c = np.zeros(0)  # the last step's direction
     expansions = 0  # steps doubled along a crawl
     for it in range(1, max_iter + 1):
@@ -436,7 +436,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                 factor = None
                 continue
             break
-        if (crawling and mode == "gauss-newton" and builtin
+        if (crawling and mode == "gauss-newton" and builtin and alpha == 1.0
                 and float(c @ prev_c) > ALIGNED * float(np.linalg.norm(c) * np.linalg.norm(prev_c))):
             # the full Gauss–Newton steps crawl (each about as long as the last and along it:
             # a flat valley, where the matrix's curvature, without the second variation's
@@ -460,8 +460,9 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         X, V, A, ev = Xn, Vn, An, evn
         if fresh and shifting:
             # Levenberg–Marquardt as a trust region (Nielsen's update of the shift): ρ, the
-            # actual decrease over the shifted model's, ½(−gᵀc + μ cᵀDc) with D = diag H
-            pred = 0.5 * (-slope + damping * float(np.sum((c / sc) ** 2)))
+            # actual decrease over the shifted model's, ½(−gᵀc + μ cᵀ|D|c) with D = diag H
+            # (the scaling is of the shifted diagonal, sc² = 1/(|D|(1 + μ)))
+            pred = 0.5 * (-slope + damping / (1.0 + damping) * float(np.sum((c / sc) ** 2)))
             rho = (history[-1] - ev.cost) / pred if pred > 0 else 0.0
             if alpha >= 1.0 and rho > 0:
                 damping = max(damping * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), MU_MIN)
@@ -482,7 +483,10 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                alpha=alpha, verbose=verbose)
         first = not np.isfinite(prev_step)
         rate = 1.0 if first else step_norm / prev_step
-        prev_step = step_norm
+        # (after a doubled step the next step's ratio to it measures the doubling, not a
+        # contraction: the next iteration has no rate, like a level's first)
+        prev_step = step_norm if alpha <= 1.0 else np.inf
+        step_mode = mode  # the matrix of this step (the switches below are for the next)
         stop = tol * (1 + float(np.abs(V).max()))
         if alpha == 1.0 and (step_norm < stop or (rate < 0.5 and rate / (1 - rate) * step_norm < 0.1 * stop)):
             # converged: this step is below the tolerance, or the distance to the fixed point
@@ -515,7 +519,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                 if cut_newton >= THRASH:
                     # Newton → (shortened) → Gauss–Newton → Newton … over and over (a long
                     # valley of J with negative curvature): the level goes on with a new
-                    # Newton matrix at every step, shifted to H + μ diag H with μ driven by
+                    # Newton matrix at every step, shifted to H + μ|diag H| with μ driven by
                     # the ratio of actual to predicted decrease (a trust region, above)
                     shifting = True
                     mode = "newton"
@@ -538,7 +542,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             factor = None  # a new matrix at every Newton step on a small mesh
         if alpha < 1.0 or (not first and rate > 0.3) or shifting:
             factor = None
-        crawling = alpha >= 1.0 and not first and rate > CRAWL_RATE
+        crawling = alpha == 1.0 and not first and rate > CRAWL_RATE and step_mode == "gauss-newton"
     g = _assemble_gradient(ev, fixed)
     gnorm = float(np.abs(g).max())
     trace.append(gnorm)
@@ -597,7 +601,9 @@ def solve_direct(
         windings: SE(2) only: extra 2π turns of the heading per segment.
         log_segments: initial one-parameter subgroups per segment (homotopy class).
         sides: {obstacle index: ±1}: on which side a repaired initial guess passes an
-            obstacle that the obstacle-free interpolation crosses.
+            obstacle that the obstacle-free interpolation crosses (without it, each pass
+            through an obstacle on the side of its offset from the centre,
+            :func:`planner.push_out.collision_free_guess`).
         seed: random seed of a sampling-based initial guess (robots in clutter: OMPL,
             :mod:`planner.seeding`); the same seed gives the same result.
         plan_time: time budget [s] of each segment's sampling query.
@@ -708,9 +714,9 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
         # the resampled curve out (it is far nearer the solution than a new start; already
         # on the sides the coarse level chose, so with its natural sides). A space with a
         # repair of its own (a robot's sampled seed, which ignores the curve) starts anew.
+        if problem.space.guess_repair is not None:
+            return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
         try:
-            if problem.space.guess_repair is not None:
-                raise SolverError("the space's own repair starts anew")
             X, V, A = collision_free_guess(problem, mesh, X, V, A)
         except SolverError:
             return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)

@@ -46,13 +46,12 @@ def _push_out(problem: Problem, X: np.ndarray, margin: float, tangent: np.ndarra
         if isinstance(ob, Sphere):
             # the centre at each knot's time t (a moving sphere is avoided where it is then)
             c = np.broadcast_to(ob.center_at(t), X.shape[:1] + ob.center.shape)
-            pos = space.position(X)
-            d = pos - c
+            d = space.position(X) - c
             # the inflated ball, grown to each knot's spacing s (the longer of its two chords):
             # a chord of length s passes within ρ of c only if an end is within √(ρ² + s²/4),
             # and ends on a ball of that radius, ±s/2 along the path, leave it ρ clear (an
             # obstacle smaller than the knot spacing, between two knots, is not missed)
-            chord = np.linalg.norm(np.diff(pos, axis=0), axis=-1)
+            chord = np.linalg.norm(np.diff(d, axis=0), axis=-1)  # (in a moving sphere's frame)
             spacing = np.maximum(np.append(chord, 0.0), np.insert(chord, 0, 0.0))
             rads = np.hypot(ob.radius * (1 + margin), 0.5 * spacing)
             inside = np.nonzero(np.linalg.norm(d, axis=-1) < rads)[0]
@@ -147,22 +146,11 @@ def _across(t: np.ndarray) -> np.ndarray:
 
 def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8, sides=None, **_):
     """Repair nodal data whose curve crosses an obstacle: push the offending knots out of
-    the inflated obstacles, smooth the detour over its neighbours, and rebuild velocities
-    from the points. Returns nodal data whose curve is clear at every quadrature point.
+    the inflated obstacles (:func:`_push_out`) and rebuild the velocities from the points,
+    in rounds with a margin ×1.5 larger each. Returns nodal data whose curve is clear at
+    every quadrature point and on a grid 8 times finer than the knots.
     ``sides``: {obstacle index: ±1}, −1 mirrors the detour around that obstacle (see
     :func:`_push_out`)."""
-    out = _repair_rounds(problem, mesh, X, V, A, max_rounds, sides)
-    if out is None:
-        raise SolverError(
-            "could not build a collision-free initial guess; give one with guess=",
-            SolverDiagnostics(method="direct", message="guess repair failed"),
-        )
-    return out
-
-
-def _repair_rounds(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int, sides):
-    """:func:`collision_free_guess`'s rounds with one choice of sides: (X, V, A) once the
-    curve is clear, pushed out with a margin ×1.5 larger every round, or None."""
     space = problem.space
     wk = set(mesh.waypoint_knots.tolist())
     X = X.copy()
@@ -184,4 +172,7 @@ def _repair_rounds(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int, sides
         Af[0], Af[-1] = A[0], A[-1]
         V, A = Vf, Af
         margin *= 1.5
-    return None
+    raise SolverError(
+        "could not build a collision-free initial guess; give one with guess=",
+        SolverDiagnostics(method="direct", message="guess repair failed"),
+    )

@@ -173,3 +173,21 @@ def test_push_out_sends_each_pass_to_its_own_side():
     Xp, moved = _push_out(pb, X, 0.25, V, t=np.linspace(0.0, 1.0, 7))
     assert moved.tolist() == [True, True, True, False, True, True, True]
     assert np.all(Xp[:3, 1] > 0) and np.all(Xp[4:, 1] < 0)
+
+
+def test_push_out_grows_a_moving_sphere_with_the_relative_chords():
+    """A slow path (knots 0.02 m apart) and a sphere of radius 0.1 moving at 1.5 m/s across
+    it between two knots: the knots are 0.15 m from the centre at their times, outside
+    ρ(1 + margin) = 0.125, while the curve between them passes through it. The spacing
+    that grows the inflated ball is the chord in the sphere's frame (0.30 m here), so both
+    knots are caught."""
+    from planner.push_out import _push_out
+
+    space = planner.Euclidean(2)
+    t = np.linspace(0.0, 1.0, 6)
+    X = np.column_stack([np.linspace(0.0, 0.1, 6), np.zeros(6)])
+    V = np.tile([0.1, 0.0], (6, 1))
+    ob = planner.Sphere([0.05, -0.75], 0.1, tau=0.01, velocity=[0.0, 1.5])  # at y = 0 at t = 0.5
+    pb = planner.Problem(space, [0.0, 1.0], X[[0, -1]], V[0], V[-1], obstacles=[ob])
+    _, moved = _push_out(pb, X, 0.25, V, t=t)
+    assert moved.tolist() == [False, False, True, True, False, False]

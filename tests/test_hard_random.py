@@ -40,10 +40,23 @@ def test_flat_valleys_converge_to_the_shifted_newton_minimum(kind, seed, note, m
     falls. SE(3) 1289: Newton steps cut to 1/16 by the line search, then two Gauss–Newton
     steps, over and over; now after four shortened Newton steps the level keeps Newton's
     matrix with the shift. Both reach the minimum Newton with the shift alone reaches."""
+    from planner import direct
+
     pb = getattr(gen, f"{kind}_problem")(seed)
+    levels = []
+    solve_level = direct._gauss_newton
+
+    def recorded(*args, **kwargs):
+        out = solve_level(*args, **kwargs)
+        levels.append(out[3])
+        return out
+
+    monkeypatch.setattr(direct, "_gauss_newton", recorded)
     traj = planner.solve(pb, dt=0.02)
     _valid(pb, traj)
-    assert traj.info.converged
+    assert traj.info.converged and all(info.converged for info in levels)
+    assert any(note in info.notes for info in levels)  # the rule acted, on some level
+    monkeypatch.setattr(direct, "_gauss_newton", solve_level)
     monkeypatch.setenv("PLANNER_NEWTON", "lm")
     ref = planner.solve(pb, dt=0.02)
     assert traj.cost == pytest.approx(ref.cost, rel=1e-8)
@@ -58,3 +71,4 @@ def test_se3_transfer_repairs_the_coarse_curve():
     traj = planner.solve(pb, dt=0.02)
     _valid(pb, traj)
     assert traj.cost == pytest.approx(338.6259018, rel=1e-7)
+
