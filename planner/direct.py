@@ -677,7 +677,7 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
     for _ in range(REFINEMENTS if problem.obstacles else 0):
         # between-sample safety: where the curve dips into an obstacle between quadrature
         # points, split those intervals (and their neighbours) in four and solve again
-        # from the current solution (repaired where it is inside an obstacle)
+        # from the current solution (pushed out where it is inside an obstacle)
         bad = dipping_intervals(problem, traj)
         if bad.size == 0:
             break
@@ -685,7 +685,8 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
         mesh = mesh.refined(bad, parts=4)
         X, V, A = _from_guess(problem, mesh, traj, W)
         if not _clear(problem, mesh, X, V, A):
-            X, V, A = _repair(problem, mesh, X, V, A, repair_args)
+            pushed = _pushed_resample(problem, mesh, X, V, A)
+            X, V, A = pushed if pushed is not None else _repair(problem, mesh, X, V, A, repair_args)
         X, V, A, more, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose)
         more.iterations += info.iterations
         more.cost_history = info.cost_history + more.cost_history
@@ -710,18 +711,28 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
     X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev), W)
     ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh, gauss_newton_slow))
     if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
-        # the coarse curve is clear at its own quadrature points, not between them: push
-        # the resampled curve out (it is far nearer the solution than a new start; already
-        # on the sides the coarse level chose, so with its natural sides). A space with a
-        # repair of its own (a robot's sampled seed, which ignores the curve) starts anew.
-        if problem.space.guess_repair is not None:
+        # the coarse curve is clear at its own quadrature points, not between them
+        pushed = _pushed_resample(problem, mesh, X, V, A)
+        if pushed is None:
             return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
-        try:
-            X, V, A = collision_free_guess(problem, mesh, X, V, A)
-        except SolverError:
-            return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
+        X, V, A = pushed
         ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh, gauss_newton_slow))
     return X, V, A, ev
+
+
+def _pushed_resample(problem: Problem, mesh: Mesh, X, V, A):
+    """A solution resampled on a finer mesh (the ladder's next level, a refined mesh) that
+    dips into an obstacle between its old quadrature points, pushed out
+    (:func:`collision_free_guess`) with its natural sides: it is already on the sides its
+    solve chose, where the caller's ``sides`` would mirror them again. None if that fails,
+    or if the space has a repair of its own (a robot's sampled seed, which ignores the
+    curve): the caller then starts anew."""
+    if problem.space.guess_repair is not None:
+        return None
+    try:
+        return collision_free_guess(problem, mesh, X, V, A)
+    except SolverError:
+        return None
 
 
 def _coarse_meshes(problem: Problem, dt: float, coarse_dt: float = 0.1, min_steps: int = 4, ratio: float = 12.0):

@@ -152,7 +152,7 @@ def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int 
     ``sides``: {obstacle index: ±1}, −1 mirrors the detour around that obstacle (see
     :func:`_push_out`)."""
     space = problem.space
-    wk = set(mesh.waypoint_knots.tolist())
+    wk = mesh.waypoint_knots
     X = X.copy()
     margin = 0.25
     for rounds in range(max_rounds):
@@ -161,11 +161,8 @@ def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int 
         if ev.feasible and np.all(clear > 0):
             return X, V, A
         # the side choice mirrors the first detour only; later rounds keep that side
-        Xp, moved = _push_out(problem, X, margin, V, sides if rounds == 0 else None, mesh.knots - problem.times[0])
-        for k in list(np.nonzero(moved)[0]):
-            if k in wk:
-                moved[k] = False
-                Xp[k] = X[k]
+        Xp, _ = _push_out(problem, X, margin, V, sides if rounds == 0 else None, mesh.knots - problem.times[0])
+        Xp[wk] = X[wk]  # the waypoints stay
         X = Xp
         Vf, Af = nodal_from_points(space, mesh.knots, X)
         Vf[0], Vf[-1] = problem.v0, problem.vT

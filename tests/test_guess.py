@@ -191,3 +191,26 @@ def test_push_out_grows_a_moving_sphere_with_the_relative_chords():
     pb = planner.Problem(space, [0.0, 1.0], X[[0, -1]], V[0], V[-1], obstacles=[ob])
     _, moved = _push_out(pb, X, 0.25, V, t=t)
     assert moved.tolist() == [False, False, True, True, False, False]
+
+
+def test_a_resampled_solution_is_pushed_out_on_its_own_side():
+    """A solution on the mirrored side of a disk (``sides={0: -1}``), resampled on a finer
+    mesh and dipping into the disk: the push-out that the ladder's transfer and the
+    refinement use (``direct._pushed_resample``) keeps it on that side. Repaired with the
+    solve's ``sides`` again, as the refinement did, its detour was mirrored a second time,
+    to the other side of the disk (another homotopy class)."""
+    from planner import direct
+
+    p = planner.Problem(planner.Euclidean(2), [0, 2], [[-3, 0.1], [3, 0.1]], [3, 0], [3, 0], sigma=0.1,
+                        obstacles=[planner.Sphere([0, 0], 1.0, 0.5)])
+    traj = planner.solve(p, dt=0.05, sides={0: -1})
+    mesh = Mesh.build(p.times, 0.025)
+    X, V, A = direct._from_guess(p, mesh, traj, internal_waypoints(p))
+    k = mesh.knots.size // 2
+    assert X[k, 1] < -1.0
+    X[k] *= 0.9 / np.linalg.norm(X[k])  # the middle knot inside the disk
+    assert fine_clearance(p, mesh, X, V, A)[0] < 0
+    Xp, Vp, Ap = direct._pushed_resample(p, mesh, X, V, A)
+    assert fine_clearance(p, mesh, Xp, Vp, Ap)[0] > 0 and Xp[k, 1] < -1.0
+    again = collision_free_guess(p, mesh, X, V, A, sides={0: -1})[0]
+    assert again[k, 1] > 1.0  # what the refinement did before
