@@ -5,12 +5,14 @@ solved and valid, every failure with its seed and reason, and the total wall tim
 ``--out`` also one JSON line per problem (seed, outcome, J, the last level's iterations,
 time), so that two commits can be compared seed by seed.
 
-    python benchmarks/stress_random.py [--spaces rn so3 se2 se3 unicycle] [--seeds 400 2000]
-                                       [--out rows.jsonl]
+    python benchmarks/stress_random.py [--spaces rn so3 se2 se3 unicycle se2_clutter se3_clutter]
+                                       [--seeds 400 2000] [--out rows.jsonl]
 
 The generators are the suite's (``tests/random_problems.py``, dt = 0.02;
 ``tests/twins/unicycle_problems.py``, dt = 0.05), which test seeds 0–99 (0–49 for the
-unicycle); the results are in ``benchmarks/results/stress.md``.
+unicycle); ``se2_clutter`` and ``se3_clutter`` are denser scenes of the same kind
+(5–10 disks, 6–14 spheres, 0.05 m apart, waypoints 0.15 m clear: chains of obstacles
+across the path, waypoints in pockets). The results are in ``benchmarks/results/stress.md``.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import planner  # noqa: E402
 import random_problems as gen  # noqa: E402
 from twins.unicycle_problems import random_problem as unicycle_problem  # noqa: E402
 
-DT = {"rn": 0.02, "so3": 0.02, "se2": 0.02, "se3": 0.02, "unicycle": 0.05}
+DT = {"rn": 0.02, "so3": 0.02, "se2": 0.02, "se3": 0.02, "unicycle": 0.05, "se2_clutter": 0.02, "se3_clutter": 0.02}
 
 
 def problem(space: str, seed: int):

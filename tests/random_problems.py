@@ -86,3 +86,48 @@ def so3_problem(seed):
         obs.append(planner.ForbiddenOrientation(Q, tau=rng.uniform(1e-3, 1e-1), radius=rad))
     I = np.diag(rng.uniform(0.5, 2, 3))
     return planner.Problem(planner.SO3(I), times, R, np.zeros(3), np.zeros(3), sigma=rng.uniform(0, 1), obstacles=obs)
+
+
+def _clutter(rng, P, kmin, kmax):
+    """Spheres along the waypoints' polyline, denser than the generators above: 0.08–0.35 m,
+    0.25 m off the segments (σ), at least 0.05 m apart and 0.15 m off every waypoint."""
+    obs, k = [], rng.integers(kmin, kmax + 1)
+    for _ in range(600):
+        if len(obs) >= k:
+            break
+        i = rng.integers(0, len(P) - 1)
+        c = P[i] + rng.uniform(0.1, 0.9) * (P[i + 1] - P[i]) + rng.normal(scale=0.25, size=P.shape[1])
+        r = rng.uniform(0.08, 0.35)
+        if np.min(np.linalg.norm(P - c, axis=1)) < r + 0.15:
+            continue
+        if any(np.linalg.norm(o.center - c) < o.radius + r + 0.05 for o in obs):
+            continue
+        obs.append(planner.Sphere(c, r, tau=rng.uniform(1e-3, 1e-1)))
+    return obs
+
+
+def se2_clutter_problem(seed):
+    """A planar body among 5–10 disks (chains of disks across the path, waypoints in pockets)."""
+    rng = np.random.default_rng(20_000 + seed)
+    N = rng.integers(3, 6)
+    P = np.cumsum(rng.uniform(-1.5, 1.5, size=(N, 2)) + 1.0, axis=0); P[0] = 0
+    W = np.column_stack([P, rng.uniform(-np.pi, np.pi, N)])
+    times = np.concatenate([[0], np.cumsum(rng.uniform(0.8, 1.6, N - 1))])
+    return planner.Problem(planner.SE2(rng.uniform(0.5, 2), rng.uniform(0.1, 1)), times, W, np.zeros(3), np.zeros(3),
+                           sigma=rng.uniform(0, 1), obstacles=_clutter(rng, P, 5, 10))
+
+
+def se3_clutter_problem(seed):
+    """A rigid body among 6–14 spheres; random inertia for odd seeds."""
+    rng = np.random.default_rng(10_000 + seed)
+    N = rng.integers(3, 6)
+    if seed % 2:
+        m, I, c = random_inertia(rng)
+        space = planner.SE3(pin.Inertia(m, c, I))
+    else:
+        space = planner.SE3()
+    P = np.cumsum(rng.uniform(-1.5, 1.5, size=(N, 3)) + np.array([1.0, 0, 0]), axis=0); P[0] = 0
+    W = [pin.SE3(pin.exp3(rng.normal(scale=0.8, size=3)), P[i]) for i in range(N)]
+    times = np.concatenate([[0], np.cumsum(rng.uniform(0.8, 1.6, N - 1))])
+    return planner.Problem(space, times, W, np.zeros(6), np.zeros(6), sigma=rng.uniform(0, 1),
+                           obstacles=_clutter(rng, P, 6, 14))

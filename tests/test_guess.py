@@ -214,3 +214,37 @@ def test_a_resampled_solution_is_pushed_out_on_its_own_side():
     assert fine_clearance(p, mesh, Xp, Vp, Ap)[0] > 0 and Xp[k, 1] < -1.0
     again = collision_free_guess(p, mesh, X, V, A, sides={0: -1})[0]
     assert again[k, 1] > 1.0  # what the refinement did before
+
+
+def test_push_out_takes_a_cluster_round_one_side():
+    """Two disks 0.06 apart straddle a straight path: it passes below the first one's
+    centre and above the second's. Each pass alone goes to its own side, under the first
+    and over the second, threading the 6 cm gap between them; with ``clusters`` (the
+    push-out's first fallback) their balls inflated by the margin overlap, so they form one
+    cluster, and the pass goes round both on one side: the side of the path's offset from
+    the cluster's centre (below)."""
+    from planner.push_out import _cluster_sides, _push_out
+
+    space = planner.Euclidean(2)
+    X = np.column_stack([np.linspace(0.5, 2.0, 16), np.full(16, -0.02)])
+    V = np.tile([1.5, 0.0], (16, 1))
+    obs = [planner.Sphere([1.0, 0.05], 0.2, tau=0.01), planner.Sphere([1.45, -0.05], 0.2, tau=0.01)]
+    pb = planner.Problem(space, [0.0, 1.0], X[[0, -1]], V[0], V[-1], obstacles=obs)
+    t = np.linspace(0.0, 1.0, 16)
+    assert set(_cluster_sides(pb, X, 0.25, V)) == {0, 1}
+    Xp, moved = _push_out(pb, X, 0.25, V, t=t)
+    assert np.any(Xp[moved, 1] > 0) and np.any(Xp[moved, 1] < 0)  # alone: each to its own side
+    Xp, moved = _push_out(pb, X, 0.25, V, t=t, clusters=True)
+    assert moved.any() and np.all(Xp[moved, 1] < 0)
+    for ob in obs:  # every pushed knot on (or outside) both inflated balls
+        assert np.all(np.linalg.norm(Xp[moved] - ob.center, axis=1) > ob.radius)
+    # apart (0.5 m gap), each pass goes to its own side again
+    far = [obs[0], planner.Sphere([2.1, -0.05], 0.2, tau=0.01)]
+    X2 = np.column_stack([np.linspace(0.5, 2.6, 22), np.full(22, -0.02)])
+    V2 = np.tile([2.1, 0.0], (22, 1))
+    pb2 = planner.Problem(space, [0.0, 1.0], X2[[0, -1]], V2[0], V2[-1], obstacles=far)
+    assert _cluster_sides(pb2, X2, 0.25, V2) == {}
+    Xp2, moved2 = _push_out(pb2, X2, 0.25, V2, t=np.linspace(0.0, 1.0, 22), clusters=True)
+    near_first = moved2 & (X2[:, 0] < 1.5)
+    near_second = moved2 & (X2[:, 0] > 1.5)
+    assert np.all(Xp2[near_first, 1] < 0) and np.all(Xp2[near_second, 1] > 0)

@@ -72,3 +72,46 @@ def test_se3_transfer_repairs_the_coarse_curve():
     _valid(pb, traj)
     assert traj.cost == pytest.approx(338.6259018, rel=1e-7)
 
+
+
+@pytest.mark.parametrize("seed, J", [(93, 62.28037871), (115, 46.62246697)])
+def test_se2_clutter_chain_goes_round_one_side(seed, J, monkeypatch):
+    """Dense SE(2) scenes (tests/random_problems.py's ``se2_clutter_problem``): 93 has three
+    disks 5–7 cm apart in a chain across the first segment. The push-out sent each pass to
+    the side of its own offset, so the knots zigzagged through the gaps and the growing
+    margin pushed them from one disk into the next: "could not build a collision-free
+    initial guess". Its first fallback sends every pass through overlapping inflated disks
+    round them on one side; no sampled route is needed."""
+    from planner import push_out
+
+    def no_route(*args, **kwargs):
+        raise AssertionError("the sampled route was not expected here")
+
+    monkeypatch.setattr(push_out, "routed_points", no_route)
+    pb = gen.se2_clutter_problem(seed)
+    traj = planner.solve(pb, dt=0.02)
+    _valid(pb, traj)
+    assert traj.cost == pytest.approx(J, rel=1e-7)
+
+
+@pytest.mark.parametrize("seed", [69, 188])
+def test_se2_clutter_pocket_gets_a_sampled_route(seed, monkeypatch):
+    """Dense SE(2) scenes 69 and 188: a waypoint in a pocket between three or four disks,
+    where both push-outs fail (the inflated disks soon cover the knots next to the
+    waypoint); the crossing segments get OMPL routes round the disks and the push-out
+    starts again from there."""
+    from planner import push_out
+
+    used = []
+    routed = push_out.routed_points
+
+    def spy(*args, **kwargs):
+        out = routed(*args, **kwargs)
+        used.append(out is not None)
+        return out
+
+    monkeypatch.setattr(push_out, "routed_points", spy)
+    pb = gen.se2_clutter_problem(seed)
+    traj = planner.solve(pb, dt=0.02)
+    _valid(pb, traj)
+    assert used and all(used)
