@@ -28,7 +28,7 @@ from .problem import Problem
 from .seeding import _along, _ompl, _ompl_seed, _quiet, _quintic, _states, _warped_length
 
 #: Motion-check resolution of the routes [m].
-RESOLUTION = 0.005
+RESOLUTION = 0.01
 #: Clearance the routes keep from the spheres [m] (halved next to a waypoint that is closer).
 CLEARANCE = 0.05
 #: OMPL's time budget per segment [s].
@@ -69,9 +69,17 @@ def _route(a: np.ndarray, b: np.ndarray, C: np.ndarray, R: np.ndarray, clearance
     reach = max(1.0, float(np.linalg.norm(b - a))) + float(R.max())
     lo, hi = np.minimum(a, b) - reach, np.maximum(a, b) + reach
 
+    # (plain floats: OMPL calls it for every state and motion step, where numpy's
+    # per-call overhead is most of the time)
+    spheres = [(tuple(float(x) for x in c), (float(r) + clearance) ** 2) for c, r in zip(C, R)]
+    dims = range(d)
+
     def valid(state) -> bool:
-        p = np.array([state[k] for k in range(d)])
-        return bool(_clearance(p, C, R) > clearance)
+        p = [state[k] for k in dims]
+        for c, r2 in spheres:
+            if sum((p[k] - c[k]) ** 2 for k in dims) <= r2:
+                return False
+        return True
 
     with _quiet(ou):
         ou.RNG.setSeed(_ompl_seed(seed, segment))
