@@ -568,10 +568,9 @@ def _repair(problem: Problem, mesh: Mesh, X, V, A, repair_args=None):
 
 def dipping_intervals(problem: Problem, traj: Trajectory, samples_per_interval: int = 16) -> np.ndarray:
     """Intervals on which the curve comes within zero clearance of an obstacle between
-    the quadrature points (on a grid ``samples_per_interval`` times finer than the knots)."""
-    if np.all(traj.clearance(samples_per_interval) > 0):  # the common case, one pass
-        return np.zeros(0, dtype=int)
-    return np.nonzero(np.any(traj.interval_clearance(samples_per_interval) <= 0, axis=0))[0]
+    the quadrature points (on a grid ``samples_per_interval`` times finer than the knots,
+    refined where a dip may fall between the samples: :meth:`Trajectory.contact_clearance`)."""
+    return np.nonzero(np.any(traj.contact_clearance(samples_per_interval) <= 0, axis=0))[0]
 
 
 def solve_direct(
@@ -706,8 +705,7 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
     """Nodal data on ``mesh`` resampled from the solution on ``coarse``, with its
     evaluation (gradient and the matrix :func:`_first_matrix` picks: the next solve starts
     from it); where the resampled curve is not clear of the obstacles, that curve pushed
-    out (:func:`collision_free_guess`), or if that fails (or the space has a repair of its
-    own) the geodesic / repaired data."""
+    clear (:func:`_pushed_resample`), or if that fails the geodesic / repaired data."""
     X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev), W)
     ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh, gauss_newton_slow))
     if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
@@ -722,15 +720,22 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
 
 def _pushed_resample(problem: Problem, mesh: Mesh, X, V, A):
     """A solution resampled on a finer mesh (the ladder's next level, a refined mesh) that
-    dips into an obstacle between its old quadrature points, pushed out
-    (:func:`collision_free_guess`) with its natural sides: it is already on the sides its
-    solve chose, where the caller's ``sides`` would mirror them again. None if that fails,
-    or if the space has a repair of its own (a robot's sampled seed, which ignores the
-    curve): the caller then starts anew."""
+    dips into an obstacle between its old quadrature points, pushed clear: by the space's
+    ``resample_repair`` (a robot's knots along its distance gradients,
+    :func:`planner.robot_push.pushed_clear`), else by the push-out
+    (:func:`collision_free_guess`) with its natural sides (it is already on the sides its
+    solve chose, where the caller's ``sides`` would mirror them again). None if that fails
+    or leaves the curve touching an obstacle at its quadrature points or on the fine grid,
+    or if the space has neither (its own ``guess_repair`` ignores the curve): the caller
+    then starts anew."""
+    repair = problem.space.resample_repair
+    if repair is not None:
+        out = repair(problem, mesh, X, V, A)
+        return out if out is not None and _clear(problem, mesh, *out) else None
     if problem.space.guess_repair is not None:
         return None
     try:
-        return collision_free_guess(problem, mesh, X, V, A)
+        return collision_free_guess(problem, mesh, X, V, A)  # (clear when it returns)
     except SolverError:
         return None
 
@@ -759,20 +764,25 @@ def _initial_data(problem: Problem, mesh: Mesh, W, log_segments, max_iter: int, 
 
 
 def _initial_data_evaluated(problem: Problem, mesh: Mesh, W, log_segments, max_iter: int, repair_args=None):
-    """:func:`_initial_data` as (X, V, A, ev): ev is the evaluation of the data with its
-    gradient and Gauss–Newton matrix when the clearance check made it (the solve starts
-    from it), else None."""
+    """:func:`_initial_data` as (X, V, A, ev): ev is the evaluation of the geodesic data
+    with its gradient and first matrix when the solve starts from them, else None. Where
+    the geodesic is infeasible even without the obstacles (a robot's straight joint path
+    through its own links, or past a joint limit), the space's repair (a robot's sampled
+    seed) starts the solve instead."""
     X, V, A = geodesic_guess(problem, mesh, W, log_segments)
-    if not problem.obstacles:
-        return X, V, A, None
     ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh))
-    if not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
-        ev = None
+    if ev.feasible and (not problem.obstacles or _clear_grid(problem, mesh, X, V, A, ev.chart)):
+        return X, V, A, ev
+    if problem.obstacles:
         free = problem.without_obstacles()
-        X, V, A, _ = gauss_newton(free, mesh, X, V, A, tol=FREE_TOL, max_iter=max_iter, label="direct/free")
-        if not _clear(problem, mesh, X, V, A):
-            X, V, A = _repair(problem, mesh, X, V, A, repair_args)
-    return X, V, A, ev
+        try:
+            X, V, A, _ = gauss_newton(free, mesh, X, V, A, tol=FREE_TOL, max_iter=max_iter, label="direct/free")
+        except SolverError:
+            pass  # the geodesic is infeasible without the obstacles too (a robot's self pairs)
+    if not _clear(problem, mesh, X, V, A):
+        # (without obstacles: the geodesic crosses a robot's self pair or a joint limit)
+        X, V, A = _repair(problem, mesh, X, V, A, repair_args)
+    return X, V, A, None
 
 
 def _clear(problem: Problem, mesh: Mesh, X, V, A) -> bool:

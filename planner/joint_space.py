@@ -41,6 +41,7 @@ from .frame_pose import FramePose, solve_frame_pose
 from .groups import SE2, SE3, SO3, _as_float_array
 from .joint_transcription import JointTranscription
 from .metric import LeftInvariantMetric
+from .robot_push import pushed_clear
 from .space import Space
 
 #: Pinocchio joint models (by ``shortname()``) and the Lie algebra of their tangent space
@@ -160,6 +161,8 @@ class JointSpace(Space):
         self.upper = hi
         self.transcription = JointTranscription(self)
         self.guess_repair = self._sampled_guess
+        self.resample_repair = pushed_clear
+        self.clearance_follows_speed = False
         self._collisions = {}
 
     def __reduce__(self):

@@ -241,7 +241,8 @@ def _pushed(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int, sides, clust
     return None
 
 
-def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8, sides=None, seed=0, **_):
+def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int = 8, sides=None, seed=0,
+                         plan_time=None, **_):
     """Repair nodal data whose curve crosses an obstacle: push the offending knots out of
     the inflated obstacles (:func:`_push_out`) and rebuild the velocities from the points,
     in rounds with a margin ×1.5 larger each. Where that fails (a chain of obstacles
@@ -249,7 +250,8 @@ def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int 
     into the next), the rounds start again with the passes through overlapping inflated
     spheres sent round them on one side (:func:`_cluster_sides`); where that fails too (a
     waypoint in a pocket between obstacles), the segments that cross get a sampled route
-    round the spheres (:func:`planner.route.routed_points`, OMPL; ``seed`` fixes it) and
+    round the spheres (:func:`planner.route.routed_points`, OMPL; ``seed`` fixes it,
+    ``plan_time`` bounds each query) and
     the rounds start again from there. Returns nodal data whose curve is clear at every
     quadrature point and on a grid 8 times finer than the knots.
     ``sides``: {obstacle index: ±1}, −1 mirrors the detour around that obstacle (see
@@ -258,7 +260,7 @@ def collision_free_guess(problem: Problem, mesh: Mesh, X, V, A, max_rounds: int 
     if out is None:
         out = _pushed(problem, mesh, X, V, A, max_rounds, None, clusters=True)
     if out is None:
-        Xr = routed_points(problem, mesh, X, seed)
+        Xr = routed_points(problem, mesh, X, seed, plan_time)
         if Xr is not None:
             out = _pushed(problem, mesh, Xr, *_point_velocities(problem, mesh, Xr, A), max_rounds, None, clusters=True)
     if out is not None:

@@ -8,7 +8,7 @@ so the waypoints are kept exactly) that stays ``clearance`` [m] off every sphere
 shortcuts and smooths it, and places the segment's knots along it with the quintic time
 law of :mod:`planner.seeding` (zero speed at the waypoints, knots gathered where the path
 turns). The orientation (SE(2), SE(3)) is kept from the given curve. Segments whose
-curve is already clear keep their points.
+knots' polyline is already clear of the spheres keep their points.
 
 The state space is the position (ℝ², ℝ³, or the point itself on ℝⁿ), bounded by the
 segment's box widened by max(1 m, the segment's length) plus the largest radius; a state
@@ -25,7 +25,7 @@ import numpy as np
 from .discretisation import Mesh
 from .obstacles import Sphere
 from .problem import Problem
-from .seeding import _along, _ompl, _ompl_seed, _quiet, _quintic, _states, _warped_length
+from .seeding import _along, _ompl, _ompl_seed, _query, _quiet, _quintic, _states, _warped_length
 
 #: Motion-check resolution of the routes [m].
 RESOLUTION = 0.01
@@ -36,10 +36,10 @@ PLAN_TIME = 1.0
 
 
 def _spheres(problem: Problem):
-    """(centres (S, d), radii (S,)) of the problem's spheres, or None if one moves or there
-    are none."""
-    sph = [ob for ob in problem.obstacles if isinstance(ob, Sphere)]
-    if not sph or any(ob.moving for ob in sph):
+    """(centres (S, d), radii (S,)) of the problem's static spheres, or None if there are
+    none (the moving ones are left to the push-out that follows)."""
+    sph = [ob for ob in problem.obstacles if isinstance(ob, Sphere) and not ob.moving]
+    if not sph:
         return None
     return np.array([ob.center for ob in sph], dtype=float), np.array([ob.radius for ob in sph], dtype=float)
 
@@ -59,12 +59,13 @@ def _polyline_clear(P: np.ndarray, C: np.ndarray, R: np.ndarray, clearance: floa
     return True
 
 
-def _route(a: np.ndarray, b: np.ndarray, C: np.ndarray, R: np.ndarray, clearance: float, seed, segment: int):
+def _route(a: np.ndarray, b: np.ndarray, C: np.ndarray, R: np.ndarray, clearance: float, seed, segment: int,
+           plan_time: float = PLAN_TIME):
     """A polyline from a to b keeping ``clearance`` off the spheres (OMPL RRTConnect,
-    simplified), or None if none was found within PLAN_TIME."""
+    simplified), or None if none was found within ``plan_time`` [s]."""
     if _polyline_clear(np.stack([a, b]), C, R, clearance):
         return np.stack([a, b])
-    ob, og, ou = _ompl()
+    _, og, ou = _ompl()
     d = a.size
     reach = max(1.0, float(np.linalg.norm(b - a))) + float(R.max())
     lo, hi = np.minimum(a, b) - reach, np.maximum(a, b) + reach
@@ -83,25 +84,7 @@ def _route(a: np.ndarray, b: np.ndarray, C: np.ndarray, R: np.ndarray, clearance
 
     with _quiet(ou):
         ou.RNG.setSeed(_ompl_seed(seed, segment))
-        sp = ob.RealVectorStateSpace(d)
-        bounds = ob.RealVectorBounds(d)
-        for k in range(d):
-            bounds.setLow(k, float(lo[k]))
-            bounds.setHigh(k, float(hi[k]))
-        sp.setBounds(bounds)
-        si = ob.SpaceInformation(sp)
-        si.setStateValidityChecker(valid)
-        si.setStateValidityCheckingResolution(RESOLUTION / sp.getMaximumExtent())
-        si.setup()
-        start, goal = si.allocState(), si.allocState()
-        for k in range(d):
-            start[k], goal[k] = float(a[k]), float(b[k])
-        pdef = ob.ProblemDefinition(si)
-        pdef.setStartAndGoalStates(start, goal)
-        pl = og.RRTConnect(si)
-        pl.setProblemDefinition(pdef)
-        pl.setup()
-        pl.solve(PLAN_TIME)
+        si, pdef, _ = _query(lo, hi, valid, a, b, RESOLUTION, og.RRTConnect, plan_time)
         if not pdef.hasExactSolution():
             return None
         path = pdef.getSolutionPath()
@@ -121,10 +104,11 @@ def _route(a: np.ndarray, b: np.ndarray, C: np.ndarray, R: np.ndarray, clearance
     return None
 
 
-def routed_points(problem: Problem, mesh: Mesh, X: np.ndarray, seed=0):
+def routed_points(problem: Problem, mesh: Mesh, X: np.ndarray, seed=0, plan_time: float | None = None):
     """Points X with the position of each segment whose knots' polyline crosses a sphere
-    replaced by a sampled route round the spheres (see the module docstring); None if the
-    problem has no static spheres, or a segment has no route."""
+    replaced by a sampled route round the static spheres (see the module docstring; OMPL's
+    budget ``plan_time`` [s] per segment, default :data:`PLAN_TIME`); None if the problem
+    has no static spheres, or a segment has no route."""
     sph = _spheres(problem)
     if sph is None:
         return None
@@ -139,7 +123,7 @@ def routed_points(problem: Problem, mesh: Mesh, X: np.ndarray, seed=0):
             continue
         ends = float(min(_clearance(W[i], C, R), _clearance(W[i + 1], C, R)))
         clearance = min(CLEARANCE, 0.5 * ends)
-        route = _route(W[i], W[i + 1], C, R, clearance, seed, i)
+        route = _route(W[i], W[i + 1], C, R, clearance, seed, i, PLAN_TIME if plan_time is None else float(plan_time))
         if route is None:
             return None
         c = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(route, axis=0), axis=1))])

@@ -121,6 +121,37 @@ def _quiet(ou):
         ou.setLogLevel(previous)
 
 
+def _query(lo, hi, valid, start, goal, resolution: float, planner_cls, plan_time: float):
+    """One OMPL query in the box [lo, hi] of ℝⁿ from ``start`` to ``goal``: states valid
+    where ``valid(state)``, motions checked every ``resolution`` (in the space's units),
+    ``planner_cls`` (an ompl.geometric planner) given ``plan_time`` [s]. Returns
+    (SpaceInformation, ProblemDefinition, status); call it inside :func:`_quiet` after
+    seeding OMPL's RNG."""
+    ob = _ompl()[0]
+    n = len(start)
+    sp = ob.RealVectorStateSpace(n)
+    bounds = ob.RealVectorBounds(n)
+    for k in range(n):
+        bounds.setLow(k, float(lo[k]))
+        bounds.setHigh(k, float(hi[k]))
+    sp.setBounds(bounds)
+    si = ob.SpaceInformation(sp)
+    si.setStateValidityChecker(valid)
+    si.setStateValidityCheckingResolution(resolution / sp.getMaximumExtent())
+    si.setup()
+    a, b = si.allocState(), si.allocState()
+    for k in range(n):
+        a[k] = float(start[k])
+        b[k] = float(goal[k])
+    pdef = ob.ProblemDefinition(si)
+    pdef.setStartAndGoalStates(a, b)
+    pl = planner_cls(si)
+    pl.setProblemDefinition(pdef)
+    pl.setup()
+    status = pl.solve(float(plan_time))
+    return si, pdef, status
+
+
 def _ompl_seed(seed, segment: int) -> int:
     """A positive 31-bit OMPL seed from (seed, segment) (OMPL ignores 0)."""
     ss = np.random.SeedSequence(None if seed is None else [int(seed), int(segment)])
@@ -344,26 +375,7 @@ def _plan_one(problem, i: int, seed, plan_time: float, margin: float, planner: s
     cls = getattr(og, planner)
     with _quiet(ou):
         ou.RNG.setSeed(_ompl_seed(seed, i))
-        sp = ob.RealVectorStateSpace(n)
-        bounds = ob.RealVectorBounds(n)
-        for k in range(n):
-            bounds.setLow(k, float(lo[k]))
-            bounds.setHigh(k, float(hi[k]))
-        sp.setBounds(bounds)
-        si = ob.SpaceInformation(sp)
-        si.setStateValidityChecker(check)
-        si.setStateValidityCheckingResolution(RESOLUTION / sp.getMaximumExtent())
-        si.setup()
-        start, target = si.allocState(), si.allocState()
-        for k in range(n):
-            start[k] = 0.0
-            target[k] = float(goal[k])
-        pdef = ob.ProblemDefinition(si)
-        pdef.setStartAndGoalStates(start, target)
-        pl = cls(si)
-        pl.setProblemDefinition(pdef)
-        pl.setup()
-        status = pl.solve(float(plan_time))
+        si, pdef, status = _query(lo, hi, check, np.zeros(n), goal, RESOLUTION, cls, plan_time)
         t1 = time.perf_counter()
         if not pdef.hasExactSolution():
             raise SolverError(

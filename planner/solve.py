@@ -37,7 +37,11 @@ WAYPOINT_TOL = 1e-6
 
 def check_result(problem: Problem, traj: Trajectory, method: str = "") -> Trajectory:
     """Raise SolverError unless ``traj`` meets the planner's post-conditions (see the module
-    docstring); return it otherwise."""
+    docstring); return it otherwise. The obstacles are checked on a grid 16 times finer
+    than the knots, refined where a dip could fall between its samples
+    (:meth:`Trajectory.contact_clearance`); a robot's self pairs and joint limits by its
+    space's own check (:meth:`planner.joint_space.JointSpace.check_trajectory`: self pairs
+    on a grid 4 times finer, without that refinement)."""
     diag = SolverDiagnostics(method or traj.info.method, traj.info.iterations, traj.info.residual,
                              list(traj.info.cost_history))
     scale = 1.0 + float(np.max(np.abs(problem.space.configuration(problem.waypoints))))
@@ -47,7 +51,7 @@ def check_result(problem: Problem, traj: Trajectory, method: str = "") -> Trajec
         diag.message = "waypoint missed"
         raise SolverError(f"trajectory misses waypoints[{i}] by {err[i]:.3g}", diag)
     if problem.obstacles:
-        clr = traj.clearance(16)
+        clr = traj.contact_clearance(16).min(axis=1, initial=np.inf)  # (refined near contact)
         if np.any(clr <= 0):
             j = int(np.argmin(clr))
             diag.message = "collision"

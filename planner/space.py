@@ -150,6 +150,16 @@ class Space:
     #: (problem, mesh, X, V, A, sides) → (X, V, A), or None for the direct method's
     #: push-out of points out of the obstacles (positions and rotations)
     guess_repair = None
+    #: an obstacle's clearance changes no faster than the body velocity's norm |v| (a
+    #: sphere's |p − c| − ρ: |ṗ| ≤ |v|; an orientation's: |ω| ≤ |v|), which bounds the
+    #: clearance between samples (:meth:`planner.trajectory.Trajectory.speed_bound`); False
+    #: where it does not (a robot's links move with the joint speeds times lever arms)
+    clearance_follows_speed: bool = True
+    #: pushes a solution resampled on a finer mesh clear where it dips into an obstacle
+    #: between its old quadrature points, a callable (problem, mesh, X, V, A) → (X, V, A)
+    #: or None (it failed); None here: spaces without their own ``guess_repair`` use the
+    #: push-out, spaces with one start anew from it
+    resample_repair = None
 
     # ---- user types ---------------------------------------------------------------------------
     def parse_point(self, p, name: str) -> np.ndarray:  # pragma: no cover

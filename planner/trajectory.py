@@ -45,6 +45,25 @@ def checked_times(t, t0: float, tf: float) -> np.ndarray:
     return t
 
 
+#: Trajectory.contact_clearance (robots): the clearance's rate estimate over the largest sampled rate
+SLOPE_SAFETY = 2.0
+#: Trajectory.contact_clearance: the shortest sub-interval it samples [s]
+MIN_SPACING = 1e-6
+
+
+
+
+def _basis_maxima() -> tuple[np.ndarray, np.ndarray]:
+    """max over τ ∈ [0, 1] of |B'_j| and |B_j| at h = 1 for the data (v0, a0, p1, v1, a1)
+    (p0 = 0 in the chart), on a fine grid, 1 % added for the grid."""
+    B = hermite_basis(np.linspace(0.0, 1.0, 2001), 1.0, order=1)
+    cols = [1, 2, 3, 4, 5]
+    return 1.01 * np.abs(B[1][:, cols]).max(axis=0), 1.01 * np.abs(B[0][:, cols]).max(axis=0)
+
+
+_BASIS_SPEED, _BASIS_REACH = _basis_maxima()
+
+
 class Trajectory:
     """A C² trajectory through nodal data (X, V, A) on a knot mesh.
 
@@ -177,6 +196,89 @@ class Trajectory:
                                              t.ravel() - self.problem.times[0])
         per = clr.reshape(len(self.problem.obstacles), self.mesh.num_intervals, tau.size).min(axis=2)
         self.__dict__.setdefault("_clearance", {})[samples_per_interval] = per.min(axis=1, initial=np.inf)
+        return per
+
+    def speed_bound(self) -> np.ndarray | None:
+        """A bound on the body velocity's norm |v| on each knot interval [m/s, rad/s], from
+        the nodal data: the chart curve ξ(τ) = Σ_j B_j(τ) data_j (data 0, V_k, A_k and the
+        chart's end values ξ_k, ξ'_k, ξ''_k) has |ξ'| ≤ Σ_j max|B'_j| |data_j| (the quintic
+        Hermite basis' maxima, :data:`_BASIS_SPEED`), and v = dexp(ξ)ξ' adds at most the
+        factor 1 + |ξ| (:data:`_BASIS_REACH` bounds |ξ| alike). None where the space's
+        clearances do not follow the body velocity (a robot), or the curve is not the
+        Hermite chart curve of (X, V, A) with its chart data."""
+        if not (self.space.clearance_follows_speed and self.nodal_curve) or self._chart is None or len(self._chart) != 3:
+            return None  # (a constrained space's plain trajectory keeps (S_left, S_right) in the chart slot)
+        xih, d1, s1 = (np.linalg.norm(np.asarray(c, dtype=float), axis=-1) for c in self._chart)
+        h = self.mesh.h
+        V = np.linalg.norm(self.V[:-1], axis=-1)
+        A = np.linalg.norm(self.A[:-1], axis=-1)
+        terms = np.stack([V * h, A * h**2, xih, d1 * h, s1 * h**2])  # (5, M): τ-derivative data
+        speed = (_BASIS_SPEED @ terms) / h
+        reach = _BASIS_REACH @ terms
+        return speed * (1.0 + reach)
+
+    def contact_clearance(self, samples_per_interval: int = 16) -> np.ndarray:
+        """:meth:`interval_clearance` (len(obstacles), intervals), refined where the curve
+        may dip into an obstacle between the samples: a curve that grazes an obstacle's
+        edge or corner has a V-shaped clearance profile whose dip can fall between them (a
+        Panda hand 0.12 mm into a box over 0.9 ms, between samples 1.25 ms apart that read
+        0.08 and 0.013 mm). Between two samples (t_a, c_a), (t_b, c_b) the clearance is at
+        least (c_a + c_b)/2 − L(t_b − t_a)/2 if its rate stays below L: L is
+        :meth:`speed_bound` plus the obstacle's own speed where the space has one (free
+        bodies: a bound), else :data:`SLOPE_SAFETY` × the largest rate between the
+        interval's samples and its neighbours' (robots: an estimate). Sub-intervals whose
+        bound is not positive are halved and sampled at their midpoints, down to
+        :data:`MIN_SPACING` [s]; the smallest sample found is the interval's clearance.
+        Where every sample of the compiled grid is farther than the speed bound allows,
+        its per-obstacle minima stand for every interval (one pass, as the plain grid
+        check). Cached."""
+        cache = self.__dict__.setdefault("_contact_clearance", {})
+        if samples_per_interval in cache:
+            return cache[samples_per_interval]
+        O, M = len(self.problem.obstacles), self.mesh.num_intervals
+        n = samples_per_interval
+        bound = self.speed_bound() if O else None
+        if bound is not None:
+            drift = max(float(np.linalg.norm(ob.velocity)) if getattr(ob, "moving", False) else 0.0
+                        for ob in self.problem.obstacles)
+            bound = bound + drift
+            low = self.clearance(n)
+            if np.min(low) > float(np.max(bound * self.mesh.h)) / n / 2:
+                per = np.broadcast_to(low[:, None], (O, M)).copy()  # (lower bounds per interval)
+                cache[n] = per
+                return per
+        tau = np.linspace(0.0, 1.0, n + 1)
+        t = self.mesh.knots[:-1, None] + self.mesh.h[:, None] * tau[None, :]  # (M, n + 1)
+        c = self.space.obstacle_clearances(self.problem.obstacles, self.points(t.ravel()),
+                                           t.ravel() - self.problem.times[0]).reshape(O, M, n + 1)
+        per = c.min(axis=2)
+        self.__dict__.setdefault("_clearance", {})[n] = per.min(axis=1, initial=np.inf)
+        if O and M:
+            if bound is not None:
+                L = np.broadcast_to(bound[None, :], (O, M))
+            else:
+                rate = np.abs(np.diff(c, axis=2)) / (self.mesh.h[None, :, None] / n)  # (O, M, n)
+                L = rate.max(axis=2)
+                Lp = np.pad(L, ((0, 0), (1, 1)), mode="edge")
+                L = SLOPE_SAFETY * np.maximum(L, np.maximum(Lp[:, :-2], Lp[:, 2:]))
+            # sub-intervals (obstacle, interval, t_a, t_b, c_a, c_b) whose bound is not positive
+            j, m, k = np.nonzero((0.5 * (c[..., :-1] + c[..., 1:]) - 0.5 * L[..., None] * (self.mesh.h[None, :, None] / n)
+                                  <= 0) & (c[..., :-1] > 0) & (c[..., 1:] > 0))
+            ta, tb = t[m, k], t[m, k + 1]
+            ca, cb = c[j, m, k], c[j, m, k + 1]
+            while j.size and np.min(tb - ta) > MIN_SPACING:
+                tm = 0.5 * (ta + tb)
+                cm = self.space.obstacle_clearances(self.problem.obstacles, self.points(tm),
+                                                    tm - self.problem.times[0])[j, np.arange(j.size)]
+                np.minimum.at(per, (j, m), cm)
+                # both halves, kept where their bound is still not positive and both ends clear
+                j2 = np.concatenate([j, j]); m2 = np.concatenate([m, m])
+                ta2 = np.concatenate([ta, tm]); tb2 = np.concatenate([tm, tb])
+                ca2 = np.concatenate([ca, cm]); cb2 = np.concatenate([cm, cb])
+                keep = ((0.5 * (ca2 + cb2) - 0.5 * L[j2, m2] * (tb2 - ta2) <= 0) & (ca2 > 0) & (cb2 > 0)
+                        & (per[j2, m2] > 0))
+                j, m, ta, tb, ca, cb = j2[keep], m2[keep], ta2[keep], tb2[keep], ca2[keep], cb2[keep]
+        cache[n] = per
         return per
 
     def clearance_profile(self, t) -> np.ndarray:

@@ -29,3 +29,18 @@ def test_peer_check_reports_reasons():
     for name, why in peers.items():
         if why:
             pytest.skip(f"{name}: {why}")
+
+
+def test_stress_robot_checks_one_seeded_problem():
+    """benchmarks/stress_robot.py on one UR5 problem whose straight joint path crosses a box
+    (the OMPL seed is needed): solved, and valid on its own 1 kHz checks."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import stress_robot
+
+    row = stress_robot.check("ur5", 9, 0.02)
+    assert row["straight_clearance"] < 0
+    assert row["outcome"] == "valid", row.get("error")
+    assert row["min_clearance"] > 0 and row["waypoint_error"] < 1e-6

@@ -87,11 +87,21 @@ def test_se2_clutter_chain_goes_round_one_side(seed, J, monkeypatch):
     def no_route(*args, **kwargs):
         raise AssertionError("the sampled route was not expected here")
 
+    rounds = []
+    pushed = push_out._pushed
+
+    def spy(*args, **kwargs):
+        out = pushed(*args, **kwargs)
+        rounds.append((kwargs.get("clusters", False), out is not None))
+        return out
+
     monkeypatch.setattr(push_out, "routed_points", no_route)
+    monkeypatch.setattr(push_out, "_pushed", spy)
     pb = gen.se2_clutter_problem(seed)
     traj = planner.solve(pb, dt=0.02)
     _valid(pb, traj)
     assert traj.cost == pytest.approx(J, rel=1e-7)
+    assert (False, False) in rounds and (True, True) in rounds  # the plain rounds failed, the clusters' did not
 
 
 @pytest.mark.parametrize("seed", [69, 188])
