@@ -47,8 +47,11 @@ def checked_times(t, t0: float, tf: float) -> np.ndarray:
 
 #: Trajectory.contact_clearance (robots): the clearance's rate estimate over the largest sampled rate
 SLOPE_SAFETY = 2.0
-#: Trajectory.contact_clearance: the shortest sub-interval it samples [s]
+#: Trajectory.contact_clearance: the shortest sub-interval it samples [s], and the most
+#: sub-intervals it samples in one round (a curve sliding along a surface a micron away
+#: would otherwise double them every round)
 MIN_SPACING = 1e-6
+MAX_REFINED = 20000
 
 
 
@@ -228,7 +231,8 @@ class Trajectory:
         bodies: a bound), else :data:`SLOPE_SAFETY` × the largest rate between the
         interval's samples and its neighbours' (robots: an estimate). Sub-intervals whose
         bound is not positive are halved and sampled at their midpoints, down to
-        :data:`MIN_SPACING` [s]; the smallest sample found is the interval's clearance.
+        :data:`MIN_SPACING` [s] (at most :data:`MAX_REFINED` of them per round); the
+        smallest sample found is the interval's clearance.
         Where every sample of the compiled grid is farther than the speed bound allows,
         its per-obstacle minima stand for every interval (one pass, as the plain grid
         check). Cached."""
@@ -266,7 +270,7 @@ class Trajectory:
                                   <= 0) & (c[..., :-1] > 0) & (c[..., 1:] > 0))
             ta, tb = t[m, k], t[m, k + 1]
             ca, cb = c[j, m, k], c[j, m, k + 1]
-            while j.size and np.min(tb - ta) > MIN_SPACING:
+            while 0 < j.size <= MAX_REFINED and np.min(tb - ta) > MIN_SPACING:
                 tm = 0.5 * (ta + tb)
                 cm = self.space.obstacle_clearances(self.problem.obstacles, self.points(tm),
                                                     tm - self.problem.times[0])[j, np.arange(j.size)]
