@@ -211,14 +211,11 @@ class Trajectory:
         Hermite chart curve of (X, V, A) with its chart data."""
         if not (self.space.clearance_follows_speed and self.nodal_curve) or self._chart is None or len(self._chart) != 3:
             return None  # (a constrained space's plain trajectory keeps (S_left, S_right) in the chart slot)
-        xih, d1, s1 = (np.linalg.norm(np.asarray(c, dtype=float), axis=-1) for c in self._chart)
         h = self.mesh.h
-        V = np.linalg.norm(self.V[:-1], axis=-1)
-        A = np.linalg.norm(self.A[:-1], axis=-1)
-        terms = np.stack([V * h, A * h**2, xih, d1 * h, s1 * h**2])  # (5, M): τ-derivative data
-        speed = (_BASIS_SPEED @ terms) / h
-        reach = _BASIS_REACH @ terms
-        return speed * (1.0 + reach)
+        # |data_j| of (v0, a0, ξ1, ξ1', ξ1'') as τ-derivatives, (5, M)
+        terms = np.sqrt(np.einsum("jmi,jmi->jm", *(2 * (np.stack([self.V[:-1], self.A[:-1], *self._chart]),))))
+        terms *= np.stack([h, h * h, np.ones_like(h), h, h * h])
+        return (_BASIS_SPEED @ terms) / h * (1.0 + _BASIS_REACH @ terms)
 
     def contact_clearance(self, samples_per_interval: int = 16) -> np.ndarray:
         """:meth:`interval_clearance` (len(obstacles), intervals), refined where the curve
