@@ -13,8 +13,10 @@ knots' polyline is already clear of the spheres keep their points.
 The state space is the position (ℝ², ℝ³, or the point itself on ℝⁿ), bounded by the
 segment's box widened by max(1 m, the segment's length) plus the largest radius; a state
 is valid when |p − c_j| > ρ_j + clearance for every sphere j, and motions are checked every
-:data:`RESOLUTION` m. Only static spheres are routed round (moving spheres and forbidden
-orientations are left to the push-out that follows). ``seed`` fixes OMPL's RNG per
+:data:`RESOLUTION` m. A moving sphere is replaced, for each segment, by the capsule its
+ball sweeps during the segment's time window (a conservative static proxy, as the
+robots' moving-sphere seed does: :meth:`planner.joint_space.JointSpace._moving_guess`);
+forbidden orientations are left to the push-out that follows. ``seed`` fixes OMPL's RNG per
 segment (:func:`planner.seeding._ompl_seed`), so the same problem gives the same start.
 """
 
@@ -35,35 +37,43 @@ CLEARANCE = 0.05
 PLAN_TIME = 1.0
 
 
-def _spheres(problem: Problem):
-    """(centres (S, d), radii (S,)) of the problem's static spheres, or None if there are
-    none (the moving ones are left to the push-out that follows)."""
-    sph = [ob for ob in problem.obstacles if isinstance(ob, Sphere) and not ob.moving]
+def _capsules(problem: Problem, t0: float, t1: float):
+    """The problem's spheres over the time window [t0, t1] [s since T_0] as capsules
+    (C0 (S, d), C1 (S, d), radii (S,)): a static sphere's two ends coincide, a moving one is
+    the capsule its ball sweeps in the window (a conservative static proxy: a route round it
+    is clear of the sphere at every time of the window); None if there are no spheres."""
+    sph = [ob for ob in problem.obstacles if isinstance(ob, Sphere)]
     if not sph:
         return None
-    return np.array([ob.center for ob in sph], dtype=float), np.array([ob.radius for ob in sph], dtype=float)
+    C0 = np.array([ob.center_at(t0) for ob in sph], dtype=float)
+    C1 = np.array([ob.center_at(t1) for ob in sph], dtype=float)
+    return C0, C1, np.array([ob.radius for ob in sph], dtype=float)
 
 
-def _clearance(p: np.ndarray, C: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Distance of points p (..., d) to the nearest sphere surface."""
-    return np.min(np.linalg.norm(p[..., None, :] - C, axis=-1) - R, axis=-1)
+def _clearance(p: np.ndarray, S) -> np.ndarray:
+    """Distance of points p (..., d) to the nearest capsule surface (S: :func:`_capsules`)."""
+    C0, C1, R = S
+    u = C1 - C0
+    uu = np.maximum(np.sum(u * u, axis=-1), 1e-300)
+    s = np.clip(np.sum((p[..., None, :] - C0) * u, axis=-1) / uu, 0.0, 1.0)
+    return np.min(np.linalg.norm(p[..., None, :] - (C0 + s[..., None] * u), axis=-1) - R, axis=-1)
 
 
-def _polyline_clear(P: np.ndarray, C: np.ndarray, R: np.ndarray, clearance: float) -> bool:
-    """True if the polyline P keeps ``clearance`` from every sphere, sampled every RESOLUTION."""
+def _polyline_clear(P: np.ndarray, S, clearance: float) -> bool:
+    """True if the polyline P keeps ``clearance`` from every capsule S, sampled every RESOLUTION."""
     for a, b in zip(P[:-1], P[1:]):
         n = max(2, int(np.ceil(np.linalg.norm(b - a) / RESOLUTION)) + 1)
         s = np.linspace(0.0, 1.0, n)[:, None]
-        if np.min(_clearance(a + s * (b - a), C, R)) <= clearance:
+        if np.min(_clearance(a + s * (b - a), S)) <= clearance:
             return False
     return True
 
 
-def _route(a: np.ndarray, b: np.ndarray, C: np.ndarray, R: np.ndarray, clearance: float, seed, segment: int,
-           plan_time: float = PLAN_TIME):
-    """A polyline from a to b keeping ``clearance`` off the spheres (OMPL RRTConnect,
+def _route(a: np.ndarray, b: np.ndarray, S, clearance: float, seed, segment: int, plan_time: float = PLAN_TIME):
+    """A polyline from a to b keeping ``clearance`` off the capsules S (OMPL RRTConnect,
     simplified), or None if none was found within ``plan_time`` [s]."""
-    if _polyline_clear(np.stack([a, b]), C, R, clearance):
+    C0, C1, R = S
+    if _polyline_clear(np.stack([a, b]), S, clearance):
         return np.stack([a, b])
     _, og, ou = _ompl()
     d = a.size
@@ -72,13 +82,18 @@ def _route(a: np.ndarray, b: np.ndarray, C: np.ndarray, R: np.ndarray, clearance
 
     # (plain floats: OMPL calls it for every state and motion step, where numpy's
     # per-call overhead is most of the time)
-    spheres = [(tuple(float(x) for x in c), (float(r) + clearance) ** 2) for c, r in zip(C, R)]
+    caps = []
+    for c0, c1, r in zip(C0, C1, R):
+        u = c1 - c0
+        caps.append((tuple(float(x) for x in c0), tuple(float(x) for x in u), max(float(u @ u), 1e-300),
+                     (float(r) + clearance) ** 2))
     dims = range(d)
 
     def valid(state) -> bool:
         p = [state[k] for k in dims]
-        for c, r2 in spheres:
-            if sum((p[k] - c[k]) ** 2 for k in dims) <= r2:
+        for c, u, uu, r2 in caps:
+            s = min(1.0, max(0.0, sum((p[k] - c[k]) * u[k] for k in dims) / uu))
+            if sum((p[k] - c[k] - s * u[k]) ** 2 for k in dims) <= r2:
                 return False
         return True
 
@@ -99,31 +114,32 @@ def _route(a: np.ndarray, b: np.ndarray, C: np.ndarray, R: np.ndarray, clearance
     for P in (smooth, short, raw):
         P = P.copy()
         P[0], P[-1] = a, b
-        if _polyline_clear(P, C, R, 0.5 * clearance):
+        if _polyline_clear(P, S, 0.5 * clearance):
             return P
     return None
 
 
 def routed_points(problem: Problem, mesh: Mesh, X: np.ndarray, seed=0, plan_time: float | None = None):
     """Points X with the position of each segment whose knots' polyline crosses a sphere
-    replaced by a sampled route round the static spheres (see the module docstring; OMPL's
-    budget ``plan_time`` [s] per segment, default :data:`PLAN_TIME`); None if the problem
-    has no static spheres, or a segment has no route."""
-    sph = _spheres(problem)
-    if sph is None:
+    (or a moving sphere's sweep over the segment) replaced by a sampled route round them
+    (see the module docstring; OMPL's budget ``plan_time`` [s] per segment, default
+    :data:`PLAN_TIME`); None if the problem has no spheres, or a segment has no route."""
+    if _capsules(problem, 0.0, 0.0) is None:
         return None
-    C, R = sph
     space = problem.space
     wk = np.asarray(mesh.waypoint_knots)
     P = np.array(space.position(X), dtype=float)
     W = np.array(space.position(X[wk]), dtype=float)
     for i in range(problem.num_segments):
         k0, k1 = int(wk[i]), int(wk[i + 1])
-        if _polyline_clear(P[k0:k1 + 1], C, R, 0.0):
+        S = _capsules(problem, problem.times[i] - problem.times[0], problem.times[i + 1] - problem.times[0])
+        if _polyline_clear(P[k0:k1 + 1], S, 0.0):
             continue
-        ends = float(min(_clearance(W[i], C, R), _clearance(W[i + 1], C, R)))
+        ends = float(min(_clearance(W[i], S), _clearance(W[i + 1], S)))
+        if ends <= 0:
+            return None  # a moving sphere's sweep covers a waypoint: no static route
         clearance = min(CLEARANCE, 0.5 * ends)
-        route = _route(W[i], W[i + 1], C, R, clearance, seed, i, PLAN_TIME if plan_time is None else float(plan_time))
+        route = _route(W[i], W[i + 1], S, clearance, seed, i, PLAN_TIME if plan_time is None else float(plan_time))
         if route is None:
             return None
         c = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(route, axis=0), axis=1))])
