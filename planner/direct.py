@@ -710,15 +710,17 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
     ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh, gauss_newton_slow))
     if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
         # the coarse curve is clear at its own quadrature points, not between them
-        pushed = _pushed_resample(problem, mesh, X, V, A)
-        if pushed is None:
-            return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
-        X, V, A = pushed
-        ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh, gauss_newton_slow))
+        pushed = _pushed_resample(problem, mesh, X, V, A, checked=False)
+        if pushed is not None:
+            Xp, Vp, Ap = pushed
+            ev = _evaluate(problem, mesh, Xp, Vp, Ap, True, _first_matrix(problem, mesh, gauss_newton_slow))
+            if ev.feasible and _clear_grid(problem, mesh, Xp, Vp, Ap, ev.chart):  # (the check, on this evaluation)
+                return Xp, Vp, Ap, ev
+        return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
     return X, V, A, ev
 
 
-def _pushed_resample(problem: Problem, mesh: Mesh, X, V, A):
+def _pushed_resample(problem: Problem, mesh: Mesh, X, V, A, checked: bool = True):
     """A solution resampled on a finer mesh (the ladder's next level, a refined mesh) that
     dips into an obstacle between its old quadrature points, pushed clear: by the space's
     ``resample_repair`` (a robot's knots along its distance gradients,
@@ -727,11 +729,12 @@ def _pushed_resample(problem: Problem, mesh: Mesh, X, V, A):
     solve chose, where the caller's ``sides`` would mirror them again). None if that fails
     or leaves the curve touching an obstacle at its quadrature points or on the fine grid,
     or if the space has neither (its own ``guess_repair`` ignores the curve): the caller
-    then starts anew."""
+    then starts anew. ``checked=False``: the space's repair is not checked here (a caller
+    that evaluates the result anyway checks it on that evaluation)."""
     repair = problem.space.resample_repair
     if repair is not None:
         out = repair(problem, mesh, X, V, A)
-        return out if out is not None and _clear(problem, mesh, *out) else None
+        return out if out is not None and (not checked or _clear(problem, mesh, *out)) else None
     if problem.space.guess_repair is not None:
         return None
     try:

@@ -193,13 +193,18 @@ class Trajectory:
         """Minimum signed clearance to each obstacle on each knot interval, on a grid
         ``samples_per_interval`` times finer than the knots, (len(obstacles), intervals);
         also fills :meth:`clearance` for that grid."""
-        tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
+        return self._grid_clearance(samples_per_interval)[1].min(axis=2)
+
+    def _grid_clearance(self, n: int):
+        """(t (intervals, n + 1), c (len(obstacles), intervals, n + 1)): the grid n times finer
+        than the knots and the clearances on it (fills :meth:`clearance` for that grid)."""
+        tau = np.linspace(0.0, 1.0, n + 1)
         t = self.mesh.knots[:-1, None] + self.mesh.h[:, None] * tau[None, :]
-        clr = self.space.obstacle_clearances(self.problem.obstacles, self.points(t.ravel()),
-                                             t.ravel() - self.problem.times[0])
-        per = clr.reshape(len(self.problem.obstacles), self.mesh.num_intervals, tau.size).min(axis=2)
-        self.__dict__.setdefault("_clearance", {})[samples_per_interval] = per.min(axis=1, initial=np.inf)
-        return per
+        c = self.space.obstacle_clearances(self.problem.obstacles, self.points(t.ravel()),
+                                           t.ravel() - self.problem.times[0])
+        c = c.reshape(len(self.problem.obstacles), self.mesh.num_intervals, n + 1)
+        self.__dict__.setdefault("_clearance", {})[n] = c.min(axis=(1, 2), initial=np.inf)
+        return t, c
 
     def speed_bound(self) -> np.ndarray | None:
         """A bound on the body velocity's norm |v| on each knot interval [m/s, rad/s], from
@@ -248,12 +253,8 @@ class Trajectory:
                 per = np.broadcast_to(low[:, None], (O, M)).copy()  # (lower bounds per interval)
                 cache[n] = per
                 return per
-        tau = np.linspace(0.0, 1.0, n + 1)
-        t = self.mesh.knots[:-1, None] + self.mesh.h[:, None] * tau[None, :]  # (M, n + 1)
-        c = self.space.obstacle_clearances(self.problem.obstacles, self.points(t.ravel()),
-                                           t.ravel() - self.problem.times[0]).reshape(O, M, n + 1)
+        t, c = self._grid_clearance(n)
         per = c.min(axis=2)
-        self.__dict__.setdefault("_clearance", {})[n] = per.min(axis=1, initial=np.inf)
         if O and M:
             if bound is not None:
                 L = np.broadcast_to(bound[None, :], (O, M))
@@ -269,8 +270,11 @@ class Trajectory:
             ca, cb = c[j, m, k], c[j, m, k + 1]
             while 0 < j.size <= MAX_REFINED and np.min(tb - ta) > MIN_SPACING:
                 tm = 0.5 * (ta + tb)
-                cm = self.space.obstacle_clearances(self.problem.obstacles, self.points(tm),
-                                                    tm - self.problem.times[0])[j, np.arange(j.size)]
+                cm = np.empty(j.size)
+                for jj in np.unique(j):  # each midpoint against its own obstacle only
+                    sel = j == jj
+                    cm[sel] = self.space.obstacle_clearances([self.problem.obstacles[jj]], self.points(tm[sel]),
+                                                             tm[sel] - self.problem.times[0])[0]
                 np.minimum.at(per, (j, m), cm)
                 # both halves, kept where their bound is still not positive and both ends clear
                 j2 = np.concatenate([j, j]); m2 = np.concatenate([m, m])

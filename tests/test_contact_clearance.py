@@ -82,5 +82,9 @@ def test_clear_curves_keep_the_grid_minimum():
                           obstacles=[planner.Sphere([0.0, 0.5], 0.1, tau=1e-3)])
     traj = Trajectory(far, traj.mesh, traj.X, traj.V, traj.A)
     per = traj.contact_clearance(16)
-    np.testing.assert_allclose(per.min(axis=1), traj.clearance(16), rtol=0, atol=1e-12)
+    assert traj.speed_bound() is not None  # (the one-pass path: the compiled grid's minima)
+    # against the numpy grid, evaluated apart: the same minimum, and no interval reads lower
+    grid = traj.interval_clearance(16)
+    np.testing.assert_allclose(per.min(axis=1), grid.min(axis=1), rtol=0, atol=1e-12)
+    assert np.all(per <= grid + 1e-12)
     assert check_result(far, traj) is traj
