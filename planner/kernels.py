@@ -604,34 +604,6 @@ def _chart_interval(se3, so3, se2, x0, x1, v1, a1, coef, xih, d1, s1, work, J, p
 
 
 @njit(**_INL)
-def _psd_cholesky(H):
-    """In place, lower: H = L Lᵀ for a small positive semi-definite H; a pivot below
-    1e-13 of the largest diagonal entry gives a zero column (rank-deficient H)."""
-    n = H.shape[0]
-    big = 0.0
-    for i in range(n):
-        big = max(big, H[i, i])
-    for k in range(n):
-        d = H[k, k]
-        for l in range(k):
-            d -= H[k, l] * H[k, l]
-        if d <= 1e-13 * big:
-            for i in range(k, n):
-                H[i, k] = 0.0
-            continue
-        d = math.sqrt(d)
-        H[k, k] = d
-        for i in range(k + 1, n):
-            s = H[i, k]
-            for l in range(k):
-                s -= H[i, l] * H[k, l]
-            H[i, k] = s / d
-    for i in range(n):
-        for j in range(i + 1, n):
-            H[i, j] = 0.0
-
-
-@njit(**_INL)
 def _lu_factor(M, piv):
     """In-place LU factorisation with partial pivoting of a small matrix."""
     n = M.shape[0]
@@ -986,6 +958,28 @@ def _newton_accumulate(se3, so3, se2, Gv, B, Es, Tq, Hx, first):
                 Hx[r, c_] += b0 * Tq[b, c_] + b1 * Tq[n + b, c_] + b2 * Tq[2 * n + b, c_]
 
 
+@njit(**_LEAF)
+def _gram_accumulate(B, G, T, H, n, first):
+    """H += (B ⊗ I)ᵀ G (B ⊗ I) for a dense symmetric G (3n × 3n, index d·n + b), lower
+    triangle of H (6n × 6n, index j·n + b; zeroed first if ``first``): T = G (B ⊗ I), then
+    H[(j, b), (k, c)] += Σ_d B[d, j] T[(d, b), (k, c)]."""
+    if first:
+        for r in range(6 * n):
+            for c_ in range(r + 1):
+                H[r, c_] = 0.0
+    for k in range(6):
+        b0, b1, b2 = B[0, k], B[1, k], B[2, k]
+        for r in range(3 * n):
+            for cc in range(n):
+                T[r, k * n + cc] = G[r, cc] * b0 + G[r, n + cc] * b1 + G[r, 2 * n + cc] * b2
+    for j in range(6):
+        b0, b1, b2 = B[0, j], B[1, j], B[2, j]
+        for b in range(n):
+            r = j * n + b
+            for c_ in range(r + 1):
+                H[r, c_] += b0 * T[b, c_] + b1 * T[n + b, c_] + b2 * T[2 * n + b, c_]
+
+
 @njit(**_ENTRY)
 def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
              centers, r2, taus, sidx, Qs, rho2, otaus, oidx, want_grad, want_hess, want_newton, chart, grad,
@@ -1053,10 +1047,10 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
     hsum = np.empty((pd, pd))
     dV = np.empty(n)
     LP = np.empty((pd, n))
-    rows = 2 * n if sigma > 0 else n
-    rows_all = rows + (pd if S > 0 else 0) + K
-    Wm = np.empty((Q * rows_all, 6 * n))
-    Sd = np.empty((rows, n, 3))
+    Gq = np.empty((3 * n, 3 * n))
+    Hg = np.empty((6 * n, 6 * n))
+    IA = np.empty((n, n))
+    IG = np.empty((n, n))
     # Newton: the Gauss–Newton matrix plus Σ_q Bᵀ Es B (Es of _newton_extra; its lower
     # triangle accumulated in Hx), HVx the potentials' Hessian beyond their PSD part
     Es = np.empty((3 * n, 3 * n))
@@ -1074,7 +1068,6 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
     gte = np.empty(n)
     HVx = np.zeros((n, n))
     rr = np.empty(pd)
-    ss = math.sqrt(sigma) if sigma > 0 else 0.0
     while True:
         c = _claim(counter)
         if c >= nchunk:
@@ -1177,16 +1170,6 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                             dV[j] += -2.0 * s_
                         if want_hess and want_newton:
                             _sphere_hessian(se3, se2, P, gsum, wsum, rr, HVx)
-                        if want_hess:
-                            # 8 Pᵀ hsum P = LPᵀ LP with LP = √8 Lᵀ P, hsum = L Lᵀ (PSD:
-                            # Cholesky with zero columns for vanishing pivots)
-                            _psd_cholesky(hsum)
-                            for i in range(pd):
-                                for j in range(n):
-                                    s_ = 0.0
-                                    for l in range(i, pd):
-                                        s_ += hsum[l, i] * P[l, j]
-                                    LP[i, j] = math.sqrt(8.0) * s_
                 for k in range(K):
                     # φ = Log(Qᵀ R), f = |φ|² − ρ², df = 2φ on the rotation coordinates
                     _orientation_log(se3, so3, se2, xq, Ql[k], work, phi)
@@ -1244,52 +1227,74 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                                   have_dv, Es, Nv, Nw, adv, ada, Ce, Cx, F0, Ym, Zm, gte)
                     _newton_accumulate(se3, so3, se2, Gv, B, Es, Tq, Hx, q == 0)
                 if want_hess:
-                    sq = math.sqrt(om)
-                    # S[r, b, d]: weighted residual Jacobian in u_d
-                    for r in range(n):
-                        for b in range(n):
+                    # the Gauss–Newton matrix Σ_q (B ⊗ I)ᵀ G_q (B ⊗ I) with G_q = S_qᵀ S_q, S_q the
+                    # weighted residual Jacobian in u = (u0, u1, u2) = (η, η', η''):
+                    # acceleration rows √ω L (A0, 2Γ_v, I), velocity rows √(σω) L (Γ_v, I, 0),
+                    # LᵀL = 𝕀; in blocks (G[d·n + b, e·n + c]), with IA = 𝕀A0, IG = 𝕀Γ_v:
+                    #   G00 = ω(A0ᵀ IA + σ Γ_vᵀ IG) + ½ω HV⁺, G01 = ω(2 A0ᵀ IG + σ Γ_vᵀ 𝕀), G02 = ω A0ᵀ 𝕀,
+                    #   G11 = ω(4 Γ_vᵀ IG + σ 𝕀), G12 = 2ω Γ_vᵀ 𝕀, G22 = ω 𝕀
+                    # (HV⁺ the potentials' PSD Hessian: 8 Pᵀ hsum P per sphere set, 8τ/f³ φφᵀ per
+                    # forbidden orientation)
+                    for i in range(n):
+                        for j in range(n):
                             s0 = 0.0
                             s1_ = 0.0
                             for l in range(n):
-                                s0 += cholT[r, l] * A0[l, b]
-                                s1_ += cholT[r, l] * Gv[l, b]
-                            Sd[r, b, 0] = sq * s0
-                            Sd[r, b, 1] = sq * 2.0 * s1_
-                            Sd[r, b, 2] = sq * cholT[r, b]
-                            if sigma > 0:
-                                Sd[n + r, b, 0] = sq * ss * s1_
-                                Sd[n + r, b, 1] = sq * ss * cholT[r, b]
-                                Sd[n + r, b, 2] = 0.0
-                    r0 = q * rows_all
-                    for r in range(rows):
-                        for j in range(6):
-                            b0, b1, b2 = B[0, j], B[1, j], B[2, j]
-                            for b in range(n):
-                                Wm[r0 + r, j * n + b] = Sd[r, b, 0] * b0 + Sd[r, b, 1] * b1 + Sd[r, b, 2] * b2
-                    sh = math.sqrt(0.5 * om)
+                                s0 += inertia[i, l] * A0[l, j]
+                                s1_ += inertia[i, l] * Gv[l, j]
+                            IA[i, j] = s0
+                            IG[i, j] = s1_
+                    for b in range(n):
+                        for c_ in range(n):
+                            g00 = 0.0
+                            g01 = 0.0
+                            g11 = 0.0
+                            for l in range(n):
+                                g00 += A0[l, b] * IA[l, c_] + sigma * Gv[l, b] * IG[l, c_]
+                                g01 += 2.0 * A0[l, b] * IG[l, c_]
+                                g11 += 4.0 * Gv[l, b] * IG[l, c_]
+                            g01 += sigma * IG[c_, b]  # (Γ_vᵀ 𝕀)[b, c] = (𝕀 Γ_v)[c, b]
+                            g11 += sigma * inertia[b, c_]
+                            Gq[b, c_] = om * g00
+                            Gq[b, n + c_] = om * g01
+                            Gq[n + c_, b] = om * g01
+                            Gq[b, 2 * n + c_] = om * IA[c_, b]  # (A0ᵀ 𝕀)[b, c] = (𝕀 A0)[c, b]
+                            Gq[2 * n + c_, b] = om * IA[c_, b]
+                            Gq[n + b, n + c_] = om * g11
+                            Gq[n + b, 2 * n + c_] = 2.0 * om * IG[c_, b]
+                            Gq[2 * n + c_, n + b] = 2.0 * om * IG[c_, b]
+                            Gq[2 * n + b, 2 * n + c_] = om * inertia[b, c_]
                     if S > 0:
-                        # the potentials' PSD Hessian ½ω B0_j B0_k HV as pd more rows
+                        # ½ω · 8 Pᵀ hsum P
                         for i in range(pd):
-                            for j in range(6):
-                                f_ = sh * B[0, j]
-                                for b in range(n):
-                                    Wm[r0 + rows + i, j * n + b] = f_ * LP[i, b]
-                    r1 = r0 + rows + (pd if S > 0 else 0)
-                    for k in range(K):  # 2τ df dfᵀ / f³ of each forbidden orientation: one row
-                        for j in range(6):
-                            f_ = sh * B[0, j]
                             for b in range(n):
-                                Wm[r1 + k, j * n + b] = f_ * LO[k, b]
+                                s_ = 0.0
+                                for l in range(pd):
+                                    s_ += hsum[i, l] * P[l, b]
+                                LP[i, b] = s_
+                        for b in range(n):
+                            for c_ in range(n):
+                                s_ = 0.0
+                                for i in range(pd):
+                                    s_ += P[i, b] * LP[i, c_]
+                                Gq[b, c_] += 4.0 * om * s_
+                    for k in range(K):  # ½ω · 8τ/f³ φφᵀ = ½ω LOᵀ LO of each forbidden orientation
+                        for b in range(n):
+                            for c_ in range(n):
+                                Gq[b, c_] += 0.5 * om * LO[k, b] * LO[k, c_]
+                    _gram_accumulate(B, Gq, Tq, Hg, n, q == 0)
             if want_hess and feasible:
-                np.dot(Wm.T, Wm, hess[m])  # Σ_q W_qᵀ W_q, written in place
-                if want_newton:
-                    if gnh.shape[0] > 0:  # the Gauss–Newton matrix, before the Newton correction
-                        gnh[m, :, :] = hess[m]
+                # the lower triangles, symmetrised: hess = Gauss–Newton (+ the Newton correction)
+                if want_newton and gnh.shape[0] > 0:  # the Gauss–Newton matrix, before the correction
                     for r in range(6 * n):
                         for c_ in range(r + 1):
-                            hess[m, r, c_] += Hx[r, c_]
-                            if c_ < r:
-                                hess[m, c_, r] += Hx[r, c_]
+                            gnh[m, r, c_] = Hg[r, c_]
+                            gnh[m, c_, r] = Hg[r, c_]
+                for r in range(6 * n):
+                    for c_ in range(r + 1):
+                        e_ = Hg[r, c_] + Hx[r, c_] if want_newton else Hg[r, c_]
+                        hess[m, r, c_] = e_
+                        hess[m, c_, r] = e_
         acc_c[c] = acc
         vel_c[c] = vel
         feas_c[c] = feasible
