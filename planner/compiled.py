@@ -34,6 +34,7 @@ import numba
 import numpy as np
 
 from . import banded, kernels
+from .evaluation import CurveEvaluation
 from .interpolation import hermite_basis
 
 
@@ -460,10 +461,10 @@ def _evaluate_constants(problem, mesh, k: SpaceConstants, tau, weights) -> tuple
     the obstacles' arrays, σ), kept with the mesh (one entry per problem and quadrature;
     rebuilt if the problem's space, obstacles or σ were replaced, as Problem.derived)."""
     cache = mesh.__dict__.setdefault("_kernel_constants", {})
-    key = (id(problem), tau.tobytes(), weights.tobytes())
+    key = (id(problem), id(tau), id(weights))
     hit = cache.get(key)
-    state = (problem, problem.space, problem.obstacles, float(problem.sigma), k)
-    if hit is not None and all(a is b for a, b in zip(hit[0][:3], state[:3])) and hit[0][3:] == state[3:]:
+    state = (problem, problem.space, problem.obstacles, tau, weights, float(problem.sigma), k)
+    if hit is not None and all(a is b for a, b in zip(hit[0][:5], state[:5])) and hit[0][5:] == state[5:]:
         return hit[1]
     if len(cache) > 8:
         cache.clear()
@@ -476,8 +477,6 @@ def _evaluate_constants(problem, mesh, k: SpaceConstants, tau, weights) -> tuple
 
 def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights):
     """The compiled :func:`planner.discretisation._evaluate` (same CurveEvaluation)."""
-    from .evaluation import CurveEvaluation
-
     space = problem.space
     k = space_constants(space)
     _use(k)
@@ -514,10 +513,10 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
             acc_c, vel_c, feas_c, pots_c)
     kernels.run_chunks(kernels.evaluate, nchunk, args, kernels.thread_count(cost_us))
     # (the methods: the same reductions as np.sum / np.all, without their dispatch)
-    acc = float(acc_c.sum())
-    vel = float(vel_c.sum())
-    feasible = bool(feas_c.all())
-    pots = pots_c.sum(axis=0).tolist()
+    acc = sum(acc_c.tolist())
+    vel = sum(vel_c.tolist())
+    feasible = all(feas_c.tolist())
+    pots = [sum(col) for col in zip(*pots_c.tolist())] if O else []
     terms = {"acceleration": acc, "velocity": vel}
     pot_total = 0.0
     for j in range(O):

@@ -49,6 +49,11 @@ GAUSS_TAU = 0.5 * (_GL_X + 1.0)
 GAUSS_WEIGHTS = 0.5 * _GL_W
 
 
+#: meshes kept by :meth:`Mesh.from_steps` (oldest dropped first)
+MESH_CACHE = 16
+_MESHES: dict = {}
+
+
 @dataclass
 class Mesh:
     """Knot times of a discretisation.
@@ -92,7 +97,21 @@ class Mesh:
 
     @classmethod
     def from_steps(cls, times: np.ndarray, steps: np.ndarray) -> Mesh:
-        """Segment i split into steps[i] equal intervals."""
+        """Segment i split into steps[i] equal intervals. The same (times, steps) give the
+        same Mesh object (the last few are kept, with the quadrature bases and kernel
+        constants they cache: a planner solving one problem over and over builds them
+        once); meshes are never modified in place."""
+        key = (np.asarray(times, dtype=float).tobytes(), np.asarray(steps, dtype=np.int64).tobytes())
+        mesh = _MESHES.get(key)
+        if mesh is None:
+            mesh = cls._from_steps(times, steps)
+            if len(_MESHES) >= MESH_CACHE:
+                _MESHES.pop(next(iter(_MESHES)), None)
+            _MESHES[key] = mesh
+        return mesh
+
+    @classmethod
+    def _from_steps(cls, times: np.ndarray, steps: np.ndarray) -> Mesh:
         knots = [np.array([times[0]])]
         seg = []
         for i, k in enumerate(steps):

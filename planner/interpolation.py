@@ -56,13 +56,27 @@ def hermite_basis(tau: np.ndarray, h: np.ndarray | float, order: int = 2) -> np.
         B of shape (order+1, ..., 6) with the curve's d-th t-derivative equal to
         Σ_j B[d, ..., j] · data_j, for data (p0, v0, a0, p1, v1, a1) given as t-derivatives.
     """
-    tau, h = np.broadcast_arrays(np.asarray(tau, dtype=float), np.asarray(h, dtype=float))
-    # τ-derivative data scale: dp/dτ = h dp/dt, d²p/dτ² = h² d²p/dt²
-    scale = np.stack([np.ones_like(h), h, h**2, np.ones_like(h), h, h**2], axis=-1)
-    P = tau[..., None] ** np.arange(6)  # (..., 6) monomials in τ
-    out = np.empty((order + 1,) + tau.shape + (6,))
+    tau = np.asarray(tau, dtype=float)
+    h = np.asarray(h, dtype=float)
+    P = np.empty(tau.shape + (6,))  # monomials τᵏ, k = 0 … 5
+    P[..., 0] = 1.0
+    for k in range(1, 6):
+        P[..., k] = P[..., k - 1] * tau
+    unit = h.ndim == 0 and float(h) == 1.0
+    out = np.empty((order + 1,) + (tau.shape if unit else np.broadcast_shapes(tau.shape, h.shape)) + (6,))
+    for d in range(order + 1):  # the d-th τ-derivative of the basis (= the t-derivative at h = 1)
+        if out[d].shape == P.shape:
+            np.matmul(P, _hermite_derivative_coeffs(d), out=out[d])
+        else:
+            out[d] = P @ _hermite_derivative_coeffs(d)  # (broadcast over h's other axes)
+    if unit:
+        return out
+    # τ-derivative data scale: dp/dτ = h dp/dt, d²p/dτ² = h² d²p/dt²; the d-th t-derivative
+    # is the τ-derivative over h^d
+    h = h[..., None]
+    scale = np.concatenate(np.broadcast_arrays(1.0, h, h * h, 1.0, h, h * h), axis=-1)
     for d in range(order + 1):
-        out[d] = (P @ _hermite_derivative_coeffs(d)) * scale / (h[..., None] ** d)
+        out[d] *= scale / h**d if d else scale
     return out
 
 
