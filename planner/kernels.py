@@ -1427,38 +1427,40 @@ def _assemble_banded_chunks(counter, nchunk, gate, hess, free, damping, ab, s):
             d0 = hess[k, cc, cc] if k < M else 0.0
             if k >= 1:
                 d0 += hess[k - 1, b + cc, b + cc]
-            # |diagonal| (a Newton matrix may have negative entries there)
-            sl[col - c0] = 1.0 / math.sqrt(max(abs(d0) * (1 + damping), 1e-300)) if free[col] else 1.0
+            # |diagonal| (a Newton matrix may have negative entries there); 0 for a pinned
+            # unknown (its row and column of the identity: no off-diagonal entries)
+            sl[col - c0] = 1.0 / math.sqrt(max(abs(d0) * (1 + damping), 1e-300)) if free[col] else 0.0
         for col in range(c0, c1):
-            s[col] = sl[col - c0]
+            sc = sl[col - c0]
             k = col // b
             cc = col - k * b
-            fc = free[col]
-            for d in range(bw):
-                r = col + d
-                if r >= N:
+            if not free[col]:
+                s[col] = 1.0
+                ab[0, col] = 1.0
+                for d in range(1, bw):
                     ab[d, col] = 0.0
-                    continue
-                if d == 0:
-                    if fc:
-                        v = hess[k, cc, cc] if k < M else 0.0
-                        if k >= 1:
-                            v += hess[k - 1, b + cc, b + cc]
-                        # H + damping·|diag H| (Levenberg–Marquardt with Marquardt's scaling)
-                        v = v * (1 + damping) if v >= 0 else v + damping * abs(v)
-                        ab[0, col] = v * sl[col - c0] * sl[col - c0]
-                    else:
-                        ab[0, col] = 1.0
-                    continue
-                if not (fc and free[r]):
-                    ab[d, col] = 0.0
-                    continue
-                v = 0.0
-                if k < M and cc + d < b2:
-                    v += hess[k, cc + d, cc]
-                if k >= 1 and b + cc + d < b2:
-                    v += hess[k - 1, b + cc + d, b + cc]
-                ab[d, col] = v * sl[col - c0] * sl[r - c0]
+                continue
+            s[col] = sc
+            v = hess[k, cc, cc] if k < M else 0.0
+            if k >= 1:
+                v += hess[k - 1, b + cc, b + cc]
+            # H + damping·|diag H| (Levenberg–Marquardt with Marquardt's scaling)
+            v = v * (1 + damping) if v >= 0 else v + damping * abs(v)
+            ab[0, col] = v * sc * sc
+            # H[col + d, col]: interval k's block at local column cc (rows cc + d < 2b) plus
+            # interval k − 1's at local column b + cc (rows b + cc + d < 2b)
+            lim_p = b - cc if k >= 1 else 1
+            lim_k = b2 - cc if k < M else 1
+            for d in range(1, lim_p if k < M else 1):
+                ab[d, col] = (hess[k, cc + d, cc] + hess[k - 1, b + cc + d, b + cc]) * sc * sl[col + d - c0]
+            if k < M:
+                for d in range(max(lim_p if k >= 1 else 1, 1), lim_k):
+                    ab[d, col] = hess[k, cc + d, cc] * sc * sl[col + d - c0]
+            else:
+                for d in range(1, lim_p):
+                    ab[d, col] = hess[k - 1, b + cc + d, b + cc] * sc * sl[col + d - c0]
+            for d in range(max(lim_k if k < M else lim_p, 1), bw):
+                ab[d, col] = 0.0
         _finish(counter)
     return _done(counter)
 
