@@ -76,6 +76,11 @@ CRAWL_RATE = 0.9
 ALIGNED = 0.9
 #: the longest step a crawl doubles to, in units of the full step
 EXPAND_MAX = 1024.0
+#: J-stationary stop on spaces with a cost resolution (robots, :func:`_gauss_newton`): over
+#: this many iterations, at a pace that would lower J by less than this fraction of itself
+#: in the iterations left before max_iter
+STATIONARY_WINDOW = 10
+STATIONARY_REL = 1e-6
 #: step tolerance of the ladder's coarse levels (their solutions only start the next level)
 COARSE_TOL = 1e-3
 #: step tolerance of the obstacle-free level: like a coarse level's, its solution only
@@ -316,7 +321,12 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     the line search or the contraction slows (as Newton's where the last step was full).
     Convergence: a full step below ``tol`` × (1 + max |v|), or the remaining distance
     θ/(1 − θ)·|step| predicted from the contraction rate θ of the last two steps below a
-    tenth of that.
+    tenth of that. On spaces whose J has a resolution (``space.cost_resolution``: a
+    robot's GJK distances, not smooth where witness features switch) also when J is
+    stationary: the model decrease of a full step is below that resolution, or at the
+    pace of the last :data:`STATIONARY_WINDOW` iterations the ones left before
+    ``max_iter`` would lower J by less than :data:`STATIONARY_REL` of itself
+    (``info.notes["stopped"]`` says which).
     """
     space = problem.space
     fixed = _Layout(problem, mesh)
@@ -502,6 +512,17 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             met = True
             notes["stopped"] = "model decrease below the cost resolution"
             break
+        if resolution > 0 and len(history) > STATIONARY_WINDOW:
+            # J stationary on a space whose distances are not smooth (a robot's hull and
+            # box contacts: the witness features switch, the gradient jumps and the steps
+            # cycle or contract slowly, while J no longer moves): at the pace of the last
+            # STATIONARY_WINDOW iterations, the iterations left before max_iter would lower
+            # J by less than STATIONARY_REL of itself
+            pace = (history[-1 - STATIONARY_WINDOW] - history[-1]) / STATIONARY_WINDOW
+            if pace * max(max_iter - it, 1) < STATIONARY_REL * abs(history[-1]):
+                met = True
+                notes["stopped"] = "J stationary"
+                break
         gnorms.append(gnorm)
         if (len(gnorms) > 3 and gnorms[-1] > 0.9 * gnorms[-4]
                 and max(abs(c - history[-1]) for c in history[-4:]) <= slack * abs(history[-1])):

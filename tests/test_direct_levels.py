@@ -136,3 +136,31 @@ def test_levenberg_marquardt_shift_dropped_when_the_model_holds(monkeypatch):
     coarse = [d for m, d in shifts if m == 30]
     assert max(coarse) >= direct.MU_FIRST  # (the global phase did shift)
     assert coarse[-2:] == [direct.MU_MIN] * 2, coarse
+
+
+class _ResolvedEuclidean(planner.Euclidean):
+    """Rⁿ whose J is declared to have a resolution (as a robot's GJK distances do)."""
+
+    cost_resolution = 1e-9
+
+
+def test_j_stationary_stops_a_tail_that_no_longer_lowers_j(monkeypatch):
+    """On a space with a cost resolution (robots: distances not smooth where the witness
+    features switch) the solver also stops when J is stationary: at the pace of the last
+    10 iterations the ones left would lower J by less than 1e-6 of itself. Here a step
+    tolerance no iteration can meet, Gauss–Newton's linear tail (no Newton matrix): it
+    stops as soon as J has been flat over the window, at the J of a normal solve; the same
+    problem on plain Rⁿ never takes that rule."""
+    from random_problems import rn_problem
+
+    monkeypatch.setenv("PLANNER_NEWTON", "gn")
+    base = rn_problem(0)
+    p = planner.Problem(_ResolvedEuclidean(3), base.times, base.waypoints, base.v0, base.vT, sigma=base.sigma,
+                        obstacles=base.obstacles)
+    traj = solve_direct(p, dt=0.05, tol=1e-300, max_iter=400)
+    assert traj.info.converged and traj.info.notes["stopped"] == "J stationary"
+    assert traj.info.iterations < 30
+    ref = solve_direct(base, dt=0.05)
+    assert abs(traj.cost - ref.cost) < 1e-9 * ref.cost
+    plain = solve_direct(base, dt=0.05, tol=1e-300, max_iter=400)
+    assert plain.info.notes.get("stopped") != "J stationary"
