@@ -518,8 +518,17 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             # cycle or contract slowly, while J no longer moves): at the pace of the last
             # STATIONARY_WINDOW iterations, the iterations left before max_iter would lower
             # J by less than STATIONARY_REL of itself
+            # J would fall by less than STATIONARY_REL of itself, at the pace of the last
+            # STATIONARY_WINDOW iterations in those left before max_iter, or by the
+            # geometric tail Δ·r/(1 − r) of its last decreases Δ where they contract (r < 1)
             pace = (history[-1 - STATIONARY_WINDOW] - history[-1]) / STATIONARY_WINDOW
-            if pace * max(max_iter - it, 1) < STATIONARY_REL * abs(history[-1]):
+            left = pace * max(max_iter - it, 1)
+            d = np.diff(history[-4:])
+            if np.all(d < 0):
+                r = max(d[1] / d[0], d[2] / d[1])
+                if r < 1:
+                    left = min(left, -d[2] * r / (1 - r))
+            if left < STATIONARY_REL * abs(history[-1]):
                 met = True
                 notes["stopped"] = "J stationary"
                 break
