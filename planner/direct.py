@@ -519,12 +519,15 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             # STATIONARY_WINDOW iterations, the iterations left before max_iter would lower
             # J by less than STATIONARY_REL of itself
             # J would fall by less than STATIONARY_REL of itself, at the pace of the last
-            # STATIONARY_WINDOW iterations in those left before max_iter, or by the
-            # geometric tail Δ·r/(1 − r) of its last decreases Δ where they contract (r < 1)
+            # STATIONARY_WINDOW iterations in those left before max_iter, or, in the last
+            # STATIONARY_WINDOW iterations before max_iter (the alternative then is no
+            # answer), by the geometric tail Δ·r/(1 − r) of its last decreases Δ where they
+            # contract (r < 1; earlier, that estimate stopped crawls that went on to lower J
+            # by up to 1e-3 of itself: benchmarks/results/stress_robot.md)
             pace = (history[-1 - STATIONARY_WINDOW] - history[-1]) / STATIONARY_WINDOW
             left = pace * max(max_iter - it, 1)
             d = np.diff(history[-4:])
-            if np.all(d < 0):
+            if max_iter - it < STATIONARY_WINDOW and np.all(d < 0):
                 r = max(d[1] / d[0], d[2] / d[1])
                 if r < 1:
                     left = min(left, -d[2] * r / (1 - r))
