@@ -935,43 +935,28 @@ def _newton_extra(se3, so3, se2, gi, gv, ri, rv, inertia, sigma, om, v, a, w2, G
 
 
 @njit(**_LEAF)
-def _newton_accumulate(se3, so3, se2, Gv, B, Es, Tq, Hx, first):
-    """Hx += (B ⊗ I)ᵀ Es (B ⊗ I), lower triangle (zeroed first if ``first``): T = Es (B ⊗ I)
-    (Es's zero blocks skipped), then Hx[(j, b), (k, c)] += Σ_d B[d, j] T[(d, b), (k, c)]."""
-    n = _dim(se3, so3, se2, Gv)  # (Gv: any n × n array)
-    if first:
-        for r in range(6 * n):
-            for c_ in range(r + 1):
-                Hx[r, c_] = 0.0
-    for k in range(6):
-        b0, b1, b2 = B[0, k], B[1, k], B[2, k]
-        for r in range(n):
-            for cc in range(n):
-                Tq[r, k * n + cc] = Es[r, cc] * b0 + Es[r, n + cc] * b1 + Es[r, 2 * n + cc] * b2
-                Tq[n + r, k * n + cc] = Es[n + r, cc] * b0 + Es[n + r, n + cc] * b1
-                Tq[2 * n + r, k * n + cc] = Es[2 * n + r, cc] * b0
-    for j in range(6):
-        b0, b1, b2 = B[0, j], B[1, j], B[2, j]
-        for b in range(n):
-            r = j * n + b
-            for c_ in range(r + 1):
-                Hx[r, c_] += b0 * Tq[b, c_] + b1 * Tq[n + b, c_] + b2 * Tq[2 * n + b, c_]
-
-
-@njit(**_LEAF)
-def _gram_accumulate(B, G, T, H, n, first):
-    """H += (B ⊗ I)ᵀ G (B ⊗ I) for a dense symmetric G (3n × 3n, index d·n + b), lower
-    triangle of H (6n × 6n, index j·n + b; zeroed first if ``first``): T = G (B ⊗ I), then
-    H[(j, b), (k, c)] += Σ_d B[d, j] T[(d, b), (k, c)]."""
+def _block_accumulate(B, G, T, H, n, first, newton_blocks):
+    """H += (B ⊗ I)ᵀ G (B ⊗ I) for a symmetric G (3n × 3n, index d·n + b), lower triangle
+    of H (6n × 6n, index j·n + b; zeroed first if ``first``): T = G (B ⊗ I), then
+    H[(j, b), (k, c)] += Σ_d B[d, j] T[(d, b), (k, c)]. ``newton_blocks``: G is the Newton
+    correction Es of :func:`_newton_extra`, whose (1, 2), (2, 1), (2, 2) blocks vanish
+    (skipped); else G is dense (the Gauss–Newton Gram blocks)."""
     if first:
         for r in range(6 * n):
             for c_ in range(r + 1):
                 H[r, c_] = 0.0
     for k in range(6):
         b0, b1, b2 = B[0, k], B[1, k], B[2, k]
-        for r in range(3 * n):
+        for r in range(n):
             for cc in range(n):
                 T[r, k * n + cc] = G[r, cc] * b0 + G[r, n + cc] * b1 + G[r, 2 * n + cc] * b2
+                if newton_blocks:
+                    T[n + r, k * n + cc] = G[n + r, cc] * b0 + G[n + r, n + cc] * b1
+                    T[2 * n + r, k * n + cc] = G[2 * n + r, cc] * b0
+                else:
+                    T[n + r, k * n + cc] = G[n + r, cc] * b0 + G[n + r, n + cc] * b1 + G[n + r, 2 * n + cc] * b2
+                    T[2 * n + r, k * n + cc] = (G[2 * n + r, cc] * b0 + G[2 * n + r, n + cc] * b1
+                                                + G[2 * n + r, 2 * n + cc] * b2)
     for j in range(6):
         b0, b1, b2 = B[0, j], B[1, j], B[2, j]
         for b in range(n):
@@ -1225,7 +1210,7 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                 if want_hess and want_newton:
                     _newton_extra(se3, so3, se2, gi, gv, ri, rv, inertia, sigma, om, v, a, w2, Gv, A0, ew, evv, HVx,
                                   have_dv, Es, Nv, Nw, adv, ada, Ce, Cx, F0, Ym, Zm, gte)
-                    _newton_accumulate(se3, so3, se2, Gv, B, Es, Tq, Hx, q == 0)
+                    _block_accumulate(B, Es, Tq, Hx, n, q == 0, True)
                 if want_hess:
                     # the Gauss–Newton matrix Σ_q (B ⊗ I)ᵀ G_q (B ⊗ I) with G_q = S_qᵀ S_q, S_q the
                     # weighted residual Jacobian in u = (u0, u1, u2) = (η, η', η''):
@@ -1282,7 +1267,7 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                         for b in range(n):
                             for c_ in range(n):
                                 Gq[b, c_] += 0.5 * om * LO[k, b] * LO[k, c_]
-                    _gram_accumulate(B, Gq, Tq, Hg, n, q == 0)
+                    _block_accumulate(B, Gq, Tq, Hg, n, q == 0, False)
             if want_hess and feasible:
                 # the lower triangles, symmetrised: hess = Gauss–Newton (+ the Newton correction)
                 if want_newton and gnh.shape[0] > 0:  # the Gauss–Newton matrix, before the correction
