@@ -947,16 +947,16 @@ def _block_accumulate(B, G, T, H, n, first, newton_blocks):
                 H[r, c_] = 0.0
     for k in range(6):
         b0, b1, b2 = B[0, k], B[1, k], B[2, k]
-        for r in range(n):
-            for cc in range(n):
-                T[r, k * n + cc] = G[r, cc] * b0 + G[r, n + cc] * b1 + G[r, 2 * n + cc] * b2
-                if newton_blocks:
+        if newton_blocks:  # (the test outside the loops: it measured ~20 % slower inside)
+            for r in range(n):
+                for cc in range(n):
+                    T[r, k * n + cc] = G[r, cc] * b0 + G[r, n + cc] * b1 + G[r, 2 * n + cc] * b2
                     T[n + r, k * n + cc] = G[n + r, cc] * b0 + G[n + r, n + cc] * b1
                     T[2 * n + r, k * n + cc] = G[2 * n + r, cc] * b0
-                else:
-                    T[n + r, k * n + cc] = G[n + r, cc] * b0 + G[n + r, n + cc] * b1 + G[n + r, 2 * n + cc] * b2
-                    T[2 * n + r, k * n + cc] = (G[2 * n + r, cc] * b0 + G[2 * n + r, n + cc] * b1
-                                                + G[2 * n + r, 2 * n + cc] * b2)
+        else:
+            for r in range(3 * n):
+                for cc in range(n):
+                    T[r, k * n + cc] = G[r, cc] * b0 + G[r, n + cc] * b1 + G[r, 2 * n + cc] * b2
     for j in range(6):
         b0, b1, b2 = B[0, j], B[1, j], B[2, j]
         for b in range(n):
