@@ -512,11 +512,12 @@ def evaluate(problem, mesh, X, V, A, gradient: bool, hessian: bool, tau, weights
     args = (*k.marks, Xf, V, A, *const, want, bool(hessian), newton, chart, grad, hess, gnh, vq, w2q,
             acc_c, vel_c, feas_c, pots_c)
     kernels.run_chunks(kernels.evaluate, nchunk, args, kernels.thread_count(cost_us))
-    # (the methods: the same reductions as np.sum / np.all, without their dispatch)
-    acc = sum(acc_c.tolist())
-    vel = sum(vel_c.tolist())
+    # the chunks' sums, correctly rounded (math.fsum: the same on every Python version and
+    # for every chunking; cheaper than numpy's dispatch on these few entries)
+    acc = math.fsum(acc_c.tolist())
+    vel = math.fsum(vel_c.tolist())
     feasible = all(feas_c.tolist())
-    pots = [sum(col) for col in zip(*pots_c.tolist())] if O else []
+    pots = [math.fsum(col) for col in zip(*pots_c.tolist())] if O else []
     terms = {"acceleration": acc, "velocity": vel}
     pot_total = 0.0
     for j in range(O):

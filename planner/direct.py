@@ -76,9 +76,9 @@ CRAWL_RATE = 0.9
 ALIGNED = 0.9
 #: the longest step a crawl doubles to, in units of the full step
 EXPAND_MAX = 1024.0
-#: J-stationary stop on spaces with a cost resolution (robots, :func:`_gauss_newton`): over
-#: this many iterations, at a pace that would lower J by less than this fraction of itself
-#: in the iterations left before max_iter
+#: J-stationary stop on spaces with a cost resolution (robots, :func:`_gauss_newton`): the
+#: pace of J over this many iterations, extrapolated over max_iter more, would lower J by
+#: less than this fraction of itself
 STATIONARY_WINDOW = 10
 STATIONARY_REL = 1e-6
 #: step tolerance of the ladder's coarse levels (their solutions only start the next level)
@@ -322,11 +322,13 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     Convergence: a full step below ``tol`` × (1 + max |v|), or the remaining distance
     θ/(1 − θ)·|step| predicted from the contraction rate θ of the last two steps below a
     tenth of that. On spaces whose J has a resolution (``space.cost_resolution``: a
-    robot's GJK distances, not smooth where witness features switch) also when J is
-    stationary: the model decrease of a full step is below that resolution, or at the
-    pace of the last :data:`STATIONARY_WINDOW` iterations the ones left before
-    ``max_iter`` would lower J by less than :data:`STATIONARY_REL` of itself
-    (``info.notes["stopped"]`` says which).
+    robot's GJK distances, not smooth where witness features switch), with obstacles,
+    also when J is stationary: the model decrease of a full step is below that
+    resolution, or J's pace over the last :data:`STATIONARY_WINDOW` iterations,
+    extrapolated over ``max_iter`` more, would lower it by less than
+    :data:`STATIONARY_REL` of itself, or (in the last :data:`STATIONARY_WINDOW`
+    iterations before ``max_iter``) the geometric tail of its contracting decreases
+    would (``info.notes["stopped"]`` says which).
     """
     space = problem.space
     fixed = _Layout(problem, mesh)
@@ -515,26 +517,27 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         if resolution > 0 and len(history) > STATIONARY_WINDOW:
             # J stationary on a space whose distances are not smooth (a robot's hull and
             # box contacts: the witness features switch, the gradient jumps and the steps
-            # cycle or contract slowly, while J no longer moves): at the pace of the last
-            # STATIONARY_WINDOW iterations, the iterations left before max_iter would lower
-            # J by less than STATIONARY_REL of itself
-            # J would fall by less than STATIONARY_REL of itself, at the pace of the last
-            # STATIONARY_WINDOW iterations in those left before max_iter, or, in the last
-            # STATIONARY_WINDOW iterations before max_iter (the alternative then is no
-            # answer), by the geometric tail Δ·r/(1 − r) of its last decreases Δ where they
-            # contract (r < 1; earlier, that estimate stopped crawls that went on to lower J
-            # by up to 1e-3 of itself: benchmarks/results/stress_robot.md)
+            # cycle or contract slowly, while J no longer moves). Extrapolated, J would
+            # fall by less than STATIONARY_REL of itself: at the pace of the last
+            # STATIONARY_WINDOW iterations over another max_iter of them (a fixed
+            # horizon, the same test at every iteration); or, in the last
+            # STATIONARY_WINDOW iterations before max_iter (where the alternative is no
+            # answer), by the geometric tail Δ·r/(1 − r) of its last three decreases Δ
+            # where they contract (r < 1). That estimate, taken at every iteration,
+            # stopped crawls that went on to lower J by up to 1.4e-3 of itself
+            # (benchmarks/results/stress_robot.md); the notes say which test stopped.
             pace = (history[-1 - STATIONARY_WINDOW] - history[-1]) / STATIONARY_WINDOW
-            left = pace * max(max_iter - it, 1)
-            d = np.diff(history[-4:])
-            if max_iter - it < STATIONARY_WINDOW and np.all(d < 0):
-                r = max(d[1] / d[0], d[2] / d[1])
-                if r < 1:
-                    left = min(left, -d[2] * r / (1 - r))
-            if left < STATIONARY_REL * abs(history[-1]):
+            if pace * max_iter < STATIONARY_REL * abs(history[-1]):
                 met = True
                 notes["stopped"] = "J stationary"
                 break
+            d = np.diff(history[-4:])
+            if max_iter - it < STATIONARY_WINDOW and np.all(d < 0):
+                r = max(d[1] / d[0], d[2] / d[1])
+                if r < 1 and -d[2] * r / (1 - r) < STATIONARY_REL * abs(history[-1]):
+                    met = True
+                    notes["stopped"] = "J stationary (geometric tail, at the iteration budget)"
+                    break
         gnorms.append(gnorm)
         if (len(gnorms) > 3 and gnorms[-1] > 0.9 * gnorms[-4]
                 and max(abs(c - history[-1]) for c in history[-4:]) <= slack * abs(history[-1])):

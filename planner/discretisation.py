@@ -49,8 +49,11 @@ GAUSS_TAU = 0.5 * (_GL_X + 1.0)
 GAUSS_WEIGHTS = 0.5 * _GL_W
 
 
-#: meshes kept by :meth:`Mesh.from_steps` (oldest dropped first)
+#: meshes kept by :meth:`Mesh.from_steps` (least recently used dropped first), and the
+#: most intervals they may hold together (their cached bases and kernel constants are
+#: kept with them: the numpy path's bases take ~4 kB per interval)
 MESH_CACHE = 16
+MESH_CACHE_INTERVALS = 25_000
 _MESHES: dict = {}
 
 
@@ -98,16 +101,17 @@ class Mesh:
     @classmethod
     def from_steps(cls, times: np.ndarray, steps: np.ndarray) -> Mesh:
         """Segment i split into steps[i] equal intervals. The same (times, steps) give the
-        same Mesh object (the last few are kept, with the quadrature bases and kernel
-        constants they cache: a planner solving one problem over and over builds them
-        once); meshes are never modified in place."""
+        same Mesh object (the last few are kept, :data:`MESH_CACHE`, with the quadrature
+        bases and kernel constants they cache: a planner solving one problem over and over
+        builds them once); so a Mesh and its arrays must never be modified in place."""
         key = (np.asarray(times, dtype=float).tobytes(), np.asarray(steps, dtype=np.int64).tobytes())
-        mesh = _MESHES.get(key)
+        mesh = _MESHES.pop(key, None)  # (re-inserted last: least recently used first out)
         if mesh is None:
             mesh = cls._from_steps(times, steps)
-            if len(_MESHES) >= MESH_CACHE:
-                _MESHES.pop(next(iter(_MESHES)), None)
-            _MESHES[key] = mesh
+        _MESHES[key] = mesh
+        while len(_MESHES) > 1 and (len(_MESHES) > MESH_CACHE
+                                    or sum(m.num_intervals for m in _MESHES.values()) > MESH_CACHE_INTERVALS):
+            _MESHES.pop(next(iter(_MESHES)))
         return mesh
 
     @classmethod

@@ -1031,7 +1031,7 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
     gsum = np.empty(pd)
     hsum = np.empty((pd, pd))
     dV = np.empty(n)
-    LP = np.empty((pd, n))
+    HP = np.empty((pd, n))  # hsum·P
     Gq = np.empty((3 * n, 3 * n))
     Hg = np.empty((6 * n, 6 * n))
     IA = np.empty((n, n))
@@ -1256,12 +1256,12 @@ def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi
                                 s_ = 0.0
                                 for l in range(pd):
                                     s_ += hsum[i, l] * P[l, b]
-                                LP[i, b] = s_
+                                HP[i, b] = s_
                         for b in range(n):
                             for c_ in range(n):
                                 s_ = 0.0
                                 for i in range(pd):
-                                    s_ += P[i, b] * LP[i, c_]
+                                    s_ += P[i, b] * HP[i, c_]
                                 Gq[b, c_] += 4.0 * om * s_
                     for k in range(K):  # ½ω · 8τ/f³ φφᵀ = ½ω LOᵀ LO of each forbidden orientation
                         for b in range(n):
@@ -1434,12 +1434,12 @@ def _assemble_banded_chunks(counter, nchunk, gate, hess, free, damping, ab, s):
             ab[0, col] = v * sc * sc
             # H[col + d, col]: interval k's block at local column cc (rows cc + d < 2b) plus
             # interval k − 1's at local column b + cc (rows b + cc + d < 2b)
-            lim_p = b - cc if k >= 1 else 1
+            lim_p = b - cc  # (not used where k = 0)
             lim_k = b2 - cc if k < M else 1
-            for d in range(1, lim_p if k < M else 1):
+            for d in range(1, lim_p if 1 <= k < M else 1):
                 ab[d, col] = (hess[k, cc + d, cc] + hess[k - 1, b + cc + d, b + cc]) * sc * sl[col + d - c0]
             if k < M:
-                for d in range(max(lim_p if k >= 1 else 1, 1), lim_k):
+                for d in range(lim_p if k >= 1 else 1, lim_k):
                     ab[d, col] = hess[k, cc + d, cc] * sc * sl[col + d - c0]
             else:
                 for d in range(1, lim_p):
@@ -1457,7 +1457,10 @@ def assemble_banded(hess, free, damping, ab, s, threads=None):
     damping·|diagonal| added to the diagonal, then the symmetric Jacobi scaling ab ← S ab S
     with s = |diag|^{-1/2} (returned in ``s``). Column by column (contiguous for a
     Fortran-ordered ab, as LAPACK factorises it in place: another order goes through a
-    copy), chunks of columns on the threads :func:`thread_count` gives."""
+    copy), chunks of columns on the threads :func:`thread_count` gives. The bandwidth
+    ab.shape[0] is the blocks' size 2b (the kernel writes every d < 2b, unchecked)."""
+    if ab.shape[0] != hess.shape[1]:
+        raise ValueError(f"assemble_banded: bandwidth {ab.shape[0]} != block size {hess.shape[1]}")
     N = ab.shape[1]
     out_ab = ab if ab.flags.f_contiguous and ab.dtype == np.float64 else np.empty(ab.shape, order="F")
     out_s = s if s.flags.c_contiguous and s.dtype == np.float64 else np.empty(N)
