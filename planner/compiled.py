@@ -300,7 +300,6 @@ class SpaceConstants:
         self.gi, self.gv = _coo(m.gamma)
         self.ri, self.rv = _coo(m.curvature_tensor)
         self.inertia = kernel_array(m.inertia)
-        self.cholT = kernel_array(m.chol.T)
 
 
 def space_constants(space) -> SpaceConstants:
@@ -469,7 +468,7 @@ def _evaluate_constants(problem, mesh, k: SpaceConstants, tau, weights) -> tuple
     if len(cache) > 8:
         cache.clear()
     ob = obstacle_arrays(problem)
-    const = (kernel_array(mesh.h), _unit_basis(tau, 2), kernel_array(weights), k.gi, k.gv, k.ri, k.rv, k.inertia, k.cholT,
+    const = (kernel_array(mesh.h), _unit_basis(tau, 2), kernel_array(weights), k.gi, k.gv, k.ri, k.rv, k.inertia,
              float(problem.sigma), ob.centers, ob.r2, ob.taus, ob.sidx, ob.Qs, ob.rho2, ob.otaus, ob.oidx)
     cache[key] = (state, const)
     return const

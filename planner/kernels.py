@@ -966,7 +966,7 @@ def _block_accumulate(B, G, T, H, n, first, newton_blocks):
 
 
 @njit(**_ENTRY)
-def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, cholT, sigma,
+def evaluate(counter, nchunk, gate, se3, so3, se2, X, V, A, h, Bhat, weights, gi, gv, ri, rv, inertia, sigma,
              centers, r2, taus, sidx, Qs, rho2, otaus, oidx, want_grad, want_hess, want_newton, chart, grad,
              hess, gnh, vq, w2q, acc_c, vel_c, feas_c, pots_c):
     """Energy terms of the Hermite curve with nodal data (X, V, A) and chart data
@@ -1548,7 +1548,7 @@ _G = object()  # where a signature takes the group markers
 #: no call compiles another specialisation
 SIGNATURES = {
     "chart_data": _COUNT + (_G, _F2, _F2, _F2, _F3),
-    "evaluate": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _F1, _I2, _F1, _I2, _F1, _F2, _F2, _f8,
+    "evaluate": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _F1, _I2, _F1, _I2, _F1, _F2, _f8,
                           _F2, _F1, _F1, _I1, _F2, _F1, _F1, _I1, types.boolean, types.boolean, types.boolean,
                           _F3, _F2, _F3, _F3, _F3, _F3, _F1, _F1, _B1, _F2),
     "assemble_gradient": (_F2, _B1, _F1),
