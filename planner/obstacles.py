@@ -18,6 +18,15 @@ from .errors import ProblemError
 from .groups import LieGroup, _as_float_array, check_rotation, so3_log
 
 
+
+def segment_distance(p: np.ndarray, a: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Distance of points p (..., d) to the segments a + s·u, s ∈ [0, 1] (a, u broadcast
+    with p: one segment (d,), or a stack (S, d) against p (..., 1, d)); a zero u is the
+    point a. The core of a capsule (a sphere's ball swept along u)."""
+    uu = np.maximum(np.sum(u * u, axis=-1), 1e-300)
+    s = np.clip(np.sum((p - a) * u, axis=-1) / uu, 0.0, 1.0)
+    return np.linalg.norm(p - a - s[..., None] * u, axis=-1)
+
 class Obstacle:
     """Base class: a potential V = τ / f(x) ≥ 0 outside the obstacle."""
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from .discretisation import Mesh
-from .obstacles import Sphere
+from .obstacles import Sphere, segment_distance
 from .problem import Problem
 from .seeding import _along, _ompl, _ompl_seed, _query, _quiet, _quintic, _states, _warped_length
 
@@ -53,10 +53,7 @@ def _capsules(problem: Problem, t0: float, t1: float):
 def _clearance(p: np.ndarray, S) -> np.ndarray:
     """Distance of points p (..., d) to the nearest capsule surface (S: :func:`_capsules`)."""
     C0, C1, R = S
-    u = C1 - C0
-    uu = np.maximum(np.sum(u * u, axis=-1), 1e-300)
-    s = np.clip(np.sum((p[..., None, :] - C0) * u, axis=-1) / uu, 0.0, 1.0)
-    return np.min(np.linalg.norm(p[..., None, :] - (C0 + s[..., None] * u), axis=-1) - R, axis=-1)
+    return np.min(segment_distance(p[..., None, :], C0, C1 - C0) - R, axis=-1)
 
 
 def _polyline_clear(P: np.ndarray, S, clearance: float) -> bool:

@@ -20,6 +20,7 @@ from scipy.sparse.csgraph import dijkstra
 from ..direct import _wrap
 from ..discretisation import nodal_from_points
 from ..errors import SolverDiagnostics, SolverError
+from ..obstacles import segment_distance
 
 
 def _grid(problem, res: float, margin: float, pad: float = 1.5):
@@ -44,9 +45,7 @@ def _swept_distance(G, ob, span: float) -> np.ndarray:
     only a last resort)."""
     if not ob.moving:
         return np.linalg.norm(G - ob.center, axis=-1)
-    d = ob.velocity * span
-    s = np.clip(np.einsum("...i,i->...", G - ob.center, d) / float(d @ d), 0.0, 1.0)
-    return np.linalg.norm(G - ob.center - s[..., None] * d, axis=-1)
+    return segment_distance(G, ob.center, ob.velocity * span)
 
 
 def _graph(clr, res: float, margin: float, kappa: float):
