@@ -3,7 +3,9 @@ numpy reference of :func:`planner.kernels.assemble_gradient` and
 :func:`planner.kernels.assemble_banded` (the same sums in the same order, so the same
 numbers bit for bit, but for the sign of a zero or the NaN of a singular matrix's
 diagonal; used while a background build compiles the kernels, and with
-``PLANNER_KERNELS=numpy``).
+``PLANNER_KERNELS=numpy``), and LAPACK's banded Cholesky factorisation and solve, the
+reference of :func:`planner.kernels.band_cholesky` and :func:`planner.kernels.band_solve`
+(the same factor up to rounding).
 
 Interval m couples the unknowns m·b … m·b + 2b − 1 (b = 3n: η, η', η'' at its two knots);
 its gradient block g_m (2b) and matrix block H_m (2b × 2b) are summed into the global
@@ -16,6 +18,7 @@ where negative), and the matrix Jacobi-scaled, ab ← S ab S with S = diag(|H_cc
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dpbtrf, dpbtrs
 
 
 def assemble_gradient(grad: np.ndarray, free: np.ndarray, out: np.ndarray) -> None:
@@ -48,3 +51,14 @@ def assemble_banded(hess: np.ndarray, free: np.ndarray, damping: float, ab: np.n
         both = free[: N - d] & free[d:]
         ab[d, : N - d] = np.where(both, ab[d, : N - d] * s[: N - d] * s[d:], 0.0)
         ab[d, N - d:] = 0.0
+
+
+def band_cholesky(ab: np.ndarray, b: int) -> tuple[np.ndarray, int]:
+    """LAPACK's dpbtrf on the lower band ``ab`` (in place where it can be): (factor, info)."""
+    cb, info = dpbtrf(ab, lower=1, overwrite_ab=1)
+    return cb, int(info)
+
+
+def band_solve(cb: np.ndarray, b: int, rhs: np.ndarray) -> np.ndarray:
+    """LAPACK's dpbtrs with the factor of :func:`band_cholesky`: H⁻¹ rhs."""
+    return dpbtrs(cb, rhs, lower=1)[0]

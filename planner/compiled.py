@@ -167,7 +167,8 @@ def _look_build(needed: dict, build_id: int | str, builds: dict, what: str, repo
 #: the kernels that do not depend on the group (the global system's assembly, the
 #: helpers' waits)
 _SHARED = tuple(f"{kernels.__name__}:{k}@{kernels.EUCLIDEAN}"
-                for k in ("assemble_gradient", "_assemble_banded_chunks", "_await_chunks", "_await_job"))
+                for k in ("assemble_gradient", "_assemble_banded_chunks", "band_cholesky", "band_solve",
+                          "_await_chunks", "_await_job"))
 #: the build id of the shared kernels built alone (by a space without group kernels)
 _SHARED_BUILD = -1
 
@@ -260,6 +261,33 @@ def assemble_banded(hess: np.ndarray, free: np.ndarray, damping: float, ab: np.n
         kernels.assemble_banded(hess, free, damping, ab, s)
     else:
         banded.assemble_banded(hess, free, damping, ab, s)
+
+
+def band_cholesky(ab: np.ndarray, b: int) -> tuple[np.ndarray, int]:
+    """The Cholesky factor of the block-tridiagonal matrix (blocks b × b) in lower band
+    storage ``ab`` (2b, N), in place where ab is Fortran-ordered float64:
+    :func:`planner.kernels.band_cholesky` (compiled) or its reference, LAPACK's dpbtrf
+    (:func:`planner.banded.band_cholesky`). Returns (factor, info): info 0, or j > 0 where
+    the leading minor of order j is not positive definite."""
+    if ab.shape[0] != 2 * b or ab.shape[1] % b:
+        raise ValueError(f"band_cholesky: band {ab.shape} is not that of {b} × {b} blocks")
+    if enabled() and _shared_available():
+        if not (ab.flags.f_contiguous and ab.dtype == np.float64):
+            ab = np.asfortranarray(ab, dtype=np.float64)
+        return ab, int(kernels.band_cholesky(ab, int(b)))
+    return banded.band_cholesky(ab, b)
+
+
+def band_solve(cb: np.ndarray, b: int, rhs: np.ndarray) -> np.ndarray:
+    """H⁻¹ rhs (a new array) from the factor of :func:`band_cholesky`:
+    :func:`planner.kernels.band_solve` (compiled) or LAPACK's dpbtrs. Either factor
+    serves either solve (the same lower band layout, with exact zeros outside H's
+    blocks)."""
+    if enabled() and _shared_available():
+        x = np.array(rhs, dtype=np.float64)
+        kernels.band_solve(cb if cb.flags.f_contiguous else np.asfortranarray(cb), int(b), x)
+        return x
+    return banded.band_solve(cb, b, rhs)
 
 
 def supports(problem) -> bool:

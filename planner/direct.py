@@ -46,7 +46,6 @@ import os
 import time
 
 import numpy as np
-from scipy.linalg.lapack import dpbtrf, dpbtrs
 
 from . import compiled, kernels
 from .discretisation import Mesh, _evaluate, evaluate_curve, fine_clearance
@@ -280,7 +279,7 @@ def _corrected_step(problem, mesh, fixed, X, V, A, g, c, cb, sc):
     if not eve.feasible:
         return c, None
     r = -g - (_assemble_gradient(eve, fixed) - g) / eps
-    dc = sc * dpbtrs(cb, sc * r, lower=1)[0]
+    dc = sc * compiled.band_solve(cb, fixed.b, sc * r)
     q = float(np.abs(dc).max()) / cn
     cc = c + dc
     if q > 0.5 or not float(g @ cc) < 0:  # not a small correction, or no descent: the plain step
@@ -384,7 +383,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
                 ev = _matrix_evaluation(problem, mesh, X, V, A, ev, mode if can_newton else base_kind)
             while True:
                 g, ab, sc = _assemble(ev, fixed, damping, keep=True)
-                cb, info_ = dpbtrf(ab, lower=1, overwrite_ab=1)
+                cb, info_ = compiled.band_cholesky(ab, fixed.b)
                 if info_ == 0 or damping > 1e12:
                     break
                 if mode == "newton" and strategy == "hybrid" and not shifting:
@@ -409,7 +408,7 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
         gnorm = float(np.abs(g).max())
         trace.append(gnorm)
         cb, sc = factor
-        c = sc * dpbtrs(cb, -sc * g, lower=1)[0]
+        c = sc * compiled.band_solve(cb, fixed.b, -sc * g)
         if correct and mode == "newton" and factor_mu <= MU_MIN:
             cc, q = _corrected_step(problem, mesh, fixed, X, V, A, g, c, cb, sc)
             corrections += cc is not c  # (applied; not where the plain step is kept)

@@ -1475,6 +1475,68 @@ def assemble_banded(hess, free, damping, ab, s, threads=None):
 
 
 @njit(**_ENTRY)
+def band_cholesky(ab, b):
+    """In place, the Cholesky factor L (H = L Lᵀ) of the symmetric positive definite
+    block-tridiagonal matrix H (blocks b × b) in LAPACK's lower band storage
+    ab[d, c] = H[c + d, c], d < 2b (Fortran-ordered, as :func:`assemble_banded` writes it).
+    Returns 0, or j + 1 where the leading minor of order j + 1 is not positive definite
+    (LAPACK's ``info``; ab is then partly overwritten).
+
+    L is block lower bidiagonal (no fill-in outside H's blocks), so column j, at offset
+    o = j mod b in its block, has its nonzeros in rows j … j + 2b − 1 − o, through the end
+    of the next block. The right-looking column algorithm updates only those: about 60 %
+    of LAPACK's dpbtrf, whose band covers 2b − 1 rows below every diagonal entry, and the
+    rank-one updates run along contiguous columns (index expressions that are non-negative
+    by construction, so the loops vectorise). Rounding differs from dpbtrf's (another
+    order of the same sums)."""
+    L = ab.T  # (N, 2b), C order: L[c, d] = ab[d, c]
+    N = L.shape[0]
+    bw = L.shape[1]
+    t = np.empty(bw)
+    for j in range(N):
+        kn = min(bw - 1 - j % b, N - 1 - j)
+        ajj = L[j, 0]
+        if not ajj > 0.0:
+            return j + 1
+        ljj = math.sqrt(ajj)
+        L[j, 0] = ljj
+        inv = 1.0 / ljj
+        for r in range(kn):
+            v = L[j, r + 1] * inv
+            L[j, r + 1] = v
+            t[r] = v
+        for c in range(kn):
+            lc = t[c]
+            if lc != 0.0:  # (a pinned unknown's column is zero)
+                jc = j + 1 + c
+                for r in range(kn - c):
+                    L[jc, r] -= t[r + c] * lc
+    return 0
+
+
+@njit(**_ENTRY)
+def band_solve(ab, b, x):
+    """In place, x ← H⁻¹x with the factor of :func:`band_cholesky` (L y = x forward, by
+    columns; Lᵀ x = y backward, by rows), over the same nonzero extents."""
+    L = ab.T
+    N = L.shape[0]
+    bw = L.shape[1]
+    for j in range(N):
+        kn = min(bw - 1 - j % b, N - 1 - j)
+        xj = x[j] / L[j, 0]
+        x[j] = xj
+        for r in range(kn):
+            x[j + 1 + r] -= L[j, r + 1] * xj
+    for jj in range(N):
+        j = N - 1 - jj
+        kn = min(bw - 1 - j % b, N - 1 - j)
+        acc = x[j]
+        for r in range(kn):
+            acc -= L[j, r + 1] * x[j + 1 + r]
+        x[j] = acc / L[j, 0]
+
+
+@njit(**_ENTRY)
 def curve_states(counter, nchunk, gate, se3, so3, se2, X, V, A, h, chart, k, Bt, gi, gv, xo, vo, ao, w2o):
     """Point, body velocity v, v' and covariant acceleration v' + ∇_v v of the Hermite
     curve at sample i in interval k[i] (Bt (3, T, 6): basis at h = 1 at each sample's τ),
@@ -1553,6 +1615,8 @@ SIGNATURES = {
                           _F3, _F2, _F3, _F3, _F3, _F3, _F1, _F1, _B1, _F2),
     "assemble_gradient": (_F2, _B1, _F1),
     "_assemble_banded_chunks": _COUNT + (_F3, _B1, _f8, kt.FF2, _F1),
+    "band_cholesky": (kt.FF2, _i8),
+    "band_solve": (kt.FF2, _i8, _F1),
     "retract": (_G, _F2, _F2, _F2, _F1, _f8, _F2, _F2, _F2),
     "clearance_grid": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _F2, _F2, _F1, _I1, _F2, _F1, _I1, _F2),
     "curve_states": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _I1, _F3, _I2, _F1, _F2, _F2, _F2, _F2),
@@ -1583,7 +1647,8 @@ def signature(sigs: dict, name: str, gid) -> tuple:
 #: this process and a helper process by these
 DIRECT_KERNELS = {f"{__name__}:{k}": c for k, c in (
     ("evaluate", 8.0), ("chart_data", 3.5), ("curve_states", 1.5), ("clearance_grid", 1.0),
-    ("retract", 0.8), ("_assemble_banded_chunks", 0.6), ("assemble_gradient", 0.3), ("_await_chunks", 0.1),
+    ("retract", 0.8), ("_assemble_banded_chunks", 0.6), ("assemble_gradient", 0.3),
+    ("band_cholesky", 0.3), ("band_solve", 0.3), ("_await_chunks", 0.1),
     ("_await_job", 0.1))}
 
 #: the shooting method's kernels (:mod:`planner.flow_kernels`, named here so that a

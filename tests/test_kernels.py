@@ -1,6 +1,6 @@
 """The compiled kernels (planner/kernels.py) against the numpy reference implementation:
 group operations, the discrete energy with its gradient and Gauss–Newton matrix, the
-update on the group, the clearance grid and the banded assembly."""
+update on the group, the clearance grid, the banded assembly and its Cholesky factor."""
 
 import numpy as np
 import pinocchio as pin
@@ -242,6 +242,71 @@ def test_banded_assembly_matches_dense_matrix():
     gg = np.empty(N)
     kernels.assemble_gradient(ev.gradient, free, gg)
     np.testing.assert_allclose(gg, np.where(free, g, 0.0), atol=1e-12 * np.max(np.abs(g)))
+
+
+def _block_tridiagonal(rng, n, M, pinned=0.2):
+    """Random per-interval blocks (M, 2b, 2b), b = 3n, each R Rᵀ + I (SPD), and a free mask
+    with about ``pinned`` of the unknowns pinned; their scaled lower band (2b, N)."""
+    b = 3 * n
+    R = rng.normal(size=(M, 2 * b, 2 * b))
+    hess = R @ R.transpose(0, 2, 1) + np.eye(2 * b)
+    free = rng.random((M + 1) * b) > pinned
+    ab = np.empty((2 * b, (M + 1) * b), order="F")
+    kernels.assemble_banded(hess, free, 0.0, ab, np.empty((M + 1) * b))
+    return b, hess, free, ab
+
+
+@pytest.mark.parametrize("n, M", [(1, 1), (2, 5), (3, 12), (6, 40)])
+def test_band_cholesky_matches_lapack(n, M):
+    """The block-tridiagonal Cholesky kernel and its solve against LAPACK's dpbtrf and
+    dpbtrs and a dense solve, with pinned (identity) unknowns; each factor serves the
+    other's solve (the same layout, LAPACK's factor exactly zero outside the blocks)."""
+    from scipy.linalg.lapack import dpbtrf, dpbtrs
+
+    rng = np.random.default_rng(10 * n + M)
+    b, hess, free, ab = _block_tridiagonal(rng, n, M)
+    N = ab.shape[1]
+    dense = np.zeros((N, N))
+    for d in range(2 * b):
+        dense[np.arange(d, N), np.arange(N - d)] = ab[d, :N - d]
+    dense = dense + np.tril(dense, -1).T
+    L_ref, info_ref = dpbtrf(ab.copy(order="F"), lower=1)
+    L = ab.copy(order="F")
+    assert info_ref == 0 and kernels.band_cholesky(L, b) == 0
+    np.testing.assert_allclose(L, L_ref, rtol=0, atol=1e-12 * np.abs(L_ref).max())
+    for j in range(N):  # LAPACK's factor: exact zeros below the next block's end
+        assert not np.any(L_ref[2 * b - j % b:, j])
+    rhs = rng.normal(size=N)
+    x = rhs.copy()
+    kernels.band_solve(L, b, x)
+    exact = np.linalg.solve(dense, rhs)
+    cond = np.linalg.cond(dense)
+    np.testing.assert_allclose(x, exact, atol=1e-14 * cond * np.abs(exact).max())
+    np.testing.assert_allclose(dpbtrs(L, rhs, lower=1)[0], x, atol=1e-14 * cond * np.abs(x).max())
+    x_ref = rhs.copy()
+    kernels.band_solve(np.asfortranarray(L_ref), b, x_ref)
+    np.testing.assert_allclose(x_ref, x, atol=1e-14 * cond * np.abs(x).max())
+    factor, info = compiled.band_cholesky(ab.copy(order="F"), b)  # the dispatch the solver calls
+    assert info == 0
+    np.testing.assert_allclose(compiled.band_solve(factor, b, rhs), x, atol=1e-14 * cond * np.abs(x).max())
+
+
+def test_band_cholesky_reports_the_first_minor_that_is_not_positive_definite():
+    """An indefinite matrix: the kernel returns LAPACK's info (the order of the first
+    leading minor that is not positive definite), as the solver's fallbacks expect."""
+    from scipy.linalg.lapack import dpbtrf
+
+    rng = np.random.default_rng(5)
+    b, hess, free, _ = _block_tridiagonal(rng, 2, 8, pinned=0.0)
+    hess[4] -= 40.0 * np.eye(2 * b)  # interval 4's unknowns: a negative curvature
+    ab = np.empty((2 * b, 9 * b), order="F")
+    sc = np.empty(9 * b)
+    kernels.assemble_banded(hess, free, 0.0, ab, sc)
+    _, info_ref = dpbtrf(ab.copy(order="F"), lower=1)
+    assert info_ref > 0
+    assert kernels.band_cholesky(ab.copy(order="F"), b) == info_ref
+    with pytest.raises(ValueError, match="band"):
+        compiled.band_cholesky(np.zeros((2 * b + 1, 9 * b), order="F"), b)
 
 
 @pytest.mark.parametrize("name", ["se3", "se2", "rn"])
