@@ -620,6 +620,16 @@ def curve_states(space, mesh, X, V, A, chart, t: np.ndarray):
             w2o.reshape(shape + (n,)))
 
 
+def difference(space, X0: np.ndarray, X1: np.ndarray) -> np.ndarray:
+    """Compiled ``space.difference(X0, X1)`` = Log(X0⁻¹ X1) for stacks of points (K, …)."""
+    k = space_constants(space)
+    _use(k)
+    A = flat_points(X0)
+    out = np.empty((A.shape[0], space.dim))
+    kernels.difference(*k.marks, A, flat_points(X1), out)
+    return out
+
+
 def integrate(space, X: np.ndarray, xis: np.ndarray) -> np.ndarray:
     """Compiled ``space.compose(X, space.exp(xis))`` for stacks of points (K, …): the
     point update of :func:`retract` with α = 1 (the same arithmetic; the velocities it

@@ -127,7 +127,12 @@ def geodesic_guess(problem: Problem, mesh: Mesh, waypoints: np.ndarray, log_segm
     V = np.zeros((M + 1, space.dim))
     A = np.zeros((M + 1, space.dim))
     wk = mesh.waypoint_knots
-    logs = space.difference(waypoints[:-1], waypoints[1:]) if log_segments is None else np.asarray(log_segments, float)
+    if log_segments is not None:
+        logs = np.asarray(log_segments, float)
+    elif compiled.supports_space(space):
+        logs = compiled.difference(space, waypoints[:-1], waypoints[1:])
+    else:
+        logs = space.difference(waypoints[:-1], waypoints[1:])
     seg = np.append(mesh.segment_of_interval, problem.num_segments - 1)  # segment of each knot
     T = np.diff(problem.times)
     s = (mesh.knots - problem.times[seg]) / T[seg]

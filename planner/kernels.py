@@ -796,6 +796,23 @@ def chart_data(counter, nchunk, gate, se3, so3, se2, X, V, A, chart):
     return _done(counter)
 
 
+@njit(**_ENTRY)
+def difference(se3, so3, se2, X0, X1, out):
+    """out[k] = Log(X0[k]⁻¹ X1[k]), the group's ``difference`` of stacks of flat points
+    (:func:`_log_rel`)."""
+    work = np.empty(16)
+    a = np.empty(X0.shape[1])
+    b = np.empty(X0.shape[1])
+    o = np.empty(out.shape[1])
+    for k in range(X0.shape[0]):
+        for i in range(X0.shape[1]):
+            a[i] = X0[k, i]
+            b[i] = X1[k, i]
+        _log_rel(se3, so3, se2, a, b, o, work)
+        for i in range(out.shape[1]):
+            out[k, i] = o[i]
+
+
 @njit(**_LEAF)
 def _sphere_hessian(se3, se2, P, gsum, wsum, rr, HVx):
     """HVx += the spheres' Hessian along the exponential beyond its PSD part 8Pᵀ(Σ τ d dᵀ/f³)P
@@ -1618,6 +1635,7 @@ SIGNATURES = {
     "band_cholesky": (kt.FF2, _i8),
     "band_solve": (kt.FF2, _i8, _F1),
     "retract": (_G, _F2, _F2, _F2, _F1, _f8, _F2, _F2, _F2),
+    "difference": (_G, _F2, _F2, _F2),
     "clearance_grid": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _F2, _F2, _F1, _I1, _F2, _F1, _I1, _F2),
     "curve_states": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _I1, _F3, _I2, _F1, _F2, _F2, _F2, _F2),
     "_await_chunks": (_I1, _i8, _i8),
@@ -1647,7 +1665,7 @@ def signature(sigs: dict, name: str, gid) -> tuple:
 #: this process and a helper process by these
 DIRECT_KERNELS = {f"{__name__}:{k}": c for k, c in (
     ("evaluate", 8.0), ("chart_data", 3.5), ("curve_states", 1.5), ("clearance_grid", 1.0),
-    ("retract", 0.8), ("_assemble_banded_chunks", 0.6), ("assemble_gradient", 0.3),
+    ("retract", 0.8), ("difference", 0.4), ("_assemble_banded_chunks", 0.6), ("assemble_gradient", 0.3),
     ("band_cholesky", 0.3), ("band_solve", 0.3), ("_await_chunks", 0.1),
     ("_await_job", 0.1))}
 

@@ -91,6 +91,10 @@ def test_group_kernels_match_numpy(name):
         # the SE(3) bracket is Pinocchio's Motion.cross
         if name == "se3":
             np.testing.assert_allclose(br, pin.Motion(u).cross(pin.Motion(w)).vector, atol=1e-14)
+    # the stacked difference (the geodesic guess's waypoint logs)
+    X0 = space.random(rng, (7,), scale=0.9)
+    X1 = space.random(rng, (7,), scale=0.9)
+    np.testing.assert_allclose(compiled.difference(space, X0, X1), space.difference(X0, X1), atol=1e-12)
 
 
 @pytest.mark.parametrize("name", sorted(SPACES))
