@@ -54,8 +54,6 @@ MIN_SPACING = 1e-6
 MAX_REFINED = 20000
 
 
-
-
 def _basis_maxima() -> tuple[np.ndarray, np.ndarray]:
     """max over τ ∈ [0, 1] of |B'_j| and |B_j| at h = 1 for the data (v0, a0, p1, v1, a1)
     (p0 = 0 in the chart), on a fine grid, 1 % added for the grid."""
@@ -263,9 +261,13 @@ class Trajectory:
                 L = rate.max(axis=2)
                 Lp = np.pad(L, ((0, 0), (1, 1)), mode="edge")
                 L = SLOPE_SAFETY * np.maximum(L, np.maximum(Lp[:, :-2], Lp[:, 2:]))
+            def unproven(ca, cb, L, dt):
+                """Sub-intervals whose lower bound (c_a + c_b)/2 − L·Δt/2 is not positive,
+                both ends clear."""
+                return (0.5 * (ca + cb) - 0.5 * L * dt <= 0) & (ca > 0) & (cb > 0)
+
             # sub-intervals (obstacle, interval, t_a, t_b, c_a, c_b) whose bound is not positive
-            j, m, k = np.nonzero((0.5 * (c[..., :-1] + c[..., 1:]) - 0.5 * L[..., None] * (self.mesh.h[None, :, None] / n)
-                                  <= 0) & (c[..., :-1] > 0) & (c[..., 1:] > 0))
+            j, m, k = np.nonzero(unproven(c[..., :-1], c[..., 1:], L[..., None], self.mesh.h[None, :, None] / n))
             ta, tb = t[m, k], t[m, k + 1]
             ca, cb = c[j, m, k], c[j, m, k + 1]
             while 0 < j.size <= MAX_REFINED and np.min(tb - ta) > MIN_SPACING:
@@ -280,8 +282,7 @@ class Trajectory:
                 j2 = np.concatenate([j, j]); m2 = np.concatenate([m, m])
                 ta2 = np.concatenate([ta, tm]); tb2 = np.concatenate([tm, tb])
                 ca2 = np.concatenate([ca, cm]); cb2 = np.concatenate([cm, cb])
-                keep = ((0.5 * (ca2 + cb2) - 0.5 * L[j2, m2] * (tb2 - ta2) <= 0) & (ca2 > 0) & (cb2 > 0)
-                        & (per[j2, m2] > 0))
+                keep = unproven(ca2, cb2, L[j2, m2], tb2 - ta2) & (per[j2, m2] > 0)
                 j, m, ta, tb, ca, cb = j2[keep], m2[keep], ta2[keep], tb2[keep], ca2[keep], cb2[keep]
         cache[n] = per
         return per
