@@ -713,10 +713,27 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
             X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
     X, V, A, info, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose, ev=ev0)
     traj = Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
-    for _ in range(REFINEMENTS if problem.obstacles else 0):
-        # between-sample safety: where the curve dips into an obstacle between quadrature
-        # points, split those intervals (and their neighbours) in four and solve again
-        # from the current solution (pushed out where it is inside an obstacle)
+    if problem.obstacles:
+        mesh, traj = _refined_where_dipping(problem, mesh, traj, W, tol, max_iter, verbose, repair_args)
+    info = traj.info
+    info.solve_time = time.perf_counter() - t_start
+    diag = SolverDiagnostics("direct", info.iterations, info.residual, info.cost_history)
+    if not info.converged:
+        diag.message = "not converged"
+        raise SolverError("direct method did not converge", diag)
+    return traj
+
+
+def _refined_where_dipping(problem: Problem, mesh: Mesh, traj: Trajectory, W, tol: float, max_iter: int,
+                           verbose: bool = False, repair_args=None, label: str = "direct"):
+    """Between-sample safety: up to :data:`REFINEMENTS` rounds in which the intervals
+    where ``traj`` dips into an obstacle between its quadrature points (and their
+    neighbours) are split in four and the level is solved again from the current
+    solution (pushed out where it is inside an obstacle). Returns (mesh, trajectory);
+    the trajectory's info sums the rounds' iterations, with ``refined_intervals`` in its
+    notes. Raises SolverError as :func:`_gauss_newton` does."""
+    info = traj.info
+    for _ in range(REFINEMENTS):
         bad = dipping_intervals(problem, traj)
         if bad.size == 0:
             break
@@ -726,30 +743,44 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
         if not _clear(problem, mesh, X, V, A):
             pushed = _pushed_resample(problem, mesh, X, V, A)
             X, V, A = pushed if pushed is not None else _repair(problem, mesh, X, V, A, repair_args)
-        X, V, A, more, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose)
+        X, V, A, more, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose,
+                                          label=label)
         more.iterations += info.iterations
         more.cost_history = info.cost_history + more.cost_history
         more.notes["refined_intervals"] = info.notes.get("refined_intervals", 0) + int(bad.size)
         info = more
         traj = Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
-    info.solve_time = time.perf_counter() - t_start
-    diag = SolverDiagnostics("direct", info.iterations, info.residual, info.cost_history)
-    if not info.converged:
-        diag.message = "not converged"
-        raise SolverError("direct method did not converge", diag)
-    return traj
+    return mesh, traj
 
 
 def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, max_iter, repair_args=None,
               gauss_newton_slow: bool = False):
     """Nodal data on ``mesh`` resampled from the solution on ``coarse``, with its
     evaluation (gradient and the matrix :func:`_first_matrix` picks: the next solve starts
-    from it); where the resampled curve is not clear of the obstacles, that curve pushed
-    clear (:func:`_pushed_resample`), or if that fails the geodesic / repaired data."""
-    X, V, A = _from_guess(problem, mesh, Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev), W)
+    from it); where the resampled curve is not clear of the obstacles (the coarse curve
+    dips into one between its quadrature points), the coarse level refined where it dips
+    and solved again (:func:`_refined_where_dipping`, resampled if that solution is clear
+    between its samples and its resampling on the fine grid), else the resampled curve
+    pushed clear (:func:`_pushed_resample`), or if that fails the geodesic / repaired data.
+    (The pushed start was measured 20× above the solution's J on a random SE(3) problem,
+    benchmarks/results/stress.md.)"""
+    coarse_traj = Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev)
+    X, V, A = _from_guess(problem, mesh, coarse_traj, W)
     ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh, gauss_newton_slow))
     if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
-        # the coarse curve is clear at its own quadrature points, not between them
+        # the coarse curve is clear at its own quadrature points, not between them: the
+        # coarse level refined where it dips and solved again (a solution clear between
+        # its samples, which the resampling keeps), else the resampled curve pushed clear
+        try:
+            _, refined = _refined_where_dipping(problem, coarse, coarse_traj, W, COARSE_TOL, max_iter,
+                                               repair_args=repair_args, label="direct/coarse")
+        except SolverError:
+            refined = None
+        if refined is not None and refined is not coarse_traj and dipping_intervals(problem, refined).size == 0:
+            Xr, Vr, Ar = _from_guess(problem, mesh, refined, W)
+            ev = _evaluate(problem, mesh, Xr, Vr, Ar, True, _first_matrix(problem, mesh, gauss_newton_slow))
+            if ev.feasible and _clear_grid(problem, mesh, Xr, Vr, Ar, ev.chart):
+                return Xr, Vr, Ar, ev
         pushed = _pushed_resample(problem, mesh, X, V, A, checked=False)
         if pushed is not None:
             Xp, Vp, Ap = pushed

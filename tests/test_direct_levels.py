@@ -164,3 +164,32 @@ def test_j_stationary_stops_a_tail_that_no_longer_lowers_j(monkeypatch):
     assert abs(traj.cost - ref.cost) < 1e-9 * ref.cost
     plain = solve_direct(base, dt=0.05, tol=1e-300, max_iter=400)
     assert plain.info.notes.get("stopped") != "J stationary"
+
+
+def test_transfer_refines_a_coarse_solution_that_dips_between_its_samples(monkeypatch):
+    """Where the coarse level's curve dips into an obstacle between its quadrature points,
+    the ladder refines the coarse level there and solves it again before resampling it on
+    the fine mesh, instead of pushing the resampled curve out. On this dense SE(2) scene
+    (seed 172 of the clutter generator) the pushed start cost the last level 51 iterations
+    and ended 3e-4 higher in J (597.298 against 597.122); on SE(3) seed 2455 it started at
+    J = 3349 against 174.5 and needed 136 iterations."""
+    from planner import direct
+    from random_problems import se2_clutter_problem
+
+    calls = []
+    orig = direct._refined_where_dipping
+
+    def spy(problem, mesh, traj, *a, **k):
+        out = orig(problem, mesh, traj, *a, **k)
+        calls.append((k.get("label"), out[1] is not traj))
+        return out
+
+    monkeypatch.setattr(direct, "_refined_where_dipping", spy)
+    p = se2_clutter_problem(172)
+    tr = planner.solve(p, dt=0.02)
+    assert ("direct/coarse", True) in calls  # the coarse level was refined and solved again
+    assert tr.info.cost_history[0] < (1 + 1e-3) * tr.cost  # the last level started from it
+    assert tr.info.iterations <= 15
+    assert abs(tr.cost - 597.1218480) < 1e-5 * tr.cost
+    t = np.linspace(tr.t0, tr.tf, int(1000 * (tr.tf - tr.t0)) + 1)
+    assert np.min(tr.clearance_profile(t)) > 0
