@@ -760,8 +760,9 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
     from it); where the resampled curve is not clear of the obstacles (the coarse curve
     dips into one between its quadrature points), the coarse level refined where it dips
     and solved again (:func:`_refined_where_dipping`, resampled if that solution is clear
-    between its samples and its resampling on the fine grid), else the resampled curve
-    pushed clear (:func:`_pushed_resample`), or if that fails the geodesic / repaired data.
+    between its samples and its resampling on the fine grid; not on a space with its own
+    ``resample_repair``, a robot's), else the resampled curve pushed clear
+    (:func:`_pushed_resample`), or if that fails the geodesic / repaired data.
     (The pushed start was measured 20× above the solution's J on a random SE(3) problem,
     benchmarks/results/stress.md.)"""
     coarse_traj = Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev)
@@ -771,11 +772,14 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
         # the coarse curve is clear at its own quadrature points, not between them: the
         # coarse level refined where it dips and solved again (a solution clear between
         # its samples, which the resampling keeps), else the resampled curve pushed clear
-        try:
-            _, refined = _refined_where_dipping(problem, coarse, coarse_traj, W, COARSE_TOL, max_iter,
-                                               repair_args=repair_args, label="direct/coarse")
-        except SolverError:
-            refined = None
+        # (a space with its own resample repair, a robot's, goes to that at once)
+        refined = None
+        if problem.space.resample_repair is None:
+            try:
+                _, refined = _refined_where_dipping(problem, coarse, coarse_traj, W, COARSE_TOL, max_iter,
+                                                   repair_args=repair_args, label="direct/coarse")
+            except SolverError:
+                refined = None
         if refined is not None and refined is not coarse_traj and dipping_intervals(problem, refined).size == 0:
             Xr, Vr, Ar = _from_guess(problem, mesh, refined, W)
             ev = _evaluate(problem, mesh, Xr, Vr, Ar, True, _first_matrix(problem, mesh, gauss_newton_slow))
