@@ -54,8 +54,15 @@ def assemble_banded(hess: np.ndarray, free: np.ndarray, damping: float, ab: np.n
 
 
 def band_cholesky(ab: np.ndarray, b: int) -> tuple[np.ndarray, int]:
-    """LAPACK's dpbtrf on the lower band ``ab`` (in place where it can be): (factor, info)."""
+    """LAPACK's dpbtrf on the lower band ``ab`` (in place where it can be): (factor, info).
+    A factor with a NaN (or non-positive) diagonal entry is reported as not positive
+    definite, info = its 1-based index, as the kernel does (dpbtrf itself returns 0 for a
+    matrix with NaN entries)."""
     cb, info = dpbtrf(ab, lower=1, overwrite_ab=1)
+    if info == 0:
+        bad = ~(cb[0] > 0)
+        if bad.any():
+            info = int(np.argmax(bad)) + 1
     return cb, int(info)
 
 

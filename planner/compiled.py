@@ -283,6 +283,8 @@ def band_solve(cb: np.ndarray, b: int, rhs: np.ndarray) -> np.ndarray:
     :func:`planner.kernels.band_solve` (compiled) or LAPACK's dpbtrs. Either factor
     serves either solve (the same lower band layout, with exact zeros outside H's
     blocks)."""
+    if rhs.shape != (cb.shape[1],):
+        raise ValueError(f"band_solve: right-hand side {rhs.shape} for a matrix of order {cb.shape[1]}")
     if enabled() and _shared_available():
         x = np.array(rhs, dtype=np.float64)
         kernels.band_solve(cb if cb.flags.f_contiguous else np.asfortranarray(cb), int(b), x)
@@ -622,6 +624,8 @@ def curve_states(space, mesh, X, V, A, chart, t: np.ndarray):
 
 def difference(space, X0: np.ndarray, X1: np.ndarray) -> np.ndarray:
     """Compiled ``space.difference(X0, X1)`` = Log(X0⁻¹ X1) for stacks of points (K, …)."""
+    if np.shape(X0) != np.shape(X1):
+        raise ValueError(f"difference: stacks of shapes {np.shape(X0)} and {np.shape(X1)}")
     k = space_constants(space)
     _use(k)
     A = flat_points(X0)

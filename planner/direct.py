@@ -59,6 +59,11 @@ from .trajectory import SolverInfo, Trajectory
 
 #: rounds of local mesh refinement where a converged curve dips between quadrature points
 REFINEMENTS = 3
+#: the transfer takes a coarse level refined where it dipped only if J rose by at most this
+#: fraction: a larger rise is another way round the obstacles (on random SE(2) clutter the
+#: rejected ones rose by 92 % and 108 %, the kept ones by at most 6 %; the push-out keeps
+#: the coarse solution's sides)
+REFINED_RISE = 0.1
 #: Levenberg–Marquardt shift μ of the Jacobi-scaled matrix (H + μ|diag H|): its floor, and
 #: its first value when the banded Cholesky fails or a step is shortened
 MU_MIN = 1e-12
@@ -761,7 +766,8 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
     dips into one between its quadrature points), the coarse level refined where it dips
     and solved again (:func:`_refined_where_dipping`, resampled if that solution is clear
     between its samples and its resampling on the fine grid; not on a space with its own
-    ``resample_repair``, a robot's), else the resampled curve pushed clear
+    ``resample_repair``, a robot's; not where J rose by more than :data:`REFINED_RISE`),
+    else the resampled curve pushed clear
     (:func:`_pushed_resample`), or if that fails the geodesic / repaired data.
     (The pushed start was measured 20× above the solution's J on a random SE(3) problem,
     benchmarks/results/stress.md.)"""
@@ -780,7 +786,8 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
                                                    repair_args=repair_args, label="direct/coarse")
             except SolverError:
                 refined = None
-        if refined is not None and refined is not coarse_traj and dipping_intervals(problem, refined).size == 0:
+        if (refined is not None and refined is not coarse_traj and refined.cost <= (1 + REFINED_RISE) * coarse_traj.cost
+                and dipping_intervals(problem, refined).size == 0):
             Xr, Vr, Ar = _from_guess(problem, mesh, refined, W)
             ev = _evaluate(problem, mesh, Xr, Vr, Ar, True, _first_matrix(problem, mesh, gauss_newton_slow))
             if ev.feasible and _clear_grid(problem, mesh, Xr, Vr, Ar, ev.chart):

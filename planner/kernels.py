@@ -1497,12 +1497,14 @@ def band_cholesky(ab, b):
     block-tridiagonal matrix H (blocks b × b) in LAPACK's lower band storage
     ab[d, c] = H[c + d, c], d < 2b (Fortran-ordered, as :func:`assemble_banded` writes it).
     Returns 0, or j + 1 where the leading minor of order j + 1 is not positive definite
-    (LAPACK's ``info``; ab is then partly overwritten).
+    (LAPACK's ``info``; ab is then partly overwritten); a NaN pivot counts as not positive
+    (dpbtrf returns 0 on NaN entries; :func:`planner.banded.band_cholesky` checks).
 
     L is block lower bidiagonal (no fill-in outside H's blocks), so column j, at offset
     o = j mod b in its block, has its nonzeros in rows j … j + 2b − 1 − o, through the end
-    of the next block. The right-looking column algorithm updates only those: about 60 %
-    of LAPACK's dpbtrf, whose band covers 2b − 1 rows below every diagonal entry, and the
+    of the next block. The right-looking column algorithm updates only those (60 % of
+    LAPACK's dpbtrf's multiply-adds at b = 18, SE(3); 69 % at b = 3; dpbtrf's band covers
+    2b − 1 rows below every diagonal entry), and the
     rank-one updates run along contiguous columns (index expressions that are non-negative
     by construction, so the loops vectorise). Rounding differs from dpbtrf's (another
     order of the same sums)."""

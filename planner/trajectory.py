@@ -261,10 +261,11 @@ class Trajectory:
                 L = rate.max(axis=2)
                 Lp = np.pad(L, ((0, 0), (1, 1)), mode="edge")
                 L = SLOPE_SAFETY * np.maximum(L, np.maximum(Lp[:, :-2], Lp[:, 2:]))
-            def unproven(ca, cb, L, dt):
-                """Sub-intervals whose lower bound (c_a + c_b)/2 − L·Δt/2 is not positive,
-                both ends clear."""
-                return (0.5 * (ca + cb) - 0.5 * L * dt <= 0) & (ca > 0) & (cb > 0)
+
+            def unproven(ca, cb, slope, dt):
+                """Sub-intervals whose lower bound (c_a + c_b)/2 − slope·Δt/2 is not
+                positive, both ends clear."""
+                return (0.5 * (ca + cb) - 0.5 * slope * dt <= 0) & (ca > 0) & (cb > 0)
 
             # sub-intervals (obstacle, interval, t_a, t_b, c_a, c_b) whose bound is not positive
             j, m, k = np.nonzero(unproven(c[..., :-1], c[..., 1:], L[..., None], self.mesh.h[None, :, None] / n))

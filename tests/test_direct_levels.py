@@ -193,3 +193,38 @@ def test_transfer_refines_a_coarse_solution_that_dips_between_its_samples(monkey
     assert abs(tr.cost - 597.1218480) < 1e-5 * tr.cost
     t = np.linspace(tr.t0, tr.tf, int(1000 * (tr.tf - tr.t0)) + 1)
     assert np.min(tr.clearance_profile(t)) > 0
+
+
+def test_transfer_keeps_the_push_out_where_the_refined_level_goes_another_way(monkeypatch):
+    """A refined coarse level whose J rose by more than REFINED_RISE went round the
+    obstacles another way (SE(2) clutter seed 902: 43.83 → 84.10): the transfer keeps the
+    pushed resample, which stays on the coarse solution's sides (J = 43.7989 against
+    83.956 had the refined level been taken). A space with its own resample repair (a
+    robot's) never refines the coarse level."""
+    from planner import direct
+    from random_problems import se2_clutter_problem
+
+    p = se2_clutter_problem(902)
+    tr = planner.solve(p, dt=0.02)
+    assert abs(tr.cost - 43.798886) < 1e-5 * tr.cost
+
+    calls = []
+    orig = direct._refined_where_dipping
+
+    def spy(*a, **k):
+        calls.append(k.get("label"))
+        return orig(*a, **k)
+
+    monkeypatch.setattr(direct, "_refined_where_dipping", spy)
+    planner.solve(p, dt=0.02)
+    assert "direct/coarse" in calls  # (this problem's transfer does try the refinement)
+
+    class Repaired(planner.SE2):
+        # a repair that gives up: the transfer then starts anew, as for a robot whose push fails
+        resample_repair = staticmethod(lambda problem, mesh, X, V, A: None)
+
+    q = planner.Problem(Repaired(p.space.mass, p.space.inertia_scalar), p.times, p.waypoints, p.v0, p.vT,
+                        sigma=p.sigma, obstacles=p.obstacles)
+    calls.clear()
+    planner.solve(q, dt=0.02)
+    assert "direct/coarse" not in calls
