@@ -719,7 +719,7 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
     X, V, A, info, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose, ev=ev0)
     traj = Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
     if problem.obstacles:
-        mesh, traj = _refined_where_dipping(problem, mesh, traj, W, tol, max_iter, verbose, repair_args)
+        traj = _refined_where_dipping(problem, mesh, traj, W, tol, max_iter, verbose, repair_args)
     info = traj.info
     info.solve_time = time.perf_counter() - t_start
     diag = SolverDiagnostics("direct", info.iterations, info.residual, info.cost_history)
@@ -734,9 +734,10 @@ def _refined_where_dipping(problem: Problem, mesh: Mesh, traj: Trajectory, W, to
     """Between-sample safety: up to :data:`REFINEMENTS` rounds in which the intervals
     where ``traj`` dips into an obstacle between its quadrature points (and their
     neighbours) are split in four and the level is solved again from the current
-    solution (pushed out where it is inside an obstacle). Returns (mesh, trajectory);
-    the trajectory's info sums the rounds' iterations, with ``refined_intervals`` in its
-    notes. Raises SolverError as :func:`_gauss_newton` does."""
+    solution (pushed out where it is inside an obstacle). Returns the trajectory (on its
+    refined mesh, ``traj.mesh``); its info sums the rounds' iterations, with
+    ``refined_intervals`` in its notes. Raises SolverError as :func:`_gauss_newton`
+    does."""
     info = traj.info
     for _ in range(REFINEMENTS):
         bad = dipping_intervals(problem, traj)
@@ -755,7 +756,7 @@ def _refined_where_dipping(problem: Problem, mesh: Mesh, traj: Trajectory, W, to
         more.notes["refined_intervals"] = info.notes.get("refined_intervals", 0) + int(bad.size)
         info = more
         traj = Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
-    return mesh, traj
+    return traj
 
 
 def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, max_iter, repair_args=None,
@@ -771,35 +772,42 @@ def _transfer(problem, coarse: Mesh, mesh: Mesh, X, V, A, ev, W, log_segments, m
     (:func:`_pushed_resample`), or if that fails the geodesic / repaired data.
     (The pushed start was measured 20× above the solution's J on a random SE(3) problem,
     benchmarks/results/stress.md.)"""
+    first = _first_matrix(problem, mesh, gauss_newton_slow)
+
+    def evaluated_if_clear(X, V, A):
+        """(X, V, A, their evaluation on ``mesh``), or None where that curve touches an
+        obstacle at the quadrature points or on the fine grid."""
+        ev = _evaluate(problem, mesh, X, V, A, True, first)
+        if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
+            return None
+        return X, V, A, ev
+
     coarse_traj = Trajectory._from_evaluation(problem, coarse, X, V, A, None, ev)
     X, V, A = _from_guess(problem, mesh, coarse_traj, W)
-    ev = _evaluate(problem, mesh, X, V, A, True, _first_matrix(problem, mesh, gauss_newton_slow))
-    if problem.obstacles and not (ev.feasible and _clear_grid(problem, mesh, X, V, A, ev.chart)):
-        # the coarse curve is clear at its own quadrature points, not between them: the
-        # coarse level refined where it dips and solved again (a solution clear between
-        # its samples, which the resampling keeps), else the resampled curve pushed clear
-        # (a space with its own resample repair, a robot's, goes to that at once)
-        refined = None
-        if problem.space.resample_repair is None:
-            try:
-                _, refined = _refined_where_dipping(problem, coarse, coarse_traj, W, COARSE_TOL, max_iter,
-                                                   repair_args=repair_args, label="direct/coarse")
-            except SolverError:
-                refined = None
-        if (refined is not None and refined is not coarse_traj and refined.cost <= (1 + REFINED_RISE) * coarse_traj.cost
+    out = evaluated_if_clear(X, V, A)
+    if out is not None:
+        return out
+    # the coarse curve is clear at its own quadrature points, not between them: the coarse
+    # level refined where it dips and solved again (a solution clear between its samples,
+    # which the resampling keeps), else the resampled curve pushed clear (a space with its
+    # own resample repair, a robot's, goes to that at once)
+    if problem.space.resample_repair is None:
+        try:
+            refined = _refined_where_dipping(problem, coarse, coarse_traj, W, COARSE_TOL, max_iter,
+                                             repair_args=repair_args, label="direct/coarse")
+        except SolverError:
+            refined = coarse_traj
+        if (refined is not coarse_traj and refined.cost <= (1 + REFINED_RISE) * coarse_traj.cost
                 and dipping_intervals(problem, refined).size == 0):
-            Xr, Vr, Ar = _from_guess(problem, mesh, refined, W)
-            ev = _evaluate(problem, mesh, Xr, Vr, Ar, True, _first_matrix(problem, mesh, gauss_newton_slow))
-            if ev.feasible and _clear_grid(problem, mesh, Xr, Vr, Ar, ev.chart):
-                return Xr, Vr, Ar, ev
-        pushed = _pushed_resample(problem, mesh, X, V, A, checked=False)
-        if pushed is not None:
-            Xp, Vp, Ap = pushed
-            ev = _evaluate(problem, mesh, Xp, Vp, Ap, True, _first_matrix(problem, mesh, gauss_newton_slow))
-            if ev.feasible and _clear_grid(problem, mesh, Xp, Vp, Ap, ev.chart):  # (the check, on this evaluation)
-                return Xp, Vp, Ap, ev
-        return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
-    return X, V, A, ev
+            out = evaluated_if_clear(*_from_guess(problem, mesh, refined, W))
+            if out is not None:
+                return out
+    pushed = _pushed_resample(problem, mesh, X, V, A, checked=False)
+    if pushed is not None:
+        out = evaluated_if_clear(*pushed)  # (the check, on this evaluation)
+        if out is not None:
+            return out
+    return _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
 
 
 def _pushed_resample(problem: Problem, mesh: Mesh, X, V, A, checked: bool = True):

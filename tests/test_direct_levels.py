@@ -181,7 +181,7 @@ def test_transfer_refines_a_coarse_solution_that_dips_between_its_samples(monkey
 
     def spy(problem, mesh, traj, *a, **k):
         out = orig(problem, mesh, traj, *a, **k)
-        calls.append((k.get("label"), out[1] is not traj))
+        calls.append((k.get("label"), out is not traj))
         return out
 
     monkeypatch.setattr(direct, "_refined_where_dipping", spy)
