@@ -1814,6 +1814,23 @@ def _split(missing, costs):
     return own, theirs
 
 
+#: the first lines of a background build's processes: they yield the CPU to everything
+#: else the user runs. ``os.nice(10)`` alone does not do it where Linux groups the
+#: scheduling by session (autogroup, ``/proc/sys/kernel/sched_autogroup_enabled``, on by
+#: default in many distributions): a detached process starts a session of its own, whose
+#: group then gets as much CPU as the user's whole session, whatever its nice value (six
+#: niced builds made a foreground loop 4.8× slower on 2 cores). Writing the nice value to
+#: ``/proc/self/autogroup`` lowers the weight of the build's own group (its session holds
+#: only the build); without autogroup the file is absent and the nice value acts alone.
+YIELD_CODE = ("if hasattr(os, 'nice'):\n"
+              "    os.nice(10)\n"
+              "try:\n"
+              "    with open('/proc/self/autogroup', 'w') as _f:\n"
+              "        _f.write('10')\n"
+              "except OSError:\n"
+              "    pass\n")
+
+
 def _start_child(keys, detached: bool = False, lock_fd=None, log=None):
     """A helper process compiling ``keys`` into the disk cache, or None. It imports this
     module without the package's ``__init__`` (numba and the few modules the kernels
@@ -1825,7 +1842,7 @@ def _start_child(keys, detached: bool = False, lock_fd=None, log=None):
         return None
     package = __name__.rpartition(".")[0]
     code = ("import os, sys, types\n"
-            + ("os.nice(10)\n" if detached and hasattr(os, "nice") else "")  # a build yields to the solves
+            + (YIELD_CODE if detached else "")  # a build yields to the solves
             + f"pkg = types.ModuleType({package!r})\n"
             "pkg.__path__ = [sys.argv[1]]\n"
             f"sys.modules[{package!r}] = pkg\n"

@@ -2,6 +2,8 @@
 group operations, the discrete energy with its gradient and Gauss–Newton matrix, the
 update on the group, the clearance grid, the banded assembly and its Cholesky factor."""
 
+import os
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -457,3 +459,42 @@ def test_helper_process_fills_the_disk_cache(tmp_path, monkeypatch):
     proc = kernels._start_child(["planner.kernels:assemble_gradient@3"])
     assert proc is not None and proc.wait(timeout=300) == 0
     assert list(tmp_path.rglob("kernels.assemble_gradient-*.nbi"))
+
+
+def _autogroup_nice(pid: int) -> int | None:
+    """The nice value of process ``pid``'s scheduling autogroup, None without autogroup."""
+    try:
+        if open("/proc/sys/kernel/sched_autogroup_enabled").read().strip() != "1":
+            return None
+        return int(open(f"/proc/{pid}/autogroup").read().split("nice")[1])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def test_background_build_processes_yield_the_cpu(tmp_path, monkeypatch):
+    """A background build's process (detached: a session of its own) runs at nice + 10,
+    and where Linux schedules by session (autogroup) its session's group is niced too:
+    else it would get as much CPU as the user's whole session (measured: six such builds
+    made a foreground loop 4.8× slower on 2 cores)."""
+    import time
+
+    if not hasattr(os, "getpriority"):
+        pytest.skip("no process priorities here")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    proc = kernels._start_child(["planner.kernels:assemble_gradient@3"], detached=True)
+    assert proc is not None
+    try:
+        prio = group = None
+        t0 = time.monotonic()
+        while proc.poll() is None and time.monotonic() - t0 < 30:
+            prio = os.getpriority(os.PRIO_PROCESS, proc.pid)
+            group = _autogroup_nice(proc.pid)
+            if prio == min(base + 10, 19) and group in (None, 10):
+                break
+            time.sleep(0.02)
+        assert prio == min(base + 10, 19), prio
+        if _autogroup_nice(os.getpid()) is not None:  # autogroup on: the build's group niced
+            assert group == 10, group
+    finally:
+        proc.wait(timeout=300)
