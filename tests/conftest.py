@@ -38,13 +38,26 @@ def rng():
     return np.random.default_rng(12345)
 
 
+def _e2e(items):
+    return [it for it in items if it.name == "test_first_use_builds_in_the_background"]
+
+
+def _xdist_worker() -> bool:
+    """Whether this process is one of pytest-xdist's workers (the README's test command
+    runs two: ``-n 2`` in pyproject.toml)."""
+    return "PYTEST_XDIST_WORKER" in os.environ
+
+
 def pytest_collection_finish(session):
-    """The background-build test (tests/test_background_build.py) runs last, its first
-    process started now: its build compiles beside the other tests. The builds of this
-    session's kernels start now too (:func:`_build_all`, in a thread of its own)."""
-    e2e = [it for it in session.items if it.name == "test_first_use_builds_in_the_background"]
-    if e2e and e2e[0].module.first_use_possible():
-        session.items[:] = [it for it in session.items if it not in e2e] + e2e
+    """In a single process, the background-build test (tests/test_background_build.py)
+    runs last (:func:`pytest_collection_modifyitems`) and its first process starts now:
+    its build compiles beside the other tests. With xdist's workers it runs first and
+    starts that process itself, blocking one worker while the other runs the kernel-free
+    tests (a process started here would belong to one worker, and the test may run on the
+    other). The builds of this session's kernels start now too (:func:`_build_all`, in a
+    thread of its own; with two workers, the second finds them running)."""
+    e2e = _e2e(session.items)
+    if e2e and not _xdist_worker() and e2e[0].module.first_use_possible():
         e2e[0].module.FirstUse.start()
     import threading
 
@@ -63,8 +76,9 @@ _BUILDER: list = []
 
 def pytest_runtest_setup(item):
     """The background-build tests patch planner.kernels' build functions: the suite's
-    builds are done before they run."""
-    if item.module.__name__ == "test_background_build" and _BUILDER:
+    builds are done before they run (not the end-to-end one: its processes have a cache
+    of their own)."""
+    if item.module.__name__ == "test_background_build" and _BUILDER and not _e2e([item]):
         _BUILDER[0].join()
 
 
@@ -90,9 +104,14 @@ KERNEL_FREE = frozenset({
 
 
 def pytest_collection_modifyitems(session, config, items):
-    """The kernel-free modules first (in their collected order), then the rest."""
-    items[:] = ([it for it in items if it.module.__name__ in KERNEL_FREE]
-                + [it for it in items if it.module.__name__ not in KERNEL_FREE])
+    """The kernel-free modules first (in their collected order), then the rest; the
+    background-build test last in a single process, first with xdist's workers (see
+    :func:`pytest_collection_finish`)."""
+    e2e = _e2e(items)
+    rest = [it for it in items if it not in e2e]
+    ordered = ([it for it in rest if it.module.__name__ in KERNEL_FREE]
+               + [it for it in rest if it.module.__name__ not in KERNEL_FREE])
+    items[:] = e2e + ordered if _xdist_worker() else ordered + e2e
 
 
 def _build_all():

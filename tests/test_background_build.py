@@ -58,9 +58,11 @@ def first_use_possible() -> bool:
 
 
 class FirstUse:
-    """The end-to-end test's first process, in an empty cache of its own. tests/conftest.py
-    starts it once the session's tests are collected and runs the test last, so that its
-    background build (niced) compiles beside the rest of the suite instead of before it."""
+    """The end-to-end test's first process, in an empty cache of its own, so that its
+    background build (niced) compiles beside the rest of the suite instead of before it:
+    in a single process tests/conftest.py starts it once the session's tests are
+    collected and runs the test last; with xdist's workers the test runs first and starts
+    it itself."""
 
     proc = None
     cache = None
