@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -40,15 +41,21 @@ def foreground(n: int = 20_000_000) -> tuple[float, float]:
     return time.perf_counter() - t0, time.process_time() - c0
 
 
-def build_processes() -> list[int]:
-    """Process ids of the background builds running now (Linux: /proc)."""
+def build_processes(cache: str | None = None) -> list[int]:
+    """Process ids of the background builds running now (Linux: /proc); with ``cache``,
+    only those compiling into that numba cache (this benchmark's own)."""
     out = []
-    for pid in os.listdir("/proc"):
+    for pid in os.listdir("/proc") if os.path.isdir("/proc") else []:
         if pid.isdigit():
             try:
                 with open(f"/proc/{pid}/cmdline", "rb") as f:
-                    if b"_compile_in_child" in f.read():
-                        out.append(int(pid))
+                    if b"_compile_in_child" not in f.read():
+                        continue
+                if cache is not None:
+                    with open(f"/proc/{pid}/environ", "rb") as f:
+                        if f"NUMBA_CACHE_DIR={cache}".encode() not in f.read().split(b"\0"):
+                            continue
+                out.append(int(pid))
             except OSError:
                 pass
     return out
@@ -76,19 +83,21 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory() as cache:
             env = {k: v for k, v in os.environ.items() if k != "PLANNER_COMPILE"}
             env["NUMBA_CACHE_DIR"] = cache
-            subprocess.run([sys.executable, "-c", FIRST_USE, *args.examples], env=env, check=True,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=600)
-            pids = build_processes()
-            w, c = foreground()
-            groups = sorted({autogroup_nice(p) for p in pids})
-            print(f"run {r + 1}: {len(pids)} build processes (autogroup nice {', '.join(groups) or '-'}): "
-                  f"wall {w:.2f} s, CPU {c:.2f} s, wall/CPU {w / c:.2f}")
-            for p in pids:  # the next run starts from an empty cache and no build
-                try:
-                    os.kill(p, 9)
-                except OSError:
-                    pass
-            time.sleep(1.0)
+            try:
+                subprocess.run([sys.executable, "-c", FIRST_USE, *args.examples], env=env, check=True,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=600)
+                pids = build_processes(cache)
+                w, c = foreground()
+                groups = sorted({autogroup_nice(p) for p in pids})
+                print(f"run {r + 1}: {len(pids)} build processes (autogroup nice {', '.join(groups) or '-'}): "
+                      f"wall {w:.2f} s, CPU {c:.2f} s, wall/CPU {w / c:.2f}")
+            finally:
+                for p in build_processes(cache):  # the next run starts from an empty cache, no build
+                    try:
+                        os.kill(p, signal.SIGKILL)
+                    except OSError:
+                        pass
+                time.sleep(1.0)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"load average {load:.1f}, {os.cpu_count()} cores")
     return 0

@@ -1818,17 +1818,37 @@ def _split(missing, costs):
 #: else the user runs. ``os.nice(10)`` alone does not do it where Linux groups the
 #: scheduling by session (autogroup, ``/proc/sys/kernel/sched_autogroup_enabled``, on by
 #: default in many distributions): a detached process starts a session of its own, whose
-#: group then gets as much CPU as the user's whole session, whatever its nice value (six
-#: niced builds made a foreground loop 4.8× slower on 2 cores). Writing the nice value to
-#: ``/proc/self/autogroup`` lowers the weight of the build's own group (its session holds
-#: only the build); without autogroup the file is absent and the nice value acts alone.
-YIELD_CODE = ("if hasattr(os, 'nice'):\n"
-              "    os.nice(10)\n"
-              "try:\n"
-              "    with open('/proc/self/autogroup', 'w') as _f:\n"
-              "        _f.write('10')\n"
-              "except OSError:\n"
-              "    pass\n")
+#: group then gets as much CPU as the user's whole session, whatever its nice value (a
+#: first use's 8 build processes made a foreground loop 4.6× slower on 2 cores:
+#: benchmarks/bench_build_yield.py). Writing the nice value to ``/proc/self/autogroup``
+#: lowers the weight of the build's own group (its session holds only the build). Without
+#: CAP_SYS_ADMIN the kernel takes one such write per 100 ms system-wide and refuses the
+#: others with EAGAIN, so a thread retries, jittered, for up to 10 s while the compile
+#: goes on. Where the kernel has no autogroup the file is absent; where autogroup is
+#: switched off the write changes nothing.
+YIELD_CODE = """\
+if hasattr(os, 'nice'):
+    os.nice(10)
+def _nice_autogroup():
+    import random, time
+    end = time.monotonic() + 10.0
+    while True:
+        try:
+            fd = os.open('/proc/self/autogroup', os.O_WRONLY)
+            try:
+                os.write(fd, b'10')
+            finally:
+                os.close(fd)
+            return
+        except BlockingIOError:
+            if time.monotonic() > end:
+                return
+            time.sleep(0.1 + 0.05 * random.random())
+        except OSError:
+            return
+import threading
+threading.Thread(target=_nice_autogroup, daemon=True).start()
+"""
 
 
 def _start_child(keys, detached: bool = False, lock_fd=None, log=None):

@@ -43,9 +43,9 @@ def _e2e(items):
 
 
 def _xdist_worker() -> bool:
-    """Whether this process is one of pytest-xdist's workers (the README's test command
-    runs two: ``-n 2`` in pyproject.toml)."""
-    return "PYTEST_XDIST_WORKER" in os.environ
+    """Whether this process is one of two or more pytest-xdist workers (the README's test
+    command runs two: ``-n 2`` in pyproject.toml); a lone worker runs like one process."""
+    return int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1
 
 
 def pytest_collection_finish(session):
@@ -83,13 +83,17 @@ def pytest_runtest_setup(item):
 
 
 def pytest_unconfigure(config):
+    import shutil
     import sys
 
     mod = sys.modules.get("test_background_build")
-    proc = getattr(getattr(mod, "FirstUse", None), "proc", None)
+    first = getattr(mod, "FirstUse", None)
+    proc = getattr(first, "proc", None)
     if proc is not None and proc.poll() is None:  # the session stopped before the test
         proc.kill()
         proc.wait()
+    if getattr(first, "cache", None):  # the first-use test's own numba cache
+        shutil.rmtree(first.cache, ignore_errors=True)
 
 
 #: test modules that call no group's compiled kernels (robots use the shared assembly

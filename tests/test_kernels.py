@@ -3,6 +3,9 @@ group operations, the discrete energy with its gradient and Gauss–Newton matri
 update on the group, the clearance grid, the banded assembly and its Cholesky factor."""
 
 import os
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pinocchio as pin
@@ -462,39 +465,71 @@ def test_helper_process_fills_the_disk_cache(tmp_path, monkeypatch):
 
 
 def _autogroup_nice(pid: int) -> int | None:
-    """The nice value of process ``pid``'s scheduling autogroup, None without autogroup."""
+    """The nice value of process ``pid``'s scheduling autogroup; None where autogroup is
+    off or the kernel has none."""
     try:
-        if open("/proc/sys/kernel/sched_autogroup_enabled").read().strip() != "1":
-            return None
-        return int(open(f"/proc/{pid}/autogroup").read().split("nice")[1])
+        with open("/proc/sys/kernel/sched_autogroup_enabled") as f:
+            if f.read().strip() != "1":
+                return None
+        with open(f"/proc/{pid}/autogroup") as f:
+            return int(f.read().split("nice")[1])
     except (OSError, IndexError, ValueError):
         return None
+
+
+def _poll(procs, ready, timeout: float):
+    """Poll until ready(proc) holds for every running process (or timeout [s])."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if all(p.poll() is None and ready(p) for p in procs):
+            return True
+        time.sleep(0.02)
+    return False
 
 
 def test_background_build_processes_yield_the_cpu(tmp_path, monkeypatch):
     """A background build's process (detached: a session of its own) runs at nice + 10,
     and where Linux schedules by session (autogroup) its session's group is niced too:
-    else it would get as much CPU as the user's whole session (measured: six such builds
-    made a foreground loop 4.8× slower on 2 cores)."""
-    import time
-
+    else it would get as much CPU as the user's whole session (benchmarks/bench_build_yield.py:
+    8 build processes made a foreground loop 4.6× slower on 2 cores)."""
     if not hasattr(os, "getpriority"):
         pytest.skip("no process priorities here")
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     base = os.getpriority(os.PRIO_PROCESS, 0)
-    proc = kernels._start_child(["planner.kernels:assemble_gradient@3"], detached=True)
-    assert proc is not None
+    procs = [kernels._start_child([f"planner.kernels:{k}@3"], detached=True)
+             for k in ("assemble_gradient", "band_solve")]  # two at once, as start_build starts them
+    assert all(p is not None for p in procs)
     try:
-        prio = group = None
-        t0 = time.monotonic()
-        while proc.poll() is None and time.monotonic() - t0 < 30:
-            prio = os.getpriority(os.PRIO_PROCESS, proc.pid)
-            group = _autogroup_nice(proc.pid)
-            if prio == min(base + 10, 19) and group in (None, 10):
-                break
-            time.sleep(0.02)
-        assert prio == min(base + 10, 19), prio
-        if _autogroup_nice(os.getpid()) is not None:  # autogroup on: the build's group niced
-            assert group == 10, group
+        assert _poll(procs, lambda p: os.getpriority(os.PRIO_PROCESS, p.pid) == min(base + 10, 19), 30)
+        if _autogroup_nice(procs[0].pid) is not None:
+            assert _poll(procs, lambda p: _autogroup_nice(p.pid) == 10, 30), [_autogroup_nice(p.pid) for p in procs]
     finally:
-        proc.wait(timeout=300)
+        for p in procs:
+            p.kill()
+            p.wait(timeout=60)
+
+
+def _without_sys_admin():  # pragma: no cover - runs in the child before exec
+    """Drop CAP_SYS_ADMIN from the capability bounding set (prctl PR_CAPBSET_DROP): a root
+    process then execs without it, as an ordinary user's would run."""
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(24, 21, 0, 0, 0)
+
+
+def test_autogroup_nice_is_retried_past_the_kernels_rate_limit():
+    """Without CAP_SYS_ADMIN the kernel takes one autogroup nice write per 100 ms system
+    wide (EAGAIN for the others): six build preambles started at once, as the suite's
+    builds start, all end up niced (the preamble retries in a thread)."""
+    if _autogroup_nice(os.getpid()) is None and _autogroup_nice(1) is None:
+        pytest.skip("no autogroup scheduling here")
+    code = "import os, time\n" + kernels.YIELD_CODE + "time.sleep(30)\n"
+    pre = _without_sys_admin if os.geteuid() == 0 else None
+    procs = [subprocess.Popen([sys.executable, "-c", code], start_new_session=True, preexec_fn=pre)
+             for _ in range(6)]
+    try:
+        assert _poll(procs, lambda p: _autogroup_nice(p.pid) == 10, 20), [_autogroup_nice(p.pid) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait(timeout=10)
