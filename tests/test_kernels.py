@@ -528,8 +528,17 @@ def test_autogroup_nice_is_retried_past_the_kernels_rate_limit():
     procs = [subprocess.Popen([sys.executable, "-c", code], start_new_session=True, preexec_fn=pre)
              for _ in range(6)]
     try:
+        if any(_has_sys_admin(p.pid) for p in procs):  # (the limit would not apply: nothing to test)
+            pytest.skip("cannot drop CAP_SYS_ADMIN here")
         assert _poll(procs, lambda p: _autogroup_nice(p.pid) == 10, 20), [_autogroup_nice(p.pid) for p in procs]
     finally:
         for p in procs:
             p.kill()
             p.wait(timeout=10)
+
+
+def _has_sys_admin(pid: int) -> bool:
+    """Whether process ``pid`` has CAP_SYS_ADMIN (bit 21 of CapEff in /proc/<pid>/status)."""
+    with open(f"/proc/{pid}/status") as f:
+        eff = next(line for line in f if line.startswith("CapEff:"))
+    return bool(int(eff.split()[1], 16) >> 21 & 1)
