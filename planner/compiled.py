@@ -588,6 +588,29 @@ def clearance(problem, mesh, X, V, A, samples_per_interval: int, chart) -> np.nd
     return np.min(mins, axis=0)
 
 
+def interval_clearance(problem, mesh, X, V, A, samples_per_interval: int, chart, intervals: np.ndarray) -> np.ndarray:
+    """The minimum signed clearance to each obstacle on each of the knot ``intervals``
+    (indices into the mesh's) over the grid ``samples_per_interval`` times finer than the
+    knots, shape (len(obstacles), len(intervals)): :func:`clearance`'s kernel on those
+    intervals' data, one chunk per interval."""
+    k = space_constants(problem.space)
+    _use(k)
+    ob = obstacle_arrays(problem)
+    tau = np.linspace(0.0, 1.0, samples_per_interval + 1)
+    B0 = _unit_basis(tau, 0)[0]
+    sel = np.asarray(intervals, dtype=np.intp)
+    nchunk = sel.size
+    mins = np.empty((nchunk, ob.count))
+    if nchunk == 0:
+        return mins.T
+    chart_sel = np.stack([c[sel] for c in chart], axis=1)
+    args = (*k.marks, flat_points(X)[sel], kernel_array(V)[sel], kernel_array(A)[sel], kernel_array(mesh.h)[sel],
+            chart_sel, B0, ob.centers, ob.radii, ob.sidx, ob.Qs, ob.rhos, ob.oidx, mins)
+    cost_us = nchunk * tau.size * max(1, ob.count) * kernels.COST_US["clearance sample"]
+    kernels.run_chunks(kernels.clearance_grid, nchunk, args, kernels.thread_count(cost_us))
+    return mins.T
+
+
 def retract(space, X, V, A, c, alpha: float):
     """Compiled :func:`planner.direct._retract`."""
     k = space_constants(space)

@@ -48,6 +48,7 @@ import time
 import numpy as np
 
 from . import compiled, kernels
+from .clearance_bound import proven_clear
 from .discretisation import Mesh, _evaluate, evaluate_curve, fine_clearance
 from .errors import ProblemError, SolverDiagnostics, SolverError
 from .groups import Euclidean
@@ -81,10 +82,20 @@ ALIGNED = 0.9
 #: the longest step a crawl doubles to, in units of the full step
 EXPAND_MAX = 1024.0
 #: J-stationary stop on spaces with a cost resolution (robots, :func:`_gauss_newton`): the
-#: pace of J over this many iterations, extrapolated over max_iter more, would lower J by
-#: less than this fraction of itself
+#: pace of J over STATIONARY_WINDOW iterations, extrapolated over STATIONARY_HORIZON more,
+#: would lower J by less than STATIONARY_REL of itself (the horizon: the iteration budget
+#: this rule was measured with, benchmarks/results/stress_robot.md)
 STATIONARY_WINDOW = 10
 STATIONARY_REL = 1e-6
+STATIONARY_HORIZON = 100
+#: the direct method's default iteration budget per level (a curved, nearly flat valley of
+#: J took 107 on one random SE(3) problem in 18,100, benchmarks/results/stress.md; the
+#: budget binds only where a level would otherwise end unconverged)
+MAX_ITER = 200
+#: the iteration budget of the stages whose solution only starts the next one (the coarse
+#: levels, their refinement and the obstacle-free start: ending unconverged there is no
+#: error); at most ``max_iter``
+STAGE_MAX_ITER = 100
 #: step tolerance of the ladder's coarse levels (their solutions only start the next level)
 COARSE_TOL = 1e-3
 #: step tolerance of the obstacle-free level: like a coarse level's, its solution only
@@ -304,7 +315,7 @@ def gauss_newton(
     V,
     A,
     tol: float = 1e-10,
-    max_iter: int = 100,
+    max_iter: int = MAX_ITER,
     verbose: bool = False,
     label: str = "direct",
 ):
@@ -314,7 +325,7 @@ def gauss_newton(
     return X, V, A, info
 
 
-def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False, label="direct", ev=None):
+def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=MAX_ITER, verbose=False, label="direct", ev=None):
     """:func:`gauss_newton`, also returning the :class:`CurveEvaluation` of the result;
     ``ev``: the evaluation of (X, V, A) with its gradient and matrix, if already made.
 
@@ -334,10 +345,10 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
     robot's GJK distances, not smooth where witness features switch), with obstacles,
     also when J is stationary: the model decrease of a full step is below that
     resolution, or J's pace over the last :data:`STATIONARY_WINDOW` iterations,
-    extrapolated over ``max_iter`` more, would lower it by less than
-    :data:`STATIONARY_REL` of itself, or (in the last :data:`STATIONARY_WINDOW`
-    iterations before ``max_iter``) the geometric tail of its contracting decreases
-    would (``info.notes["stopped"]`` says which).
+    extrapolated over :data:`STATIONARY_HORIZON` more, would lower it by less than
+    :data:`STATIONARY_REL` of itself, or (from :data:`STATIONARY_WINDOW` iterations
+    before that horizon, or ``max_iter`` if lower) the geometric tail of its contracting
+    decreases would (``info.notes["stopped"]`` says which).
     """
     space = problem.space
     fixed = _Layout(problem, mesh)
@@ -528,24 +539,25 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=100, verbose=False
             # box contacts: the witness features switch, the gradient jumps and the steps
             # cycle or contract slowly, while J no longer moves). Extrapolated, J would
             # fall by less than STATIONARY_REL of itself: at the pace of the last
-            # STATIONARY_WINDOW iterations over another max_iter of them (a fixed
-            # horizon, the same test at every iteration); or, in the last
-            # STATIONARY_WINDOW iterations before max_iter (where the alternative is no
-            # answer), by the geometric tail Δ·r/(1 − r) of its last three decreases Δ
+            # STATIONARY_WINDOW iterations over another STATIONARY_HORIZON of them (a
+            # fixed horizon, the same test at every iteration); or, from STATIONARY_WINDOW
+            # iterations before that horizon (or max_iter if lower) on, where the
+            # alternative was no answer under the budget it was measured with, by the
+            # geometric tail Δ·r/(1 − r) of its last three decreases Δ
             # where they contract (r < 1). That estimate, taken at every iteration,
             # stopped crawls that went on to lower J by up to 1.4e-3 of itself
             # (benchmarks/results/stress_robot.md); the notes say which test stopped.
             pace = (history[-1 - STATIONARY_WINDOW] - history[-1]) / STATIONARY_WINDOW
-            if pace * max_iter < STATIONARY_REL * abs(history[-1]):
+            if pace * STATIONARY_HORIZON < STATIONARY_REL * abs(history[-1]):
                 met = True
                 notes["stopped"] = "J stationary"
                 break
             d = np.diff(history[-4:])
-            if max_iter - it < STATIONARY_WINDOW and np.all(d < 0):
+            if min(max_iter, STATIONARY_HORIZON) - it < STATIONARY_WINDOW and np.all(d < 0):
                 r = max(d[1] / d[0], d[2] / d[1])
                 if r < 1 and -d[2] * r / (1 - r) < STATIONARY_REL * abs(history[-1]):
                     met = True
-                    notes["stopped"] = "J stationary (geometric tail, at the iteration budget)"
+                    notes["stopped"] = "J stationary (geometric tail, late in the level)"
                     break
         gnorms.append(gnorm)
         if (len(gnorms) > 3 and gnorms[-1] > 0.9 * gnorms[-4]
@@ -614,7 +626,10 @@ def _repair(problem: Problem, mesh: Mesh, X, V, A, repair_args=None):
 def dipping_intervals(problem: Problem, traj: Trajectory, samples_per_interval: int = 16) -> np.ndarray:
     """Intervals on which the curve comes within zero clearance of an obstacle between
     the quadrature points (on a grid ``samples_per_interval`` times finer than the knots,
-    refined where a dip may fall between the samples: :meth:`Trajectory.contact_clearance`)."""
+    refined where a dip may fall between the samples: :meth:`Trajectory.contact_clearance`);
+    none where the curve is proved clear from its knots (:meth:`Trajectory.proven_clear`)."""
+    if traj.proven_clear():
+        return np.zeros(0, dtype=np.intp)
     return np.nonzero(np.any(traj.contact_clearance(samples_per_interval) <= 0, axis=0))[0]
 
 
@@ -623,7 +638,7 @@ def solve_direct(
     dt: float = 0.01,
     guess: Trajectory | None = None,
     tol: float | None = None,
-    max_iter: int = 100,
+    max_iter: int = MAX_ITER,
     verbose: bool = False,
     windings=None,
     log_segments=None,
@@ -640,7 +655,8 @@ def solve_direct(
         tol: step tolerance (relative) for convergence (default: the space's
             ``default_tol``, 1e-8; 1e-6 on a robot's joint space, whose distances limit the
             attainable accuracy).
-        max_iter: Gauss–Newton iteration limit.
+        max_iter: iteration limit of the final level and of each refinement round (the
+            coarse levels and the obstacle-free start: at most :data:`STAGE_MAX_ITER`).
         verbose: print one line per iteration.
         windings: SE(2) only: extra 2π turns of the heading per segment.
         log_segments: initial one-parameter subgroups per segment (homotopy class).
@@ -693,6 +709,7 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
         mesh = Mesh.from_steps(problem.times, _checked_steps(steps, problem))
     ev0 = None
     W = internal_waypoints(problem, windings)
+    stage_iter = min(max_iter, STAGE_MAX_ITER)
     if guess is not None:
         X, V, A = _from_guess(problem, mesh, guess, W)
         if problem.obstacles and not _clear(problem, mesh, X, V, A):
@@ -703,19 +720,19 @@ def _solve_direct(problem, dt, guess, tol, max_iter, verbose, windings, log_segm
             # coarse-to-fine: the Hermite curve is accurate to high order, so a solve on a
             # coarse mesh resampled at the next level's knots leaves little for that level
             # (levels about 10x apart, the first at ~0.1 s)
-            Xc, Vc, Ac, evc = _initial_data_evaluated(problem, levels[0], W, log_segments, max_iter, repair_args)
+            Xc, Vc, Ac, evc = _initial_data_evaluated(problem, levels[0], W, log_segments, stage_iter, repair_args)
             slow = False  # a level found Gauss–Newton slow near its solution (_first_matrix)
             for lv, coarse in enumerate(levels):
                 if lv > 0:
                     Xc, Vc, Ac, evc = _transfer(problem, levels[lv - 1], coarse, Xc, Vc, Ac, evc, W, log_segments,
-                                                max_iter, repair_args, slow)
-                Xc, Vc, Ac, cinfo, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=COARSE_TOL, max_iter=max_iter,
+                                                stage_iter, repair_args, slow)
+                Xc, Vc, Ac, cinfo, evc = _gauss_newton(problem, coarse, Xc, Vc, Ac, tol=COARSE_TOL, max_iter=stage_iter,
                                                        label="direct/coarse", ev=evc)
                 slow = slow or bool(cinfo.notes.get("slow_gauss_newton"))
-            X, V, A, ev0 = _transfer(problem, levels[-1], mesh, Xc, Vc, Ac, evc, W, log_segments, max_iter, repair_args,
+            X, V, A, ev0 = _transfer(problem, levels[-1], mesh, Xc, Vc, Ac, evc, W, log_segments, stage_iter, repair_args,
                                      slow)
         else:
-            X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, max_iter, repair_args)
+            X, V, A, ev0 = _initial_data_evaluated(problem, mesh, W, log_segments, stage_iter, repair_args)
     X, V, A, info, ev = _gauss_newton(problem, mesh, X, V, A, tol=tol, max_iter=max_iter, verbose=verbose, ev=ev0)
     traj = Trajectory._from_evaluation(problem, mesh, X, V, A, info, ev)
     if problem.obstacles:
@@ -885,7 +902,10 @@ def _clear(problem: Problem, mesh: Mesh, X, V, A) -> bool:
 
 
 def _clear_grid(problem: Problem, mesh: Mesh, X, V, A, chart=None) -> bool:
-    """True if the curve is outside every obstacle on a grid 8 times finer than the knots."""
+    """True if the curve is outside every obstacle on a grid 8 times finer than the knots
+    (at once where its knots prove it clear at every t, :func:`proven_clear`)."""
+    if chart is not None and proven_clear(problem, mesh, X, V, A, chart):
+        return True
     return bool(np.all(fine_clearance(problem, mesh, X, V, A, 8, chart) > 0))
 
 

@@ -39,7 +39,8 @@ def check_result(problem: Problem, traj: Trajectory, method: str = "") -> Trajec
     """Raise SolverError unless ``traj`` meets the planner's post-conditions (see the module
     docstring); return it otherwise. The obstacles are checked on a grid 16 times finer
     than the knots, refined where a dip could fall between its samples
-    (:meth:`Trajectory.contact_clearance`); a robot's self pairs and joint limits by its
+    (:meth:`Trajectory.contact_clearance`), unless the knots' clearances and the speed
+    bound prove the curve clear at every t (:meth:`Trajectory.proven_clear`); a robot's self pairs and joint limits by its
     space's own check (:meth:`planner.joint_space.JointSpace.check_trajectory`: self pairs
     on a grid 4 times finer, without that refinement)."""
     diag = SolverDiagnostics(method or traj.info.method, traj.info.iterations, traj.info.residual,
@@ -50,7 +51,7 @@ def check_result(problem: Problem, traj: Trajectory, method: str = "") -> Trajec
         i = int(np.argmax(err))
         diag.message = "waypoint missed"
         raise SolverError(f"trajectory misses waypoints[{i}] by {err[i]:.3g}", diag)
-    if problem.obstacles:
+    if problem.obstacles and not traj.proven_clear():  # (else clear at every t)
         clr = traj.contact_clearance(16).min(axis=1, initial=np.inf)  # (refined near contact)
         if np.any(clr <= 0):
             j = int(np.argmin(clr))

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import compiled
+from . import clearance_bound, compiled
 from .errors import ProblemError
 from .discretisation import Mesh, evaluate_curve, fine_clearance
 from .interpolation import chart_curve, curve_state, hermite_basis
@@ -52,17 +52,6 @@ SLOPE_SAFETY = 2.0
 #: would otherwise double them every round)
 MIN_SPACING = 1e-6
 MAX_REFINED = 20000
-
-
-def _basis_maxima() -> tuple[np.ndarray, np.ndarray]:
-    """max over τ ∈ [0, 1] of |B'_j| and |B_j| at h = 1 for the data (v0, a0, p1, v1, a1)
-    (p0 = 0 in the chart), on a fine grid, 1 % added for the grid."""
-    B = hermite_basis(np.linspace(0.0, 1.0, 2001), 1.0, order=1)
-    cols = [1, 2, 3, 4, 5]
-    return 1.01 * np.abs(B[1][:, cols]).max(axis=0), 1.01 * np.abs(B[0][:, cols]).max(axis=0)
-
-
-_BASIS_SPEED, _BASIS_REACH = _basis_maxima()
 
 
 class Trajectory:
@@ -206,19 +195,22 @@ class Trajectory:
 
     def speed_bound(self) -> np.ndarray | None:
         """A bound on the body velocity's norm |v| on each knot interval [m/s, rad/s], from
-        the nodal data: the chart curve ξ(τ) = Σ_j B_j(τ) data_j (data 0, V_k, A_k and the
-        chart's end values ξ_k, ξ'_k, ξ''_k) has |ξ'| ≤ Σ_j max|B'_j| |data_j| (the quintic
-        Hermite basis' maxima, :data:`_BASIS_SPEED`), and v = dexp(ξ)ξ' adds at most the
-        factor 1 + |ξ| (:data:`_BASIS_REACH` bounds |ξ| alike). None where the space's
+        the nodal data (:func:`planner.clearance_bound.speed_bound`). None where the space's
         clearances do not follow the body velocity (a robot), or the curve is not the
         Hermite chart curve of (X, V, A) with its chart data."""
         if not (self.space.clearance_follows_speed and self.nodal_curve) or self._chart is None or len(self._chart) != 3:
             return None  # (a constrained space's plain trajectory keeps (S_left, S_right) in the chart slot)
-        h = self.mesh.h
-        # |data_j| of (v0, a0, ξ1, ξ1', ξ1'') as τ-derivatives, (5, M)
-        terms = np.sqrt(np.einsum("jmi,jmi->jm", *(2 * (np.stack([self.V[:-1], self.A[:-1], *self._chart]),))))
-        terms *= np.stack([h, h * h, np.ones_like(h), h, h * h])
-        return (_BASIS_SPEED @ terms) / h * (1.0 + _BASIS_REACH @ terms)
+        return clearance_bound.speed_bound(self.mesh.h, self.V, self.A, self._chart)
+
+    def proven_clear(self) -> bool:
+        """True if the curve is outside every obstacle at every t, proved from its knots'
+        clearances and :meth:`speed_bound` (:func:`planner.clearance_bound.proven_clear`);
+        False where that test does not prove it (then :meth:`contact_clearance` decides).
+        Cached."""
+        if "_proven_clear" not in self.__dict__:
+            self._proven_clear = bool(self.nodal_curve) and clearance_bound.proven_clear(
+                self.problem, self.mesh, self.X, self.V, self.A, self._chart)
+        return self._proven_clear
 
     def contact_clearance(self, samples_per_interval: int = 16) -> np.ndarray:
         """:meth:`interval_clearance` (len(obstacles), intervals), refined where the curve
@@ -243,9 +235,7 @@ class Trajectory:
         n = samples_per_interval
         bound = self.speed_bound() if O else None
         if bound is not None:
-            drift = max(float(np.linalg.norm(ob.velocity)) if getattr(ob, "moving", False) else 0.0
-                        for ob in self.problem.obstacles)
-            bound = bound + drift
+            bound = bound + clearance_bound.obstacle_drift(self.problem)
             low = self.clearance(n)
             if np.min(low) > float(np.max(bound * self.mesh.h)) / n / 2:
                 per = np.broadcast_to(low[:, None], (O, M)).copy()  # (lower bounds per interval)

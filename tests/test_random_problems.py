@@ -40,3 +40,15 @@ def test_random_admissible_problems(kind):
         except AssertionError as exc:
             failures.append(str(exc))
     assert not failures, "\n".join(failures)
+
+
+def test_a_level_past_a_hundred_iterations_is_solved():
+    """SE(3) seed 2455 (benchmarks/results/stress.md): its last level walks a curved, nearly
+    flat valley of J for 107 iterations; the default budget per level lets it finish (it
+    ended in "did not converge" under a budget of 100)."""
+    _check("se3", 2455)
+    traj = planner.solve(gen.se3_problem(2455), dt=0.02)
+    assert traj.info.converged
+    assert traj.info.iterations > 100
+    with pytest.raises(planner.SolverError, match="did not converge"):
+        planner.solve(gen.se3_problem(2455), dt=0.02, max_iter=100)
