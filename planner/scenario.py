@@ -57,7 +57,7 @@ Format (lengths in m, angles in rad, times in s)::
                                         #   and of planner demo|solve|batch) [s]; not passed
                                         #   to the method (default: max(dt, 0.05))
     tol = 1e-8
-    max_iter = 200                      # iterations per level (default 200)
+    max_iter = 200                      # iterations of the final level (default 200)
     optimize_times = false              # true: choose the interior waypoint times that
                                         #   minimise J (first and last kept; the t of the
                                         #   interior [[waypoints]] are the initial guess)

@@ -228,3 +228,36 @@ def test_transfer_keeps_the_push_out_where_the_refined_level_goes_another_way(mo
     calls.clear()
     planner.solve(q, dt=0.02)
     assert "direct/coarse" not in calls
+
+
+def test_the_iteration_budget_is_the_final_levels_the_stages_keep_theirs(monkeypatch):
+    """``max_iter`` is the budget of the final level (and of each refinement round), where
+    ending unconverged is an error; the stages that only start the next one (the
+    obstacle-free start, the coarse levels and their refinement) get at most
+    ``STAGE_MAX_ITER``, and never more than ``max_iter``."""
+    from planner import direct
+
+    seen = []
+    real = direct._gauss_newton
+
+    def spy(problem, mesh, X, V, A, tol=1e-10, max_iter=direct.MAX_ITER, verbose=False, label="direct", ev=None):
+        seen.append((label, max_iter))
+        return real(problem, mesh, X, V, A, tol, max_iter, verbose, label, ev)
+
+    monkeypatch.setattr(direct, "_gauss_newton", spy)
+    real_gn = direct.gauss_newton
+
+    def spy_gn(problem, mesh, X, V, A, tol=1e-10, max_iter=direct.MAX_ITER, verbose=False, label="direct"):
+        seen.append((label, max_iter))
+        return real_gn(problem, mesh, X, V, A, tol, max_iter, verbose, label)
+
+    monkeypatch.setattr(direct, "gauss_newton", spy_gn)
+    p = planner.bundled("so3_forbidden").problem  # free start, coarse level, final level
+    for budget, stage in ((500, direct.STAGE_MAX_ITER), (60, 60)):
+        seen.clear()
+        planner.solve(p, dt=0.01, max_iter=budget)
+        labels = {label for label, _ in seen}
+        assert {"direct/free", "direct/coarse", "direct"} <= labels, labels
+        for label, m in seen:
+            assert m == (budget if label == "direct" else stage), (label, m, budget)
+    assert direct.MAX_ITER == 200 and direct.STAGE_MAX_ITER == 100
