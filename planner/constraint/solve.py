@@ -33,7 +33,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .. import compiled
-from ..direct import COARSE_TOL, _coarse_meshes, _wrap, gauss_newton, internal_waypoints, solve_direct
+from ..direct import (COARSE_TOL, MAX_ITER, STAGE_MAX_ITER, _coarse_meshes, _wrap, gauss_newton, internal_waypoints,
+                      solve_direct)
 from ..discretisation import Mesh
 from ..errors import ProblemError, SolverDiagnostics, SolverError
 from ..evaluation import CurveEvaluation
@@ -209,7 +210,9 @@ def _solve_from_relaxed(problem: Problem, mesh: Mesh, W, windings, log_segments,
     continuation onto the constraint, else the knife-edge curve along its path
     (:func:`tangent_start`); the first converged solve."""
     out = None
-    for n, rel in enumerate(relaxed_starts(problem, mesh, W, windings, log_segments, max_iter, sides)):
+    # (the relaxed solves only start the level: the stages' budget, as in planner.direct)
+    stage_iter = min(max_iter, STAGE_MAX_ITER)
+    for n, rel in enumerate(relaxed_starts(problem, mesh, W, windings, log_segments, stage_iter, sides)):
         for kind in ("continuation", "tangent"):
             data = nodal_from_guess(problem, mesh, rel, W) if kind == "continuation" else tangent_start(
                 problem, mesh, rel, W)
@@ -342,7 +345,7 @@ def _solve_level(problem, mesh, data, mu, tol, max_iter, verbose, label, ctol=FI
     return lay, z, mu, info, ev
 
 
-def solve_constrained(problem: Problem, dt: float = 0.01, guess=None, tol: float = 1e-9, max_iter: int = 100,
+def solve_constrained(problem: Problem, dt: float = 0.01, guess=None, tol: float = 1e-9, max_iter: int = MAX_ITER,
                       verbose: bool = False, windings=None, log_segments=None, sides=None) -> ConstrainedTrajectory:
     """The direct method for a space with a velocity constraint (see the module docstring).
 
@@ -350,7 +353,8 @@ def solve_constrained(problem: Problem, dt: float = 0.01, guess=None, tol: float
         dt: target knot spacing [s]; each segment gets round(T_i/dt) ≥ 2 equal steps.
         guess: optional start (see the module docstring).
         tol: relative step tolerance.
-        max_iter: SQP (and relaxed Gauss–Newton) iteration limit per level.
+        max_iter: SQP iteration limit per level (the relaxed starts' solves: at most
+            :data:`planner.direct.STAGE_MAX_ITER`).
         windings: SE(2): extra 2π turns of the heading per segment (integers).
         log_segments: the relaxed start's one-parameter subgroups per segment.
         sides: {obstacle index: ±1}: the side of each obstacle the relaxed start's repair
@@ -459,7 +463,7 @@ class ConstrainedHermite:
         ts = t - problem.times[0]  # a moving disk's centre at each sample's time
         return np.array([float(np.min(ob.clearance(problem.space, x, ts))) for ob in problem.obstacles])
 
-    def solve(self, problem, dt=0.01, guess=None, tol=1e-9, max_iter=100, verbose=False, windings=None,
+    def solve(self, problem, dt=0.01, guess=None, tol=1e-9, max_iter=MAX_ITER, verbose=False, windings=None,
               log_segments=None, sides=None):
         return with_constrained_kernels(problem, solve_constrained, problem, dt, guess, tol, max_iter, verbose,
                                         windings, log_segments, sides)
