@@ -52,3 +52,18 @@ def test_a_level_past_a_hundred_iterations_is_solved():
     assert traj.info.iterations > 100
     with pytest.raises(planner.SolverError, match="did not converge"):
         planner.solve(gen.se3_problem(2455), dt=0.02, max_iter=100)
+
+
+def test_a_clutter_level_past_a_hundred_iterations_is_solved():
+    """SE(3) clutter seed 3103 (benchmarks/results/stress.md): the final level goes on
+    lowering J from 36.44 at iteration 100 to 32.56 at 189; valid at 1 kHz with the
+    default budget, "did not converge" with ``max_iter=100``."""
+    pb = gen.se3_clutter_problem(3103)
+    traj = planner.solve(pb, dt=0.02)
+    assert traj.info.converged and 100 < traj.info.iterations <= 200
+    assert np.max(traj.waypoint_errors()) < 1e-9 and max(traj.end_velocity_errors()) < 1e-9
+    t = np.arange(traj.t0, traj.tf, 1e-3)
+    assert np.min(traj.clearance_profile(t)) > 0
+    assert traj.cost == pytest.approx(32.5597, rel=1e-4)
+    with pytest.raises(planner.SolverError, match="did not converge"):
+        planner.solve(pb, dt=0.02, max_iter=100)

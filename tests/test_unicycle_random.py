@@ -6,6 +6,7 @@ disks at 1 kHz, through the waypoints, with J equal to the shooting method's (st
 the direct solution) to 1e-6 relative. A failure names its seed."""
 
 import numpy as np
+import pytest
 
 import planner
 from twins.unicycle_problems import random_problem
@@ -49,3 +50,23 @@ def _sweep(seeds):
 
 def test_random_problems():
     _sweep(SEEDS)
+
+
+def test_an_sqp_level_past_a_hundred_iterations_is_solved():
+    """Seed 2045 (benchmarks/results/stress.md): at the sweep's dt its SQP levels need 158
+    iterations in all; the default budget (200 per level) lets them finish, where 100
+    ended in "did not converge". Its J there is 2.9e-5 above shooting's, which is the
+    step, not the solver: at dt = 0.025 the direct method's J is shooting's to 1e-6."""
+    pr = random_problem(2045)
+    d = planner.solve(pr, method="direct", dt=DT)
+    assert d.info.converged and d.info.iterations > 100
+    t = np.arange(int(np.floor((d.tf - d.t0) * 1000)) + 1) / 1000.0 + d.t0
+    p = d.positions(t)
+    assert min(float(np.min(np.linalg.norm(p - ob.center, axis=1) - ob.radius)) for ob in pr.obstacles) > 0
+    assert np.max(d.waypoint_errors()) < 1e-12
+    with pytest.raises(planner.SolverError, match="did not converge"):
+        planner.solve(pr, method="direct", dt=DT, max_iter=100)
+    fine = planner.solve(pr, method="direct", dt=DT / 2)
+    shot = planner.solve(pr, method="shooting", guess=fine)
+    assert abs(fine.cost - shot.cost) < 1e-6 * shot.cost
+    assert 1e-5 < (d.cost - shot.cost) / shot.cost < 1e-4
