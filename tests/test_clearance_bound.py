@@ -4,12 +4,12 @@ knots is never proved clear."""
 
 import numpy as np
 import pytest
+import random_problems as gen
+from line_problems import line_past, line_past_a_small_disk
 
 import planner
-import random_problems as gen
 from planner import clearance_bound
 from planner.direct import dipping_intervals
-from planner.discretisation import Mesh
 from planner.trajectory import Trajectory
 
 KINDS = ["rn", "so3", "se2", "se3"]
@@ -60,18 +60,13 @@ def test_a_dip_between_the_knots_is_not_proven_clear():
     """A straight line 0.5 mm off the centre of a 1 mm disk that lies between two knots
     (and between the samples of a 16-per-interval grid): not proven, and the sampled
     check finds the dip; the same line past a far disk is proven clear."""
-    disk = planner.Sphere([0.00625, 0.0], 1e-3, tau=1e-3)
-    W = np.array([[-1.0, 5e-4], [1.0, 5e-4]])
-    pb = planner.Problem(planner.Euclidean(2), [0.0, 1.0], W, [2.0, 0.0], [2.0, 0.0], obstacles=[disk])
-    mesh = Mesh.build(pb.times, 0.1)
-    X = W[0] + mesh.knots[:, None] * (W[1] - W[0])
-    V = np.tile([2.0, 0.0], (mesh.knots.size, 1))
-    traj = Trajectory(pb, mesh, X, V, np.zeros_like(V))
+    pb, traj = line_past_a_small_disk(0.00625)
+    mesh = traj.mesh
     assert np.min(traj.clearance_profile(mesh.knots)) > 5e-3  # every knot is clear
     assert not traj.proven_clear()
     assert dipping_intervals(pb, traj).tolist() == [5]
-    far = planner.Problem(pb.space, pb.times, W, pb.v0, pb.vT, obstacles=[planner.Sphere([0.0, 0.5], 0.1, tau=1e-3)])
-    assert Trajectory(far, mesh, X, V, np.zeros_like(V)).proven_clear()
+    _, far = line_past([planner.Sphere([0.0, 0.5], 0.1, tau=1e-3)])
+    assert far.proven_clear()
 
 
 def test_the_sampled_stage_proves_what_the_knots_cannot(monkeypatch):

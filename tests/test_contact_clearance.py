@@ -3,29 +3,16 @@ found (the final check and the between-sample refinement use it)."""
 
 import numpy as np
 import pytest
+from line_problems import line_past, line_past_a_small_disk
 
 import planner
-from planner.discretisation import Mesh
 from planner.errors import SolverError
 from planner.solve import check_result
 from planner.trajectory import Trajectory
 
 
-def _line_past_a_small_disk(x0: float):
-    """A straight line at 2 m/s, 0.5 mm off the centre of a 1 mm disk at x0 (so 0.5 mm
-    inside it over 1.7 mm of path, 0.9 ms), on knots 0.1 s apart: the 16-per-interval
-    grid samples the line every 12.5 mm."""
-    disk = planner.Sphere([x0, 0.0], 1e-3, tau=1e-3)
-    W = np.array([[-1.0, 5e-4], [1.0, 5e-4]])
-    pb = planner.Problem(planner.Euclidean(2), [0.0, 1.0], W, [2.0, 0.0], [2.0, 0.0], obstacles=[disk])
-    mesh = Mesh.build(pb.times, 0.1)
-    X = W[0] + mesh.knots[:, None] * (W[1] - W[0])
-    V = np.tile([2.0, 0.0], (mesh.knots.size, 1))
-    return pb, Trajectory(pb, mesh, X, V, np.zeros_like(V))
-
-
 def test_a_dip_between_the_samples_is_found():
-    pb, traj = _line_past_a_small_disk(0.00625)  # midway between two samples
+    pb, traj = line_past_a_small_disk(0.00625)  # midway between two samples
     assert np.min(traj.clearance(16)) > 4e-3  # the grid sees 5.3 mm
     per = traj.contact_clearance(16)
     assert per.shape == (1, 10)
@@ -39,7 +26,7 @@ def test_a_dip_is_found_where_the_knots_stand_still():
     """Knots with zero velocity and acceleration (a stop at every knot): the curve still
     moves fast between them, so the knots' speeds bound nothing; the bound from the chart
     data (the chord ξ_k over h) does, and the dip between two samples is found."""
-    pb, traj = _line_past_a_small_disk(0.00625)
+    pb, traj = line_past_a_small_disk(0.00625)
     still = Trajectory(pb, traj.mesh, traj.X, np.zeros_like(traj.V), np.zeros_like(traj.A))
     assert np.all(still.speed_bound() >= 0.2 * 1.875 / 0.1)  # |ξ_k| = 0.2 m per 0.1 s
     assert np.min(still.clearance(16)) > 0
@@ -50,13 +37,7 @@ def test_a_curve_a_few_millimetres_off_has_no_false_dip():
     """A line 4 mm off a 1 mm disk (3 mm clear): the grid is too coarse for the speed bound
     to settle it at once, so the sub-intervals are sampled, and the result is the true
     clearance to within the sampling (no dip is reported where there is none)."""
-    disk = planner.Sphere([0.00625, 0.0], 1e-3, tau=1e-3)
-    W = np.array([[-1.0, 4e-3], [1.0, 4e-3]])
-    pb = planner.Problem(planner.Euclidean(2), [0.0, 1.0], W, [2.0, 0.0], [2.0, 0.0], obstacles=[disk])
-    mesh = Mesh.build(pb.times, 0.1)
-    X = W[0] + mesh.knots[:, None] * (W[1] - W[0])
-    V = np.tile([2.0, 0.0], (mesh.knots.size, 1))
-    traj = Trajectory(pb, mesh, X, V, np.zeros_like(V))
+    pb, traj = line_past_a_small_disk(0.00625, offset=4e-3)
     per = traj.contact_clearance(16)
     assert np.min(per) > 0
     assert np.min(per) == pytest.approx(3e-3, abs=2e-5)  # the grid alone reads 6.1 mm
@@ -65,19 +46,14 @@ def test_a_curve_a_few_millimetres_off_has_no_false_dip():
 
 def test_a_moving_sphere_dip_is_found():
     """A 1 mm sphere crossing the line at 1 m/s, at the line between two samples: found."""
-    W = np.array([[-1.0, 5e-4], [1.0, 5e-4]])
     ball = planner.Sphere([0.00625, -0.503125], 1e-3, tau=1e-3, velocity=[0.0, 1.0])  # at y = 0 at t = 0.503 s
-    pb = planner.Problem(planner.Euclidean(2), [0.0, 1.0], W, [2.0, 0.0], [2.0, 0.0], obstacles=[ball])
-    mesh = Mesh.build(pb.times, 0.1)
-    X = W[0] + mesh.knots[:, None] * (W[1] - W[0])
-    V = np.tile([2.0, 0.0], (mesh.knots.size, 1))
-    traj = Trajectory(pb, mesh, X, V, np.zeros_like(V))
+    pb, traj = line_past([ball])
     assert np.min(traj.clearance(16)) > 0
     assert np.min(traj.contact_clearance(16)) < 0
 
 
 def test_clear_curves_keep_the_grid_minimum():
-    pb, traj = _line_past_a_small_disk(0.00625)
+    pb, traj = line_past_a_small_disk(0.00625)
     far = planner.Problem(pb.space, pb.times, pb.waypoints, pb.v0, pb.vT,
                           obstacles=[planner.Sphere([0.0, 0.5], 0.1, tau=1e-3)])
     traj = Trajectory(far, traj.mesh, traj.X, traj.V, traj.A)
