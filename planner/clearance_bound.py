@@ -60,7 +60,7 @@ BASIS_SPEED, BASIS_REACH = _basis_maxima()
 BERNSTEIN_SPEED = _bernstein_speed()
 
 
-def speed_bound(h: np.ndarray, V: np.ndarray, A: np.ndarray, chart) -> np.ndarray:
+def speed_bound(h: np.ndarray, V: np.ndarray, A: np.ndarray, chart, compiled_kernel: bool = False) -> np.ndarray:
     """A bound on the body velocity's norm |v| on each knot interval [m/s, rad/s], shape
     (M,), from the nodal data (V, A: (M + 1, n)) and the chart's far-end data ``chart`` =
     (ξ, ξ', ξ'') of each interval (each (M, n)); h: the interval lengths [s]. The chart
@@ -68,7 +68,11 @@ def speed_bound(h: np.ndarray, V: np.ndarray, A: np.ndarray, chart) -> np.ndarra
     has |ξ'| below both Σ_j max|B'_j| |data_j| (the quintic Hermite basis' maxima,
     :data:`BASIS_SPEED`) and the largest of its Bernstein coefficients
     (:data:`BERNSTEIN_SPEED`, a factor 1 + 1e-9 for their rounding), and v = dexp(ξ)ξ'
-    adds at most the factor 1 + |ξ| (:data:`BASIS_REACH` bounds |ξ| alike)."""
+    adds at most the factor 1 + |ξ| (:data:`BASIS_REACH` bounds |ξ| alike).
+    ``compiled_kernel``: by the compiled kernel (the same sums, interval by interval;
+    where the problem's kernels are ready, :func:`planner.compiled.supports`)."""
+    if compiled_kernel:
+        return compiled.speed_bound(h, V, A, chart, BERNSTEIN_SPEED, BASIS_SPEED, BASIS_REACH)
     scale = np.stack([h, h * h, np.ones_like(h), h, h * h])
     data = np.stack([V[:-1], A[:-1], *chart]) * scale[:, :, None]  # (5, M, n) τ-derivative data
     norms = np.sqrt(np.einsum("jmi,jmi->jm", data, data))
@@ -97,14 +101,15 @@ def proven_clear(problem, mesh, X, V, A, chart, samples_per_interval: int = 16) 
     space = problem.space
     if not space.clearance_follows_speed or space.transcription is not None or chart is None or len(chart) != 3:
         return False
-    L = speed_bound(mesh.h, V, A, chart) + obstacle_drift(problem)
+    kernels_ready = compiled.supports(problem)
+    L = speed_bound(mesh.h, V, A, chart, kernels_ready) + obstacle_drift(problem)
     reach = L * mesh.h  # (M,) how far the clearance can move over an interval
     c = space.obstacle_clearances(problem.obstacles, X, mesh.knots - problem.times[0])  # (O, M + 1)
     low = 0.5 * (c[:, :-1] + c[:, 1:]) - 0.5 * reach[None, :]
     open_ = np.nonzero(~np.all(low > 0, axis=0))[0]
     if open_.size == 0:
         return True
-    if open_.size > SAMPLED_SHARE * mesh.num_intervals or not compiled.supports(problem):
+    if open_.size > SAMPLED_SHARE * mesh.num_intervals or not kernels_ready:
         return False
     mins = compiled.interval_clearance(problem, mesh, X, V, A, samples_per_interval, chart, open_)
     return bool(np.all(mins - 0.5 * reach[open_][None, :] / samples_per_interval > 0))

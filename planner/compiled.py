@@ -611,6 +611,15 @@ def interval_clearance(problem, mesh, X, V, A, samples_per_interval: int, chart,
     return mins.T
 
 
+def speed_bound(h, V, A, chart, bernstein, basis_speed, basis_reach) -> np.ndarray:
+    """Compiled :func:`planner.clearance_bound.speed_bound` (its constants passed in:
+    ``bernstein`` (K, 5), ``basis_speed`` and ``basis_reach`` (5,)), shape (M,)."""
+    out = np.empty(np.shape(h)[0])
+    kernels.speed_bound(kernel_array(h), kernel_array(V), kernel_array(A), np.ascontiguousarray(np.stack(chart, axis=1)),
+                        kernel_array(bernstein), kernel_array(basis_speed), kernel_array(basis_reach), out)
+    return out
+
+
 def retract(space, X, V, A, c, alpha: float):
     """Compiled :func:`planner.direct._retract`."""
     k = space_constants(space)

@@ -1407,6 +1407,48 @@ def assemble_gradient(grad, free, out):
 
 
 @njit(**_ENTRY)
+def speed_bound(h, V, A, chart, C, tri, reach, out):
+    """:func:`planner.clearance_bound.speed_bound` per knot interval m (its numpy twin):
+    the τ-derivative data d_j = (V_m h, A_m h², ξ, ξ' h, ξ'' h²) (``chart`` (M, 3, n): the
+    chart's far-end ξ, ξ', ξ''), the bound min(Σ_j tri_j |d_j|, (1 + 1e-9) max_k
+    |Σ_j C_kj d_j|) / h times the reach factor 1 + Σ_j reach_j |d_j|, into out[m]."""
+    M = h.shape[0]
+    n = V.shape[1]
+    K = C.shape[0]
+    d = np.empty((5, n))
+    for m in range(M):
+        hm = h[m]
+        h2 = hm * hm
+        for i in range(n):
+            d[0, i] = V[m, i] * hm
+            d[1, i] = A[m, i] * h2
+            d[2, i] = chart[m, 0, i]
+            d[3, i] = chart[m, 1, i] * hm
+            d[4, i] = chart[m, 2, i] * h2
+        t = 0.0
+        r = 0.0
+        for j in range(5):
+            q = 0.0
+            for i in range(n):
+                q += d[j, i] * d[j, i]
+            q = np.sqrt(q)
+            t += tri[j] * q
+            r += reach[j] * q
+        hull = 0.0
+        for k in range(K):
+            q = 0.0
+            for i in range(n):
+                c = 0.0
+                for j in range(5):
+                    c += C[k, j] * d[j, i]
+                q += c * c
+            if q > hull:
+                hull = q
+        hull = (1.0 + 1e-9) * np.sqrt(hull)
+        out[m] = (t if t < hull else hull) / hm * (1.0 + r)
+
+
+@njit(**_ENTRY)
 def _assemble_banded_chunks(counter, nchunk, gate, hess, free, damping, ab, s):
     """:func:`assemble_banded` on the chunks of columns this call claims (a chunk's scale
     factors, and those of the rows below its last column, are computed locally)."""
@@ -1638,6 +1680,7 @@ SIGNATURES = {
     "band_solve": (kt.FF2, _i8, _F1),
     "retract": (_G, _F2, _F2, _F2, _F1, _f8, _F2, _F2, _F2),
     "difference": (_G, _F2, _F2, _F2),
+    "speed_bound": (_F1, _F2, _F2, _F3, _F2, _F1, _F1, _F1),
     "clearance_grid": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _F2, _F2, _F1, _I1, _F2, _F1, _I1, _F2),
     "curve_states": _COUNT + (_G, _F2, _F2, _F2, _F1, _F3, _I1, _F3, _I2, _F1, _F2, _F2, _F2, _F2),
     "_await_chunks": (_I1, _i8, _i8),
@@ -1667,7 +1710,8 @@ def signature(sigs: dict, name: str, gid) -> tuple:
 #: this process and a helper process by these
 DIRECT_KERNELS = {f"{__name__}:{k}": c for k, c in (
     ("evaluate", 8.0), ("chart_data", 3.5), ("curve_states", 1.5), ("clearance_grid", 1.0),
-    ("retract", 0.8), ("difference", 0.4), ("_assemble_banded_chunks", 0.6), ("assemble_gradient", 0.3),
+    ("retract", 0.8), ("difference", 0.4), ("speed_bound", 0.3), ("_assemble_banded_chunks", 0.6),
+    ("assemble_gradient", 0.3),
     ("band_cholesky", 0.3), ("band_solve", 0.3), ("_await_chunks", 0.1),
     ("_await_job", 0.1))}
 

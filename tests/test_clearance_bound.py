@@ -93,3 +93,22 @@ def test_interval_clearance_matches_the_numpy_grid():
     got = planner.compiled.interval_clearance(traj.problem, traj.mesh, traj.X, traj.V, traj.A, 16, traj._chart, sel)
     want = traj.interval_clearance(16)[:, sel]
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_compiled_speed_bound_is_the_numpy_one(kind):
+    """The kernel (interval by interval) against the numpy twin (batched), on solved
+    curves of each space and on random nodal data of the same shapes: equal to rounding."""
+    from planner import compiled
+
+    rng = np.random.default_rng(7)
+    for seed in (0, 1, 2):
+        traj = planner.solve(getattr(gen, f"{kind}_problem")(seed), dt=0.02)
+        assert compiled.supports(traj.problem)
+        h, V, A, chart = traj.mesh.h, traj.V, traj.A, traj._chart
+        for data in ((V, A, chart), (rng.normal(size=V.shape), rng.normal(size=A.shape),
+                                     tuple(rng.normal(size=c.shape) for c in chart))):
+            ref = clearance_bound.speed_bound(h, *data)
+            got = clearance_bound.speed_bound(h, *data, compiled_kernel=True)
+            np.testing.assert_allclose(got, ref, rtol=1e-12, atol=0)
+            assert np.all(got > 0)
