@@ -88,6 +88,8 @@ EXPAND_MAX = 1024.0
 STATIONARY_WINDOW = 10
 STATIONARY_REL = 1e-6
 STATIONARY_HORIZON = 100
+#: the geometric-tail stop needs |g| below this fraction of the level's first |g|
+TAIL_GRADIENT = 1e-2
 #: the direct method's default iteration budget per level (a curved, nearly flat valley of
 #: J took 107 on one random SE(3) problem in 18,100, benchmarks/results/stress.md; the
 #: budget binds only where a level would otherwise end unconverged)
@@ -347,7 +349,8 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=MAX_ITER, verbose=
     resolution, or J's pace over the last :data:`STATIONARY_WINDOW` iterations,
     extrapolated over :data:`STATIONARY_HORIZON` more, would lower it by less than
     :data:`STATIONARY_REL` of itself, or (from :data:`STATIONARY_WINDOW` iterations
-    before that horizon, or ``max_iter`` if lower) the geometric tail of its contracting
+    before that horizon, or ``max_iter`` if lower, and with |g| below
+    :data:`TAIL_GRADIENT` of the level's first) the geometric tail of its contracting
     decreases would (``info.notes["stopped"]`` says which).
     """
     space = problem.space
@@ -544,16 +547,21 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=MAX_ITER, verbose=
             # iterations before that horizon (or max_iter if lower) on, where the
             # alternative was no answer under the budget it was measured with, by the
             # geometric tail Δ·r/(1 − r) of its last three decreases Δ
-            # where they contract (r < 1). That estimate, taken at every iteration,
-            # stopped crawls that went on to lower J by up to 1.4e-3 of itself
-            # (benchmarks/results/stress_robot.md); the notes say which test stopped.
+            # where they contract (r < 1) and |g| is down TAIL_GRADIENT from the level's
+            # start (not a level still far from its minimum, whose J may yet fall by much:
+            # UR5 seed 72's final level stopped there at J 1737 with |g| 6× its start, and
+            # its refinement rounds took J to 675, benchmarks/results/stress_robot.md).
+            # That estimate, taken at every iteration, stopped crawls that went on to lower
+            # J by up to 1.4e-3 of itself (benchmarks/results/stress_robot.md); the notes
+            # say which test stopped.
             pace = (history[-1 - STATIONARY_WINDOW] - history[-1]) / STATIONARY_WINDOW
             if pace * STATIONARY_HORIZON < STATIONARY_REL * abs(history[-1]):
                 met = True
                 notes["stopped"] = "J stationary"
                 break
             d = np.diff(history[-4:])
-            if min(max_iter, STATIONARY_HORIZON) - it < STATIONARY_WINDOW and np.all(d < 0):
+            if (min(max_iter, STATIONARY_HORIZON) - it < STATIONARY_WINDOW and np.all(d < 0)
+                    and gnorm < TAIL_GRADIENT * trace[0]):
                 r = max(d[1] / d[0], d[2] / d[1])
                 if r < 1 and -d[2] * r / (1 - r) < STATIONARY_REL * abs(history[-1]):
                     met = True
