@@ -70,7 +70,7 @@ def speed_bound(h: np.ndarray, V: np.ndarray, A: np.ndarray, chart, compiled_ker
     (:data:`BERNSTEIN_SPEED`, a factor 1 + 1e-9 for their rounding), and v = dexp(ξ)ξ'
     adds at most the factor 1 + |ξ| (:data:`BASIS_REACH` bounds |ξ| alike).
     ``compiled_kernel``: by the compiled kernel (the same sums, interval by interval;
-    where the problem's kernels are ready, :func:`planner.compiled.supports`)."""
+    where the space's kernels are ready, :func:`planner.compiled.supports_space`)."""
     if compiled_kernel:
         return compiled.speed_bound(h, V, A, chart, BERNSTEIN_SPEED, BASIS_SPEED, BASIS_REACH)
     scale = np.stack([h, h * h, np.ones_like(h), h, h * h])
@@ -101,15 +101,14 @@ def proven_clear(problem, mesh, X, V, A, chart, samples_per_interval: int = 16) 
     space = problem.space
     if not space.clearance_follows_speed or space.transcription is not None or chart is None or len(chart) != 3:
         return False
-    kernels_ready = compiled.supports(problem)
-    L = speed_bound(mesh.h, V, A, chart, kernels_ready) + obstacle_drift(problem)
+    L = speed_bound(mesh.h, V, A, chart, compiled.supports_space(space)) + obstacle_drift(problem)
     reach = L * mesh.h  # (M,) how far the clearance can move over an interval
     c = space.obstacle_clearances(problem.obstacles, X, mesh.knots - problem.times[0])  # (O, M + 1)
     low = 0.5 * (c[:, :-1] + c[:, 1:]) - 0.5 * reach[None, :]
     open_ = np.nonzero(~np.all(low > 0, axis=0))[0]
     if open_.size == 0:
         return True
-    if open_.size > SAMPLED_SHARE * mesh.num_intervals or not kernels_ready:
+    if open_.size > SAMPLED_SHARE * mesh.num_intervals or not compiled.supports(problem):
         return False
     mins = compiled.interval_clearance(problem, mesh, X, V, A, samples_per_interval, chart, open_)
     return bool(np.all(mins - 0.5 * reach[open_][None, :] / samples_per_interval > 0))

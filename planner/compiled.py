@@ -615,7 +615,7 @@ def speed_bound(h, V, A, chart, bernstein, basis_speed, basis_reach) -> np.ndarr
     """Compiled :func:`planner.clearance_bound.speed_bound` (its constants passed in:
     ``bernstein`` (K, 5), ``basis_speed`` and ``basis_reach`` (5,)), shape (M,)."""
     out = np.empty(np.shape(h)[0])
-    kernels.speed_bound(kernel_array(h), kernel_array(V), kernel_array(A), np.ascontiguousarray(np.stack(chart, axis=1)),
+    kernels.speed_bound(kernel_array(h), kernel_array(V), kernel_array(A), np.stack(chart, axis=1),
                         kernel_array(bernstein), kernel_array(basis_speed), kernel_array(basis_reach), out)
     return out
 

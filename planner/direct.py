@@ -310,6 +310,39 @@ def _corrected_step(problem, mesh, fixed, X, V, A, g, c, cb, sc):
     return cc, q
 
 
+def _j_stationary(history: list, it: int, max_iter: int, gnorm: float, gnorm0: float) -> str | None:
+    """Whether J is stationary on a space whose distances are not smooth (a robot's hull
+    and box contacts: the witness features switch, the gradient jumps and the steps cycle
+    or contract slowly, while J no longer moves); the note to stop with, else None.
+
+    ``history``: J after each iteration (more than :data:`STATIONARY_WINDOW` of them);
+    ``it``: this iteration; ``gnorm``, ``gnorm0``: |g| now and at the level's start.
+    Extrapolated, J would fall by less than :data:`STATIONARY_REL` of itself:
+
+    - at the pace of the last STATIONARY_WINDOW iterations over another
+      :data:`STATIONARY_HORIZON` of them (a fixed horizon, the same test at every
+      iteration); or
+    - from STATIONARY_WINDOW iterations before that horizon (or ``max_iter`` if lower)
+      on, where the alternative was no answer under the budget it was measured with, by
+      the geometric tail Δ·r/(1 − r) of its last three decreases Δ where they contract
+      (r < 1), and only once |g| is below :data:`TAIL_GRADIENT` of the level's start.
+      The tail estimate, taken at every iteration, stopped crawls that went on to lower
+      J by up to 1.4e-3 of itself; without the gradient condition it stopped UR5 seed
+      72's final level at J 1737 with |g| 6× its start, which its refinement rounds then
+      took to 675 (benchmarks/results/stress_robot.md).
+    """
+    J = abs(history[-1])
+    pace = (history[-1 - STATIONARY_WINDOW] - history[-1]) / STATIONARY_WINDOW
+    if pace * STATIONARY_HORIZON < STATIONARY_REL * J:
+        return "J stationary"
+    d = np.diff(history[-4:])
+    if min(max_iter, STATIONARY_HORIZON) - it < STATIONARY_WINDOW and np.all(d < 0) and gnorm < TAIL_GRADIENT * gnorm0:
+        r = max(d[1] / d[0], d[2] / d[1])
+        if r < 1 and -d[2] * r / (1 - r) < STATIONARY_REL * J:
+            return "J stationary (geometric tail, late in the level)"
+    return None
+
+
 def gauss_newton(
     problem: Problem,
     mesh: Mesh,
@@ -538,35 +571,11 @@ def _gauss_newton(problem, mesh, X, V, A, tol=1e-10, max_iter=MAX_ITER, verbose=
             notes["stopped"] = "model decrease below the cost resolution"
             break
         if resolution > 0 and len(history) > STATIONARY_WINDOW:
-            # J stationary on a space whose distances are not smooth (a robot's hull and
-            # box contacts: the witness features switch, the gradient jumps and the steps
-            # cycle or contract slowly, while J no longer moves). Extrapolated, J would
-            # fall by less than STATIONARY_REL of itself: at the pace of the last
-            # STATIONARY_WINDOW iterations over another STATIONARY_HORIZON of them (a
-            # fixed horizon, the same test at every iteration); or, from STATIONARY_WINDOW
-            # iterations before that horizon (or max_iter if lower) on, where the
-            # alternative was no answer under the budget it was measured with, by the
-            # geometric tail Δ·r/(1 − r) of its last three decreases Δ
-            # where they contract (r < 1) and |g| is down TAIL_GRADIENT from the level's
-            # start (not a level still far from its minimum, whose J may yet fall by much:
-            # UR5 seed 72's final level stopped there at J 1737 with |g| 6× its start, and
-            # its refinement rounds took J to 675, benchmarks/results/stress_robot.md).
-            # That estimate, taken at every iteration, stopped crawls that went on to lower
-            # J by up to 1.4e-3 of itself (benchmarks/results/stress_robot.md); the notes
-            # say which test stopped.
-            pace = (history[-1 - STATIONARY_WINDOW] - history[-1]) / STATIONARY_WINDOW
-            if pace * STATIONARY_HORIZON < STATIONARY_REL * abs(history[-1]):
+            stationary = _j_stationary(history, it, max_iter, gnorm, trace[0])
+            if stationary:
                 met = True
-                notes["stopped"] = "J stationary"
+                notes["stopped"] = stationary
                 break
-            d = np.diff(history[-4:])
-            if (min(max_iter, STATIONARY_HORIZON) - it < STATIONARY_WINDOW and np.all(d < 0)
-                    and gnorm < TAIL_GRADIENT * trace[0]):
-                r = max(d[1] / d[0], d[2] / d[1])
-                if r < 1 and -d[2] * r / (1 - r) < STATIONARY_REL * abs(history[-1]):
-                    met = True
-                    notes["stopped"] = "J stationary (geometric tail, late in the level)"
-                    break
         gnorms.append(gnorm)
         if (len(gnorms) > 3 and gnorms[-1] > 0.9 * gnorms[-4]
                 and max(abs(c - history[-1]) for c in history[-4:]) <= slack * abs(history[-1])):
@@ -912,7 +921,7 @@ def _clear(problem: Problem, mesh: Mesh, X, V, A) -> bool:
 def _clear_grid(problem: Problem, mesh: Mesh, X, V, A, chart=None) -> bool:
     """True if the curve is outside every obstacle on a grid 8 times finer than the knots
     (at once where its knots prove it clear at every t, :func:`proven_clear`)."""
-    if chart is not None and proven_clear(problem, mesh, X, V, A, chart):
+    if proven_clear(problem, mesh, X, V, A, chart):
         return True
     return bool(np.all(fine_clearance(problem, mesh, X, V, A, 8, chart) > 0))
 

@@ -40,8 +40,8 @@ def check_result(problem: Problem, traj: Trajectory, method: str = "") -> Trajec
     docstring); return it otherwise. The obstacles are checked on a grid 16 times finer
     than the knots, refined where a dip could fall between its samples
     (:meth:`Trajectory.contact_clearance`), unless the knots' clearances and the speed
-    bound prove the curve clear at every t (:meth:`Trajectory.proven_clear`); a robot's self pairs and joint limits by its
-    space's own check (:meth:`planner.joint_space.JointSpace.check_trajectory`: self pairs
+    bound prove the curve clear at every t (:meth:`Trajectory.proven_clear`); a robot's
+    self pairs and joint limits by its space's own check (:meth:`planner.joint_space.JointSpace.check_trajectory`: self pairs
     on a grid 4 times finer, without that refinement)."""
     diag = SolverDiagnostics(method or traj.info.method, traj.info.iterations, traj.info.residual,
                              list(traj.info.cost_history))

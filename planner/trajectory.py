@@ -200,7 +200,7 @@ class Trajectory:
         Hermite chart curve of (X, V, A) with its chart data."""
         if not (self.space.clearance_follows_speed and self.nodal_curve) or self._chart is None or len(self._chart) != 3:
             return None  # (a constrained space's plain trajectory keeps (S_left, S_right) in the chart slot)
-        return clearance_bound.speed_bound(self.mesh.h, self.V, self.A, self._chart, compiled.supports(self.problem))
+        return clearance_bound.speed_bound(self.mesh.h, self.V, self.A, self._chart, compiled.supports_space(self.space))
 
     def proven_clear(self) -> bool:
         """True if the curve is outside every obstacle at every t, proved from its knots'

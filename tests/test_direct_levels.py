@@ -166,6 +166,25 @@ def test_j_stationary_stops_a_tail_that_no_longer_lowers_j(monkeypatch):
     assert plain.info.notes.get("stopped") != "J stationary"
 
 
+def test_the_geometric_tail_stops_only_once_the_gradient_has_fallen():
+    """The J-stationary rules on synthetic histories: J = 1000 falling by 4e-4·0.5^k, whose
+    pace extrapolated over STATIONARY_HORIZON iterations (4e-3) is above 1e-6·J, while the
+    geometric tail of its last decreases (≈ 4e-7) is below it. The tail stops the level
+    late in it and only with |g| down TAIL_GRADIENT from the level's start (UR5 seed 72's
+    final level had |g| 6× its start); a flat J stops at once by its pace."""
+    from planner.direct import STATIONARY_HORIZON, TAIL_GRADIENT, _j_stationary
+
+    history = list(1000.0 + 8e-4 * 0.5 ** np.arange(12))  # decreases 4e-4·0.5^k
+    late = STATIONARY_HORIZON - 5
+    tail = "J stationary (geometric tail, late in the level)"
+    assert _j_stationary(history, late, 200, 0.1 * TAIL_GRADIENT, 1.0) == tail
+    assert _j_stationary(history, late, 200, 6.0, 1.0) is None  # |g| has not fallen
+    assert _j_stationary(history, late, 200, 2 * TAIL_GRADIENT, 1.0) is None
+    assert _j_stationary(history, 20, 200, 0.1 * TAIL_GRADIENT, 1.0) is None  # not late yet
+    assert _j_stationary(history, 15, 20, 0.1 * TAIL_GRADIENT, 1.0) == tail  # late under a small budget
+    assert _j_stationary([5.0] * 12, 20, 200, 6.0, 1.0) == "J stationary"
+
+
 def test_transfer_refines_a_coarse_solution_that_dips_between_its_samples(monkeypatch):
     """Where the coarse level's curve dips into an obstacle between its quadrature points,
     the ladder refines the coarse level there and solves it again before resampling it on

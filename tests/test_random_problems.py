@@ -13,6 +13,7 @@ N = 100
 
 
 def _check(kind, seed):
+    """Solve problem ``seed`` of ``kind``, check it, return its trajectory."""
     pb = getattr(gen, f"{kind}_problem")(seed)
     try:
         traj = planner.solve(pb, dt=0.02)
@@ -27,8 +28,9 @@ def _check(kind, seed):
         try:
             shot = planner.solve(pb, method="shooting", dt=0.02, guess=traj)
         except planner.SolverError:
-            return  # shooting did not converge: nothing to compare
+            return traj  # shooting did not converge: nothing to compare
         assert shot.cost == pytest.approx(traj.cost, rel=1e-4), f"{kind} seed {seed}"
+    return traj
 
 
 @pytest.mark.parametrize("kind", ["rn", "so3", "se2", "se3"])
@@ -46,8 +48,7 @@ def test_a_level_past_a_hundred_iterations_is_solved():
     """SE(3) seed 2455 (benchmarks/results/stress.md): its last level walks a curved, nearly
     flat valley of J for 107 iterations; the default budget per level lets it finish (it
     ended in "did not converge" under a budget of 100)."""
-    _check("se3", 2455)
-    traj = planner.solve(gen.se3_problem(2455), dt=0.02)
+    traj = _check("se3", 2455)
     assert traj.info.converged
     assert traj.info.iterations > 100
     with pytest.raises(planner.SolverError, match="did not converge"):
